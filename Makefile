@@ -1,0 +1,32 @@
+# The two commands a new user needs:  make demo   and   make test
+PY      ?= python3
+VENV    := .venv
+VPY     := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+
+.PHONY: demo test bench install sysdeps clean
+
+$(STAMP): pyproject.toml
+	@bash scripts/sysdeps.sh
+	$(PY) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+## Run the main job: the thesis's one-target scenario end to end, with video and figures.
+demo: $(STAMP)
+	$(VENV)/bin/maacc-mj run scenarios/thesis_one_target_linear.toml --video --out runs/demo
+
+## Run the test suite.
+test: $(STAMP)
+	$(VPY) -m pytest -q
+
+bench: $(STAMP)
+	$(VPY) benchmarks/bench_partition.py
+	$(VPY) benchmarks/bench_runs.py
+
+clean:
+	rm -rf $(VENV) runs build *.egg-info

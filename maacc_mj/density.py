@@ -1,0 +1,180 @@
+"""Risk density and sensing function (SPEC §1; thesis eqs. 2.5, 2.7, 2.10–2.12).
+
+φ(q, t) = φ0 + Σ_h g_h(q, t),  g_h = exp(−½[(q_x−q̄_hx)²/β_x² + (q_y−q̄_hy)²/β_y²])
+
+and its **correct** time derivative (SPEC §1; the thesis's formula after 3.16 is wrong):
+
+∂_tφ = Σ_h g_h [ (q_x−q̄_hx) q̄̇_hx/β_x² + (q_y−q̄_hy) q̄̇_hy/β_y² ].
+
+A :class:`RiskDensity` is a frozen snapshot at one instant: the targets' positions and
+velocities at that instant. Use :meth:`RiskDensity.advanced` to move the snapshot along
+straight lines q̄(t + dt) = q̄ + v dt (used by tests and by simple target models).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Tuple
+
+import numpy as np
+
+__all__ = ["RiskDensity", "Sensing"]
+
+
+def _finite_positive(name: str, value: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=np.float64, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class RiskDensity:
+    """Frozen snapshot of the risk density φ(·, t) (SPEC §1, thesis 2.10–2.12).
+
+    Parameters
+    ----------
+    phi0:
+        Constant background density φ0 ≥ 0.
+    beta:
+        Gaussian widths (β_x, β_y) > 0 (metres).
+    target_positions:
+        (L, 2) target positions q̄_h at this instant; L = 0 allowed (static φ ≡ φ0).
+    target_velocities:
+        (L, 2) target velocities q̄̇_h at this instant (default zeros).
+    """
+
+    phi0: float
+    beta: Tuple[float, float]
+    target_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    target_velocities: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            phi0 = float(self.phi0)
+        except (TypeError, ValueError):
+            raise ValueError(f"phi0 must be a real number, got {self.phi0!r}") from None
+        if not math.isfinite(phi0) or phi0 < 0.0:
+            raise ValueError(f"phi0 must be finite and >= 0, got {self.phi0!r}")
+        b = np.asarray(self.beta, dtype=np.float64).reshape(-1)
+        if b.shape != (2,):
+            raise ValueError(f"beta must be a pair (beta_x, beta_y), got {self.beta!r}")
+        bx = _finite_positive("beta[0] (beta_x)", b[0])
+        by = _finite_positive("beta[1] (beta_y)", b[1])
+        pos = np.asarray(self.target_positions, dtype=np.float64)
+        if pos.size == 0:
+            pos = np.zeros((0, 2))
+        if pos.ndim == 1 and pos.shape == (2,):
+            pos = pos[None, :]
+        if pos.ndim != 2 or pos.shape[1] != 2:
+            raise ValueError(f"target_positions must have shape (L, 2), got {pos.shape}")
+        if not np.all(np.isfinite(pos)):
+            raise ValueError("target_positions must be finite")
+        if self.target_velocities is None:
+            vel = np.zeros_like(pos)
+        else:
+            vel = np.asarray(self.target_velocities, dtype=np.float64)
+            if vel.size == 0:
+                vel = np.zeros((0, 2))
+            if vel.ndim == 1 and vel.shape == (2,):
+                vel = vel[None, :]
+        if vel.shape != pos.shape:
+            raise ValueError(
+                f"target_velocities must have the same shape as target_positions {pos.shape}, got {vel.shape}"
+            )
+        if not np.all(np.isfinite(vel)):
+            raise ValueError("target_velocities must be finite")
+        object.__setattr__(self, "phi0", phi0)
+        object.__setattr__(self, "beta", (bx, by))
+        object.__setattr__(self, "target_positions", _readonly(pos))
+        object.__setattr__(self, "target_velocities", _readonly(vel))
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def n_targets(self) -> int:
+        return int(self.target_positions.shape[0])
+
+    @property
+    def length_scale(self) -> float:
+        """Smallest Gaussian width min(β_x, β_y): the scale the quadrature must resolve."""
+        return min(self.beta)
+
+    def advanced(self, dt: float) -> "RiskDensity":
+        """Snapshot at t + dt with targets moved in straight lines: q̄ + v dt (same v)."""
+        return RiskDensity(
+            self.phi0, self.beta, self.target_positions + dt * self.target_velocities,
+            self.target_velocities,
+        )
+
+    def _gaussians(self, q: np.ndarray):
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape[-1] != 2:
+            raise ValueError(f"q must have shape (..., 2), got {q.shape}")
+        bx, by = self.beta
+        # (..., L)
+        dx = q[..., 0, None] - self.target_positions[:, 0]
+        dy = q[..., 1, None] - self.target_positions[:, 1]
+        g = np.exp(-0.5 * (dx * dx * (1.0 / (bx * bx)) + dy * dy * (1.0 / (by * by))))
+        return q, dx, dy, g
+
+    # ------------------------------------------------------------------ values
+    def phi(self, q: np.ndarray) -> np.ndarray:
+        """φ(q) (thesis 2.10–2.12), vectorized over q of shape (..., 2)."""
+        q = np.asarray(q, dtype=np.float64)
+        if self.n_targets == 0:
+            if q.shape[-1] != 2:
+                raise ValueError(f"q must have shape (..., 2), got {q.shape}")
+            return np.full(q.shape[:-1], self.phi0)
+        _, _, _, g = self._gaussians(q)
+        return self.phi0 + g.sum(axis=-1)
+
+    def dphi_dt(self, q: np.ndarray) -> np.ndarray:
+        """∂_tφ(q) — the corrected formula of SPEC §1 (not the thesis's)."""
+        return self.phi_and_dphi(q)[1]
+
+    def phi_and_dphi(self, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(φ(q), ∂_tφ(q)) sharing the Gaussian evaluations (SPEC §1)."""
+        q = np.asarray(q, dtype=np.float64)
+        if self.n_targets == 0:
+            if q.shape[-1] != 2:
+                raise ValueError(f"q must have shape (..., 2), got {q.shape}")
+            return np.full(q.shape[:-1], self.phi0), np.zeros(q.shape[:-1])
+        _, dx, dy, g = self._gaussians(q)
+        bx, by = self.beta
+        vx = self.target_velocities[:, 0] * (1.0 / (bx * bx))
+        vy = self.target_velocities[:, 1] * (1.0 / (by * by))
+        phi = self.phi0 + g.sum(axis=-1)
+        dphi = (g * (dx * vx + dy * vy)).sum(axis=-1)
+        return phi, dphi
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """Sensing function f(r) = μ exp(−λ r²) (thesis 2.5, 4.12; SPEC §1).
+
+    All methods take the *squared* distance r² = ‖q − p_i‖².
+    """
+
+    mu: float = 1.0
+    lam: float = 0.5
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mu", _finite_positive("mu", self.mu))
+        object.__setattr__(self, "lam", _finite_positive("lam", self.lam))
+
+    def f(self, r2: np.ndarray) -> np.ndarray:
+        """f = μ exp(−λ r²)."""
+        return self.mu * np.exp(-self.lam * np.asarray(r2, dtype=np.float64))
+
+    def generalized(self, phi_vals: np.ndarray, r2: np.ndarray) -> np.ndarray:
+        """Generalized density φ̃_i = −2 φ ∂f/∂(r²) = 2λμ e^{−λ r²} φ (thesis 2.7, SPEC §1)."""
+        return (2.0 * self.lam) * self.f(r2) * np.asarray(phi_vals, dtype=np.float64)

@@ -1,0 +1,348 @@
+"""Convex workspace and bounded Voronoi partition (SPEC §1–2).
+
+* :class:`Workspace` — a strictly convex polygon Ω, stored counter-clockwise.
+  Consecutive collinear vertices (and exact repeats) are **removed** (documented choice): the
+  polygon is the same set, so the integrals are unchanged.
+* :func:`voronoi_cells` — V_i = Ω ∩ ⋂_j {q : (p_j − p_i)·q ≤ (‖p_j‖² − ‖p_i‖²)/2} by
+  Sutherland–Hodgman clipping of Ω with the bisectors of the Delaunay neighbours only
+  (SPEC §2); all pairs are used for n ≤ 3 or when Qhull fails (collinear generators).
+  Each cell edge carries a label: the neighbour index j, or −1 for ∂Ω.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import List, NamedTuple, Tuple
+
+import numpy as np
+
+__all__ = ["Workspace", "VoronoiCell", "voronoi_cells", "clip_halfplane", "delaunay_pairs"]
+
+BOUNDARY = -1
+
+
+def _segments_intersect(p1, p2, p3, p4) -> bool:
+    """Proper or touching intersection of closed segments p1p2 and p3p4."""
+
+    def orient(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    def on_seg(a, b, c):
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    d1, d2 = orient(p3, p4, p1), orient(p3, p4, p2)
+    d3, d4 = orient(p1, p2, p3), orient(p1, p2, p4)
+    if ((d1 > 0 > d2) or (d1 < 0 < d2)) and ((d3 > 0 > d4) or (d3 < 0 < d4)):
+        return True
+    return ((d1 == 0 and on_seg(p3, p4, p1)) or (d2 == 0 and on_seg(p3, p4, p2))
+            or (d3 == 0 and on_seg(p1, p2, p3)) or (d4 == 0 and on_seg(p1, p2, p4)))
+
+
+@dataclass(frozen=True, eq=False)
+class Workspace:
+    """Strictly convex polygonal workspace Ω (SPEC §1).
+
+    ``vertices`` may be given clockwise or counter-clockwise; they are stored CCW (read-only).
+    Consecutive collinear or repeated vertices are removed. Raises :class:`ValueError` for
+    fewer than 3 (distinct, non-collinear) vertices, non-finite coordinates, self-intersection
+    or non-convexity (naming the offending vertex, 0-based in the input order).
+    """
+
+    vertices: np.ndarray
+
+    def __post_init__(self) -> None:
+        try:
+            v = np.array(self.vertices, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("vertices must be an array of shape (k, 2) of numbers") from None
+        if v.ndim != 2 or v.shape[1] != 2:
+            raise ValueError(f"vertices must have shape (k, 2), got {v.shape}")
+        if v.shape[0] < 3:
+            raise ValueError(f"fewer than 3 vertices ({v.shape[0]} given)")
+        if not np.all(np.isfinite(v)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(v), axis=1))[0])
+            raise ValueError(f"vertex {bad} is not finite: {v[bad].tolist()}")
+        if v.shape[0] > 3 and np.allclose(v[0], v[-1]):
+            v = v[:-1]  # closed ring given
+        scale = float(np.max(np.ptp(v, axis=0)))
+        if scale <= 0:
+            raise ValueError("degenerate polygon: all vertices coincide")
+        tol = 1e-12 * scale * scale
+        # drop exact (to 1e-12 relative) consecutive repeats before the intersection test
+        nxt = np.roll(v, -1, axis=0)
+        keep = np.sum((nxt - v) ** 2, axis=1) > tol
+        v = v[keep]
+        if v.shape[0] < 3:
+            raise ValueError("fewer than 3 distinct vertices")
+        k0 = v.shape[0]
+        # self-intersection among non-adjacent edges (O(k²), k is small)
+        k = k0
+        for a in range(k):
+            for b in range(a + 1, k):
+                if b == a + 1 or (a == 0 and b == k - 1):
+                    continue
+                if _segments_intersect(v[a], v[(a + 1) % k], v[b], v[(b + 1) % k]):
+                    raise ValueError(
+                        f"self-intersecting polygon: edge {a}-{(a + 1) % k} crosses edge {b}-{(b + 1) % k}")
+        # drop repeated / collinear consecutive vertices (keep the input index for messages)
+        idx = list(range(k))
+        changed = True
+        while changed and len(idx) >= 3:
+            changed = False
+            for pos in range(len(idx)):
+                a = v[idx[pos - 1]]
+                b = v[idx[pos]]
+                c = v[idx[(pos + 1) % len(idx)]]
+                cr = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+                dot = (b[0] - a[0]) * (c[0] - b[0]) + (b[1] - a[1]) * (c[1] - b[1])
+                if abs(cr) <= tol and dot >= -tol:
+                    del idx[pos]
+                    changed = True
+                    break
+        if len(idx) < 3:
+            raise ValueError("fewer than 3 vertices after removing repeated/collinear vertices")
+        w = v[idx]
+        signed = 0.5 * float(np.sum(w[:, 0] * np.roll(w[:, 1], -1) - np.roll(w[:, 0], -1) * w[:, 1]))
+        if abs(signed) <= tol:
+            raise ValueError("degenerate polygon: zero area")
+        sgn = 1.0 if signed > 0 else -1.0
+        kk = len(idx)
+        turn = 0.0
+        for pos in range(kk):
+            a, b, c = w[pos - 1], w[pos], w[(pos + 1) % kk]
+            cr = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+            if sgn * cr <= tol:
+                raise ValueError(f"polygon is not convex at vertex {idx[pos]}")
+            dot = (b[0] - a[0]) * (c[0] - b[0]) + (b[1] - a[1]) * (c[1] - b[1])
+            turn += math.atan2(abs(cr), dot)
+        if turn > 2.0 * math.pi + 1e-6:
+            raise ValueError("self-intersecting polygon (winds more than once)")
+        if sgn < 0:
+            w = w[::-1].copy()
+            signed = -signed
+        w = np.ascontiguousarray(w)
+        w.setflags(write=False)
+        object.__setattr__(self, "vertices", w)
+        # cached derived quantities
+        x, y = w[:, 0], w[:, 1]
+        xn, yn = np.roll(x, -1), np.roll(y, -1)
+        cross = x * yn - xn * y
+        area = 0.5 * float(cross.sum())
+        cx = float(((x + xn) * cross).sum()) / (6.0 * area)
+        cy = float(((y + yn) * cross).sum()) / (6.0 * area)
+        d = np.stack([xn - x, yn - y], axis=1)
+        L = np.hypot(d[:, 0], d[:, 1])
+        A = np.stack([d[:, 1], -d[:, 0]], axis=1) / L[:, None]  # outward unit normals (CCW)
+        b = np.einsum("ij,ij->i", A, w)
+        for arr in (A, b):
+            arr.setflags(write=False)
+        object.__setattr__(self, "_area", area)
+        object.__setattr__(self, "_centroid", np.array([cx, cy]))
+        object.__setattr__(self, "_A", A)
+        object.__setattr__(self, "_b", b)
+        object.__setattr__(self, "_scale", float(np.max(np.ptp(w, axis=0))))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def area(self) -> float:
+        """Area of Ω (shoelace)."""
+        return self._area
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """Area centroid of Ω (a fresh (2,) array)."""
+        return self._centroid.copy()
+
+    @property
+    def diameter_scale(self) -> float:
+        """Largest bounding-box side (used for relative tolerances)."""
+        return self._scale
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(k, 2, 2): edge e runs from vertices[e] to vertices[(e + 1) % k] (CCW)."""
+        return np.stack([self.vertices, np.roll(self.vertices, -1, axis=0)], axis=1)
+
+    def halfplanes(self) -> Tuple[np.ndarray, np.ndarray]:
+        """(A (k, 2), b (k,)) with unit outward normals: q ∈ Ω ⇔ A q ≤ b."""
+        return self._A.copy(), self._b.copy()
+
+    def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """Boolean array (...,): A q ≤ b + tol for every edge (tol in metres)."""
+        q = np.asarray(points, dtype=np.float64)
+        s = q @ self._A.T - self._b
+        return np.all(s <= tol, axis=-1)
+
+    def shrunk(self, margin: float) -> np.ndarray:
+        """Vertices (CCW) of {q : A q ≤ b − margin}; ValueError if empty."""
+        if margin <= 0:
+            return self.vertices.copy()
+        poly = self.vertices.copy()
+        for a, bb in zip(self._A, self._b):
+            poly, _ = clip_halfplane(poly, np.zeros(len(poly), dtype=np.intp), a, bb - margin, -1)
+            if len(poly) == 0:
+                raise ValueError(f"margin {margin} is too large: nothing of the workspace is left")
+        return poly
+
+    def project_inside(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Nearest point of {q ∈ Ω : dist(q, ∂Ω) ≥ margin} to each point ((..., 2) -> (..., 2)).
+
+        Points already at least ``margin`` inside are returned unchanged.
+        """
+        q = np.asarray(points, dtype=np.float64)
+        shape = q.shape
+        q2 = q.reshape(-1, 2)
+        poly = self.shrunk(float(margin))
+        out = q2.copy()
+        if len(poly) < 3:  # degenerate inner region (segment or point)
+            pass
+        A = self._A
+        inside = np.all(q2 @ A.T - self._b <= -margin, axis=1)
+        if np.all(inside):
+            return out.reshape(shape)
+        qq = q2[~inside]
+        a = poly
+        b = np.roll(poly, -1, axis=0)
+        d = b - a
+        dd = np.einsum("ij,ij->i", d, d)
+        dd = np.where(dd > 0, dd, 1.0)
+        t = np.einsum("pkj,kj->pk", qq[:, None, :] - a[None], d) / dd
+        t = np.clip(t, 0.0, 1.0)
+        proj = a[None] + t[..., None] * d[None]
+        dist = np.einsum("pkj,pkj->pk", proj - qq[:, None, :], proj - qq[:, None, :])
+        best = np.argmin(dist, axis=1)
+        out[~inside] = proj[np.arange(len(qq)), best]
+        return out.reshape(shape)
+
+
+class VoronoiCell(NamedTuple):
+    """One bounded Voronoi cell: CCW ``vertices`` (k, 2) and ``labels`` (k,) int, where
+    ``labels[e]`` labels the edge vertices[e] → vertices[(e+1) % k]: neighbour j or −1 (∂Ω)."""
+
+    vertices: np.ndarray
+    labels: np.ndarray
+
+
+def clip_halfplane(poly: np.ndarray, labels: np.ndarray, a: np.ndarray, b: float, label: int):
+    """Sutherland–Hodgman: clip a convex CCW polygon by {q : a·q ≤ b}; new edge gets ``label``.
+
+    Returns (vertices, labels) as NumPy arrays (possibly empty).
+    """
+    pv = [tuple(map(float, p)) for p in poly]
+    lv = [int(x) for x in labels]
+    ov, ol = _clip_py(pv, lv, float(a[0]), float(a[1]), float(b), int(label))
+    return np.asarray(ov, dtype=np.float64).reshape(-1, 2), np.asarray(ol, dtype=np.intp)
+
+
+def _clip_py(pv: list, lv: list, ax: float, ay: float, b: float, label: int):
+    """Pure-Python clipping on lists of float tuples (fast for the small polygons here)."""
+    s = [ax * x + ay * y - b for (x, y) in pv]
+    k = len(pv)
+    if max(s) <= 0.0:
+        return pv, lv
+    if min(s) > 0.0:
+        return [], []
+    ov, ol = [], []
+    for e in range(k):
+        e1 = e + 1 if e + 1 < k else 0
+        sa, sb = s[e], s[e1]
+        if sa <= 0.0:
+            ov.append(pv[e])
+            ol.append(lv[e])
+            if sb > 0.0:
+                t = sa / (sa - sb)
+                (xa, ya), (xb, yb) = pv[e], pv[e1]
+                ov.append((xa + t * (xb - xa), ya + t * (yb - ya)))
+                ol.append(label)
+        elif sb <= 0.0:
+            t = sa / (sa - sb)
+            (xa, ya), (xb, yb) = pv[e], pv[e1]
+            ov.append((xa + t * (xb - xa), ya + t * (yb - ya)))
+            ol.append(lv[e])
+    return ov, ol
+
+
+def delaunay_pairs(positions: np.ndarray) -> List[np.ndarray]:
+    """Candidate neighbour lists: Delaunay neighbours, or all pairs for n ≤ 3 / Qhull failure."""
+    p = np.asarray(positions, dtype=np.float64)
+    n = p.shape[0]
+    allpairs = [np.array([j for j in range(n) if j != i], dtype=np.intp) for i in range(n)]
+    if n <= 3:
+        return allpairs
+    from scipy.spatial import Delaunay
+    from scipy.spatial import QhullError
+
+    try:
+        tri = Delaunay(p)
+    except (QhullError, ValueError):
+        return allpairs  # e.g. all generators collinear
+    indptr, indices = tri.vertex_neighbor_vertices
+    if len(tri.coplanar):  # points Qhull dropped: be safe
+        return allpairs
+    return [indices[indptr[i]:indptr[i + 1]] for i in range(n)]
+
+
+def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float = 1e-10) -> List[VoronoiCell]:
+    """Bounded Voronoi partition of Ω by generators ``positions`` (n, 2) (SPEC §2).
+
+    Each cell is Ω clipped by the bisector half-planes of its Delaunay neighbours, nearest
+    first. Edges shorter than ``rel_tol`` × (workspace size) are merged away, so a label j ≥ 0
+    appears iff the shared edge has positive length (j ∈ N_i). Raises ValueError for
+    coincident generators or non-finite positions. A generator far outside Ω may get an empty
+    cell (vertices of shape (0, 2)).
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"positions must have shape (n, 2), got {p.shape}")
+    n = p.shape[0]
+    if n == 0:
+        raise ValueError("need at least one generator")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("positions must be finite")
+    scale = workspace.diameter_scale
+    if n > 1:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(p).query_pairs(1e-12 * scale, output_type="ndarray")
+        if len(pairs):
+            i, j = pairs[0]
+            raise ValueError(f"coincident generators {int(i)} and {int(j)} at {p[i].tolist()}")
+    cand = delaunay_pairs(p)
+    base_v = [tuple(map(float, q)) for q in workspace.vertices]
+    base_l = [BOUNDARY] * len(base_v)
+    pl = p.tolist()
+    tol2 = (rel_tol * scale) ** 2
+    cells: List[VoronoiCell] = []
+    for i in range(n):
+        xi, yi = pl[i]
+        nb = cand[i]
+        if len(nb) > 1:
+            dj = p[nb] - p[i]
+            nb = nb[np.argsort(dj[:, 0] ** 2 + dj[:, 1] ** 2, kind="stable")]
+        pv, lv = base_v, base_l
+        ni2 = xi * xi + yi * yi
+        for j in nb.tolist():
+            xj, yj = pl[j]
+            pv, lv = _clip_py(pv, lv, xj - xi, yj - yi, 0.5 * (xj * xj + yj * yj - ni2), j)
+            if not pv:
+                break
+        # merge vertices closer than tol (drops zero-length edges)
+        if pv:
+            k = len(pv)
+            keep_v, keep_l = [], []
+            for e in range(k):
+                x0, y0 = pv[e]
+                x1, y1 = pv[(e + 1) % k]
+                if (x1 - x0) ** 2 + (y1 - y0) ** 2 > tol2:
+                    keep_v.append(pv[e])
+                    keep_l.append(lv[e])
+            if len(keep_v) < 3:
+                keep_v, keep_l = [], []
+            pv, lv = keep_v, keep_l
+        cells.append(VoronoiCell(np.asarray(pv, dtype=np.float64).reshape(-1, 2),
+                                 np.asarray(lv, dtype=np.intp)))
+    return cells

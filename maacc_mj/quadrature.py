@@ -1,0 +1,179 @@
+"""Gauss quadrature on triangles and segments, vectorized over many elements (SPEC §2).
+
+* Segments: Gauss–Legendre, each segment split into ``ceil(length / h_max)`` equal pieces.
+* Triangles: collapsed (Duffy) Gauss–Legendre, the tensor rule on the square mapped to the
+  triangle by (u, v) ↦ (u, v (1 − u)) with Jacobian (1 − u). An ``order``-point rule is exact
+  for polynomials of total degree 2·order − 2. A triangle whose longest edge exceeds
+  ``h_max`` is split uniformly into m² congruent sub-triangles, m = ceil(longest / h_max).
+
+Every function returns plain arrays (points, weights, owner): ``owner[k]`` is the index of the
+input element that quadrature point ``k`` belongs to, so integrals over many elements are one
+``np.bincount(owner, weights * f(points))``. The weights include the element's area/length.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Tuple
+
+import numpy as np
+
+__all__ = [
+    "gauss_legendre_01",
+    "triangle_rule",
+    "subdivision_template",
+    "triangle_quadrature",
+    "segment_quadrature",
+]
+
+_MAX_SPLIT = 256
+
+
+@lru_cache(maxsize=None)
+def gauss_legendre_01(order: int) -> Tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [0, 1] (weights sum to 1)."""
+    if order < 1:
+        raise ValueError(f"order must be >= 1, got {order}")
+    x, w = np.polynomial.legendre.leggauss(order)
+    x = 0.5 * (x + 1.0)
+    w = 0.5 * w
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
+@lru_cache(maxsize=None)
+def triangle_rule(order: int) -> Tuple[np.ndarray, np.ndarray]:
+    """Collapsed Gauss–Legendre rule on the reference triangle (0,0), (1,0), (0,1).
+
+    Returns ``(st (order², 2), w (order²,))`` with weights normalized to sum to 1 (i.e. as a
+    fraction of the triangle's area). Exact for total degree ≤ 2·order − 2.
+    """
+    x, w = gauss_legendre_01(order)
+    u = np.repeat(x, order)
+    v = np.tile(x, order)
+    wu = np.repeat(w, order)
+    wv = np.tile(w, order)
+    st = np.stack([u, v * (1.0 - u)], axis=1)
+    ww = wu * wv * (1.0 - u) * 2.0  # reference area 1/2 -> fraction of area
+    st.setflags(write=False)
+    ww.setflags(write=False)
+    return st, ww
+
+
+@lru_cache(maxsize=None)
+def subdivision_template(m: int) -> np.ndarray:
+    """Uniform split of the reference triangle into m² congruent triangles: (m², 3, 2) in (s, t)."""
+    if m < 1:
+        raise ValueError(f"m must be >= 1, got {m}")
+    tris = []
+    h = 1.0 / m
+    for i in range(m):
+        for j in range(m - i):
+            a = (i * h, j * h)
+            tris.append((a, ((i + 1) * h, j * h), (i * h, (j + 1) * h)))
+            if j < m - i - 1:
+                tris.append((((i + 1) * h, j * h), ((i + 1) * h, (j + 1) * h), (i * h, (j + 1) * h)))
+    out = np.asarray(tris, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=None)
+def _sub_rule(m: int, order: int) -> Tuple[np.ndarray, np.ndarray]:
+    """Composite rule: ``order``-point collapsed rule on each of the m² sub-triangles."""
+    st, w = triangle_rule(order)
+    sub = subdivision_template(m)  # (m², 3, 2)
+    a = sub[:, 0, :]
+    e1 = sub[:, 1, :] - a
+    e2 = sub[:, 2, :] - a
+    pts = a[:, None, :] + st[None, :, 0, None] * e1[:, None, :] + st[None, :, 1, None] * e2[:, None, :]
+    ww = np.broadcast_to(w / (m * m), (sub.shape[0], w.size))
+    pts = np.ascontiguousarray(pts.reshape(-1, 2))
+    ww = np.ascontiguousarray(ww.reshape(-1))
+    pts.setflags(write=False)
+    ww.setflags(write=False)
+    return pts, ww
+
+
+def triangle_quadrature(
+    triangles: np.ndarray, h_max: float, order: int = 5
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quadrature points for many triangles at once.
+
+    Parameters
+    ----------
+    triangles: (T, 3, 2) vertex coordinates (any orientation).
+    h_max: longest sub-triangle edge allowed (e.g. a fraction of the density's β).
+    order: Gauss–Legendre order of the collapsed rule (exact degree 2·order − 2).
+
+    Returns ``(points (P, 2), weights (P,), owner (P,))`` with ``weights`` including the
+    triangle's area, so ``Σ weights[owner == k] == area(triangle k)``.
+    """
+    tri = np.asarray(triangles, dtype=np.float64)
+    if tri.ndim != 3 or tri.shape[1:] != (3, 2):
+        raise ValueError(f"triangles must have shape (T, 3, 2), got {tri.shape}")
+    if tri.shape[0] == 0:
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.intp)
+    if not h_max > 0:
+        raise ValueError(f"h_max must be > 0, got {h_max}")
+    a = tri[:, 0, :]
+    e1 = tri[:, 1, :] - a
+    e2 = tri[:, 2, :] - a
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    longest = np.sqrt(np.max(
+        [np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2),
+         np.einsum("ij,ij->i", e2 - e1, e2 - e1)], axis=0))
+    m = np.clip(np.ceil(longest / h_max), 1, _MAX_SPLIT).astype(np.intp)
+    levels = np.unique(m)
+    if levels.size == 1:
+        groups = [(int(levels[0]), np.arange(tri.shape[0]))]
+    else:
+        groups = [(int(lv), np.flatnonzero(m == lv)) for lv in levels]
+    P, W, O = [], [], []
+    for lv, idx in groups:
+        st, w = _sub_rule(lv, order)
+        pts = (a[idx, None, :] + st[None, :, 0, None] * e1[idx, None, :]
+               + st[None, :, 1, None] * e2[idx, None, :])
+        P.append(pts.reshape(-1, 2))
+        W.append((area[idx, None] * w[None, :]).reshape(-1))
+        O.append(np.repeat(idx, w.size))
+    if len(P) == 1:
+        return P[0], W[0], O[0]
+    return np.concatenate(P), np.concatenate(W), np.concatenate(O)
+
+
+def segment_quadrature(
+    a: np.ndarray, b: np.ndarray, h_max: float, order: int = 6
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss–Legendre points on many segments [a_k, b_k] at once.
+
+    Each segment is split into ``ceil(length / h_max)`` equal pieces with an ``order``-point
+    rule on each (exact for degree 2·order − 1 per piece). Returns
+    ``(points (P, 2), weights (P,), owner (P,))``; weights include the length (ds).
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 2:
+        raise ValueError(f"a and b must both have shape (S, 2), got {a.shape} and {b.shape}")
+    if a.shape[0] == 0:
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.intp)
+    if not h_max > 0:
+        raise ValueError(f"h_max must be > 0, got {h_max}")
+    x, w = gauss_legendre_01(order)
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    m = np.clip(np.ceil(length / h_max), 1, _MAX_SPLIT).astype(np.intp)
+    levels = np.unique(m)
+    P, W, O = [], [], []
+    for lv in levels:
+        lv = int(lv)
+        idx = np.flatnonzero(m == lv) if levels.size > 1 else np.arange(a.shape[0])
+        s = ((np.arange(lv)[:, None] + x[None, :]) / lv).reshape(-1)
+        ws = np.tile(w, lv) / lv
+        pts = a[idx, None, :] + s[None, :, None] * d[idx, None, :]
+        P.append(pts.reshape(-1, 2))
+        W.append((length[idx, None] * ws[None, :]).reshape(-1))
+        O.append(np.repeat(idx, s.size))
+    if len(P) == 1:
+        return P[0], W[0], O[0]
+    return np.concatenate(P), np.concatenate(W), np.concatenate(O)

@@ -123,14 +123,21 @@ def hdp(
                          reason=f"sample basis rank {np.linalg.matrix_rank(S)} < {p} "
                                 f"(N_t = {len(X)}); need more / more spread states")
     S_pinv = np.linalg.pinv(S)  # same for actor (σ) and critic (ρ)
-    cost_x = np.einsum("ni,ij,nj->n", X, Q, X)
+    cost_x = ((X @ Q) * X).sum(axis=1)
     AX = X @ A.T
+    # P = w_c[P_idx] (thesis 4.33 layout), g = w_c[:n]
+    P_idx = np.empty((n, n), dtype=int)
+    k = n
+    for i in range(n):
+        for j in range(i, n):
+            P_idx[i, j] = P_idx[j, i] = k
+            k += 1
     w_c = np.zeros(p)
     W_a = np.zeros((p, m))
     history: list[tuple[np.ndarray, np.ndarray]] = []
     ones = np.ones(m)
     for sweep in range(1, max_sweeps + 1):
-        g, P = P_from_critic(w_c, n)
+        g, P = w_c[:n], w_c[P_idx]
         # 1. greedy targets, exact solve of (R + BᵀPB) u = −BᵀPAe − ½Bᵀg (rows)
         H = R + B.T @ P @ B
         rhs = -(AX @ P @ B) - 0.5 * (B.T @ g)
@@ -148,10 +155,12 @@ def hdp(
         # 3. critic targets
         Uh = S @ W_a
         Xn = AX + Uh @ B.T
-        d = cost_x + np.einsum("ni,ij,nj->n", Uh, R, Uh) + hdp_basis(Xn) @ w_c
+        # w_cᵀρ(x) evaluated as gᵀx + xᵀPx (identical, cheaper)
+        d = cost_x + ((Uh @ R) * Uh).sum(axis=1) + Xn @ g + ((Xn @ P) * Xn).sum(axis=1)
         # 4. critic LS (4.26)
         w_new = S_pinv @ d
-        dw = float(np.linalg.norm(w_new - w_c))
+        diff = w_new - w_c
+        dw = float(np.sqrt(diff @ diff))
         w_c = w_new
         if keep_history:
             history.append((w_c.copy(), W_a.copy()))

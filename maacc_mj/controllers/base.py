@@ -1,0 +1,201 @@
+"""The controller plug-in protocol, the observation it sees, and the registry.
+
+A controller is blind to MuJoCo. Once per run the runner calls ``reset(context)``; every
+control period it calls ``act(obs)`` and expects an ``(n, 2)`` array of commanded velocities
+(m/s) held for one period; after ``act`` it calls ``info()`` (optional) for a dict of per-step
+diagnostics (arrays of fixed shape across steps, e.g. learned P, K) that the recorder stores.
+
+Controllers are found by name through the ``maacc_mj.controllers`` entry-point group (the
+built-ins register there too) or as ``module:Class``. Scenario ``[controller]`` keys other
+than ``name`` are passed to the constructor as keyword arguments.
+"""
+from __future__ import annotations
+
+import importlib
+import inspect
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from typing import Any, Mapping, Protocol, runtime_checkable
+
+import numpy as np
+
+ENTRY_POINT_GROUP = "maacc_mj.controllers"
+CENTROID_KINDS = ("generalized", "plain")
+
+
+class ControllerError(RuntimeError):
+    """A controller raised, or returned a wrong shape, NaN or infinity."""
+
+    def __init__(self, controller: str, t: float, message: str, agent: int | None = None):
+        self.controller, self.t, self.agent = controller, t, agent
+        who = f"agent {agent}" if agent is not None else "all agents"
+        super().__init__(f"controller {controller!r} at t = {t:.3f} s ({who}): {message}")
+
+
+class ControllerNotFound(LookupError):
+    pass
+
+
+@dataclass(frozen=True)
+class ControllerContext:
+    """What a controller may know before the first step."""
+
+    n_agents: int
+    workspace: Any  # maacc_mj.geometry.Workspace
+    control_period: float
+    duration: float
+    sensing_mu: float
+    sensing_lam: float
+    seed: int
+    rng: np.random.Generator = field(repr=False, compare=False)
+
+
+@dataclass(frozen=True)
+class LocalView:
+    """Agent i's distributed view: its own cell and its Voronoi neighbours' data only.
+
+    ``neighbors`` are global indices; ``J_ij`` blocks are indexed like ``neighbors``.
+    """
+
+    agent: int
+    position: np.ndarray  # (2,)
+    cell: np.ndarray  # (k, 2)
+    mass: float
+    centroid: np.ndarray  # (2,)
+    dcdt: np.ndarray  # (2,)
+    dmdt: float
+    J_ii: np.ndarray  # (2, 2)
+    neighbors: np.ndarray  # (d,)
+    neighbor_positions: np.ndarray  # (d, 2)
+    neighbor_centroids: np.ndarray  # (d, 2)
+    neighbor_dcdt: np.ndarray  # (d, 2)
+    J_ij: np.ndarray  # (d, 2, 2)  ∂c_i/∂p_j for j in neighbors
+
+    @property
+    def error(self) -> np.ndarray:
+        return self.centroid - self.position
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The team's state at one control instant, with its coverage quantities (SPEC §2–3)."""
+
+    t: float
+    positions: np.ndarray  # (n, 2) measured, m
+    velocities: np.ndarray  # (n, 2) measured, m/s
+    target_positions: np.ndarray  # (L, 2)
+    target_velocities: np.ndarray  # (L, 2)
+    coverage: Any  # maacc_mj.partition.CoverageState
+    control_period: float
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.positions)
+
+    def centroids(self, kind: str = "generalized") -> np.ndarray:
+        return self.coverage.centroid_set(kind).centroids
+
+    def errors(self, kind: str = "generalized") -> np.ndarray:
+        """e_i = c_i − p_i (3.3)."""
+        return self.centroids(kind) - self.positions
+
+    def local_view(self, i: int, kind: str = "generalized") -> LocalView:
+        cs = self.coverage.centroid_set(kind)
+        cov = self.coverage
+        nb = np.asarray(cov.neighbors[i], dtype=int)
+        J = cov.jacobian_sparse(kind)
+        Jii = J[2 * i: 2 * i + 2, 2 * i: 2 * i + 2].toarray()
+        Jij = np.array([J[2 * i: 2 * i + 2, 2 * j: 2 * j + 2].toarray() for j in nb]).reshape(-1, 2, 2)
+        return LocalView(
+            agent=i, position=self.positions[i], cell=cov.cells[i], mass=float(cs.masses[i]),
+            centroid=cs.centroids[i], dcdt=cs.dcdt[i], dmdt=float(cs.dmdt[i]), J_ii=Jii,
+            neighbors=nb, neighbor_positions=self.positions[nb], neighbor_centroids=cs.centroids[nb],
+            neighbor_dcdt=cs.dcdt[nb], J_ij=Jij,
+        )
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The plug-in protocol (see the module docstring)."""
+
+    def reset(self, context: ControllerContext) -> None: ...
+
+    def act(self, obs: Observation) -> np.ndarray: ...
+
+
+class BaseController:
+    """Convenience base: stores the centroid kind and gain, gives ``name`` and empty ``info``."""
+
+    name = "base"
+
+    def __init__(self, *, centroid: str = "generalized", kp: float = 1.0):
+        if centroid not in CENTROID_KINDS:
+            raise ValueError(f"centroid must be one of {CENTROID_KINDS}, got {centroid!r}")
+        self.centroid = centroid
+        self.kp = float(kp)
+        self.context: ControllerContext | None = None
+
+    def reset(self, context: ControllerContext) -> None:
+        self.context = context
+
+    def act(self, obs: Observation) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def info(self) -> dict[str, np.ndarray]:
+        return {}
+
+
+# --------------------------------------------------------------------------- registry
+
+def available_controllers() -> dict[str, str]:
+    """Registered name → ``module:attr`` of every controller in the entry-point group."""
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def resolve_controller(name: str) -> type:
+    """The controller class for a registered ``name`` or a ``module:Class`` reference."""
+    if ":" in name:
+        mod, _, attr = name.partition(":")
+        try:
+            obj = getattr(importlib.import_module(mod), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ControllerNotFound(f"controller {name!r} not found: {exc}") from None
+        return obj
+    eps = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    if name not in eps:
+        raise ControllerNotFound(
+            f"controller {name!r} is not registered; known: {', '.join(sorted(eps)) or 'none'} "
+            f"(or give module:Class)")
+    try:
+        return eps[name].load()
+    except Exception as exc:  # a broken plug-in must name itself
+        raise ControllerNotFound(f"controller {name!r} ({eps[name].value}) failed to load: {exc}") from exc
+
+
+def make_controller(name: str, params: Mapping[str, Any] | None = None):
+    """Instantiate a controller with scenario parameters, naming bad parameters clearly."""
+    cls = resolve_controller(name)
+    params = dict(params or {})
+    try:
+        sig = inspect.signature(cls)
+        accepts_kwargs = any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
+        if not accepts_kwargs:
+            unknown = [k for k in params if k not in sig.parameters]
+            if unknown:
+                raise ValueError(f"unknown parameter(s) {', '.join(unknown)}; accepted: "
+                                 f"{', '.join(p for p in sig.parameters if p != 'self')}")
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ValueError):
+            raise ValueError(f"controller {name!r}: {exc}") from None
+    try:
+        ctrl = cls(**params)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"controller {name!r}: {exc}") from None
+    for meth in ("reset", "act"):
+        if not callable(getattr(ctrl, meth, None)):
+            raise ControllerNotFound(f"controller {name!r} has no {meth}() method; see docs/controllers.md")
+    return ctrl
+
+
+def controller_name(ctrl: Any, fallback: str) -> str:
+    return str(getattr(ctrl, "name", None) or fallback)

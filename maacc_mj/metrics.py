@@ -1,0 +1,124 @@
+"""The recorder: per-control-step time series and the headline metrics of a run (SPEC §5).
+
+Rows k = 0..N are the control instants t_k = kΔ (the last one, t_N = T, is observed but its
+command is not applied). Energies, costs and values use the N applied commands:
+
+- commanded energy E_i = Σ_{k<N} ‖u_i(k)‖² Δ (3.21 with a zero-order hold);
+- running cost c_i(k) = e_iᵀQe_i + u_iᵀRu_i, Q = R = I; cost J_i(k) = Σ_{κ≤k} c_i(κ) (4.14) and
+  value V_i(k) = Σ_{κ≥k} c_i(κ) (4.13, the infinite sum truncated at the run's horizon);
+- physical actuator work ∫|F·v| dt and ∫‖F‖² dt, from MuJoCo.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Recorder:
+    n_agents: int
+    n_steps: int  # N applied control steps; N + 1 rows
+    n_targets: int
+    control_period: float
+    rows: dict[str, np.ndarray] = field(default_factory=dict)
+    info: dict[str, list] = field(default_factory=dict)
+    trace_t: list = field(default_factory=list)
+    trace_qpos: list = field(default_factory=list)
+    trace_targets: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        K, n, L = self.n_steps + 1, self.n_agents, self.n_targets
+        z = lambda *s: np.full((K, *s), np.nan)
+        self.rows = {
+            "t": z(), "positions": z(n, 2), "velocities": z(n, 2), "centroids": z(n, 2),
+            "gen_centroids": z(n, 2), "plain_centroids": z(n, 2), "errors": z(n, 2),
+            "commands": z(n, 2), "applied_commands": z(n, 2), "forces": z(n, 2),
+            "masses": z(n), "gen_masses": z(n), "H": z(), "H_norm": z(),
+            "targets": z(L, 2), "target_velocities": z(L, 2), "n_neighbors": z(n),
+        }
+
+    def log(self, k: int, *, t: float, positions, velocities, coverage, centroid_kind: str,
+            targets, target_velocities, commands, applied) -> None:
+        r = self.rows
+        cs = coverage.centroid_set(centroid_kind)
+        r["t"][k] = t
+        r["positions"][k] = positions
+        r["velocities"][k] = velocities
+        r["centroids"][k] = cs.centroids
+        r["gen_centroids"][k] = coverage.gen_centroids
+        r["plain_centroids"][k] = coverage.centroids
+        r["errors"][k] = cs.centroids - positions
+        r["masses"][k] = coverage.masses
+        r["gen_masses"][k] = coverage.gen_masses
+        r["H"][k] = coverage.H
+        r["H_norm"][k] = coverage.H_norm
+        r["targets"][k] = targets
+        r["target_velocities"][k] = target_velocities
+        r["commands"][k] = commands
+        r["applied_commands"][k] = applied
+        r["n_neighbors"][k] = [len(nb) for nb in coverage.neighbors]
+
+    def log_forces(self, k: int, mean_force: np.ndarray) -> None:
+        self.rows["forces"][k] = mean_force
+
+    def log_info(self, k: int, info: dict[str, Any]) -> None:
+        for key, val in info.items():
+            self.info.setdefault(key, [None] * (self.n_steps + 1))[k] = np.asarray(val)
+
+    def log_trace(self, t: float, qpos: np.ndarray, targets: np.ndarray) -> None:
+        self.trace_t.append(t)
+        self.trace_qpos.append(qpos)
+        self.trace_targets.append(targets)
+
+    # ------------------------------------------------------------------ results
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything for ``metrics.npz``: time series, derived costs, info_*, trace_*."""
+        out = {k: v.copy() for k, v in self.rows.items()}
+        dt = self.control_period
+        N = self.n_steps
+        e, u = out["errors"], out["applied_commands"]
+        cost = (e ** 2).sum(-1) + (u ** 2).sum(-1)  # Q = R = I
+        cost[N:] = 0.0  # the last row's command is not applied
+        ee = (e ** 2).sum(-1)
+        cost[N] = ee[N]  # terminal state cost only
+        out["running_cost"] = cost
+        out["cost_J"] = np.cumsum(cost, axis=0)
+        out["value_V"] = np.cumsum(cost[::-1], axis=0)[::-1]
+        out["error_norm"] = np.linalg.norm(e, axis=-1)
+        out["command_norm"] = np.linalg.norm(u, axis=-1)
+        out["energy_cumulative"] = np.concatenate(
+            [np.zeros((1, self.n_agents)), np.cumsum((u[:N] ** 2).sum(-1) * dt, axis=0)])
+        for key, vals in self.info.items():
+            filled = [v for v in vals if v is not None]
+            if not filled:
+                continue
+            shape = filled[0].shape
+            try:
+                arr = np.full((N + 1, *shape), np.nan)
+                for k, v in enumerate(vals):
+                    if v is not None:
+                        arr[k] = v
+                out[f"info_{key}"] = arr
+            except (ValueError, TypeError):
+                continue  # a diagnostic whose shape changes between steps is not stored
+        if self.trace_t:
+            out["trace_t"] = np.asarray(self.trace_t)
+            out["trace_qpos"] = np.asarray(self.trace_qpos)
+            out["trace_targets"] = np.asarray(self.trace_targets).reshape(len(self.trace_t), -1, 2)
+        return out
+
+
+def settle_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:
+    """First time after which ``err`` stays below ``threshold`` to the end (None if never)."""
+    above = np.nonzero(err >= threshold)[0]
+    if len(above) == 0:
+        return float(t[0])
+    k = above[-1] + 1
+    return float(t[k]) if k < len(t) else None
+
+
+def first_time_below(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:
+    below = np.nonzero(err < threshold)[0]
+    return float(t[below[0]]) if len(below) else None

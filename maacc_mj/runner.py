@@ -1,0 +1,237 @@
+"""The closed loop: scenario → world → partition → controller → recorder (DESIGN.md).
+
+:func:`run` is a pure function of its scenario and seed: no global state, every random
+number from one ``numpy.random.Generator`` seeded by the run, MuJoCo stepped
+deterministically. It is the only module that knows the world, the geometry and the
+controller together.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .controllers.base import (
+    ControllerContext,
+    ControllerError,
+    Observation,
+    controller_name,
+    make_controller,
+)
+from .density import RiskDensity, Sensing
+from .metrics import Recorder, first_time_below, settle_time
+from .partition import compute_coverage
+from .scenario import Scenario
+from .world import World
+
+
+@dataclass
+class RunResult:
+    """What a run produced; :mod:`maacc_mj.outputs` writes it to a folder."""
+
+    scenario: Scenario
+    controller: str
+    params: dict[str, Any]
+    seed: int
+    metrics: dict[str, np.ndarray]
+    summary: dict[str, Any]
+    wall_time: float
+    out_dir: Path | None = None
+    world: World | None = field(default=None, repr=False)
+
+
+def _progress(total: int, enabled: bool | None, desc: str):
+    if enabled is None:
+        enabled = sys.stderr.isatty() and not os.environ.get("CI")
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", leave=False)
+
+
+def _check_command(u: Any, n: int, name: str, t: float) -> np.ndarray:
+    try:
+        arr = np.asarray(u, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControllerError(name, t, f"returned {type(u).__name__}, not an array of numbers: {exc}") from None
+    if arr.shape != (n, 2):
+        raise ControllerError(name, t, f"returned shape {arr.shape}, expected ({n}, 2) velocities in m/s")
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ControllerError(name, t, f"returned a non-finite command {arr[i].tolist()}", agent=i)
+    return arr
+
+
+def run(
+    scenario: Scenario,
+    controller: str | Any | None = None,
+    *,
+    params: Mapping[str, Any] | None = None,
+    seed: int | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool | None = None,
+    on_step: Callable[[int, Observation, np.ndarray], None] | None = None,
+) -> RunResult:
+    """Run one scenario closed loop and (optionally) write its results folder.
+
+    ``controller`` is a registered name, ``module:Class``, an instance following the
+    controller protocol, or None for the scenario's ``[controller]``. ``params`` (with a
+    name) override the scenario's controller parameters. ``seed`` overrides ``sim.seed``.
+    """
+    seed = scenario.sim.seed if seed is None else int(seed)
+    if controller is None or isinstance(controller, str):
+        cname = controller or scenario.controller.name
+        cparams = dict(scenario.controller.params) if controller in (None, scenario.controller.name) else {}
+        cparams.update(params or {})
+        ctrl = make_controller(cname, cparams)
+    else:
+        ctrl, cparams = controller, dict(params or {})
+        cname = controller_name(ctrl, type(controller).__name__)
+    cname = controller_name(ctrl, cname)
+    kind = getattr(ctrl, "centroid", "generalized")
+
+    t0 = time.perf_counter()
+    world = World(scenario)
+    sim = scenario.sim
+    n, L = scenario.agents.n, len(scenario.targets)
+    dt_c = sim.control_period
+    N = sim.n_control_steps
+    sensing = Sensing(scenario.sensing.mu, scenario.sensing.lam)
+    rng = np.random.default_rng(seed)
+    ctx = ControllerContext(n_agents=n, workspace=scenario.workspace, control_period=dt_c,
+                            duration=sim.duration, sensing_mu=sensing.mu, sensing_lam=sensing.lam,
+                            seed=seed, rng=rng)
+    try:
+        ctrl.reset(ctx)
+    except Exception as exc:
+        raise ControllerError(cname, 0.0, f"reset() raised {type(exc).__name__}: {exc}") from exc
+
+    rec = Recorder(n, N, L, dt_c)
+    trace_every = max(1, int(round(1.0 / (sim.trace_rate * sim.physics_step))))
+    substep = [0]
+
+    def trace(w: World) -> None:
+        substep[0] += 1
+        if substep[0] % trace_every == 0:
+            rec.log_trace(w.time, w.data.qpos.copy(), w.data.mocap_pos[:, :2].copy() if L else np.zeros((0, 2)))
+
+    rec.log_trace(0.0, world.data.qpos.copy(), world.data.mocap_pos[:, :2].copy() if L else np.zeros((0, 2)))
+    bar = _progress(N, progress, f"{scenario.name} / {cname}")
+    has_info = callable(getattr(ctrl, "info", None))
+    try:
+        for k in range(N + 1):
+            t = k * dt_c
+            p, v = world.positions(), world.velocities()
+            tp, tv = world.targets(t)
+            density = RiskDensity(scenario.density.phi0, scenario.density.beta, tp, tv)
+            cov = compute_coverage(p, scenario.workspace, density, sensing=sensing, t=t)
+            obs = Observation(t=t, positions=p, velocities=v, target_positions=tp,
+                              target_velocities=tv, coverage=cov, control_period=dt_c)
+            try:
+                u_raw = ctrl.act(obs)
+            except ControllerError:
+                raise
+            except Exception as exc:
+                raise ControllerError(cname, t, f"act() raised {type(exc).__name__}: {exc}") from exc
+            u = _check_command(u_raw, n, cname, t)
+            if has_info:
+                try:
+                    rec.log_info(k, ctrl.info() or {})
+                except Exception as exc:
+                    raise ControllerError(cname, t, f"info() raised {type(exc).__name__}: {exc}") from exc
+            applied = world.command(u) if k < N else u
+            rec.log(k, t=t, positions=p, velocities=v, coverage=cov, centroid_kind=kind,
+                    targets=tp, target_velocities=tv, commands=u, applied=applied)
+            if on_step is not None:
+                on_step(k, obs, applied)
+            if k < N:
+                fsum = np.zeros((n, 2))
+                steps = sim.substeps
+
+                def substep_hook(w: World, _f=fsum) -> None:
+                    _f += w.data.actuator_force[w._u]
+                    trace(w)
+
+                world.advance(dt_c, on_substep=substep_hook)
+                rec.log_forces(k, fsum / steps)
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    metrics = rec.arrays()
+    summary = make_summary(scenario, cname, cparams, seed, metrics, world, wall)
+    result = RunResult(scenario, cname, cparams, seed, metrics, summary, wall, world=world)
+    if out_dir is not None:
+        from .outputs import write_run
+
+        result.out_dir = write_run(result, out_dir)
+    return result
+
+
+def _versions() -> dict[str, str]:
+    import platform
+
+    import mujoco
+    import scipy
+
+    from . import __version__
+
+    return {"maacc_mj": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
+            "scipy": scipy.__version__, "python": platform.python_version()}
+
+
+def make_summary(scenario: Scenario, cname: str, params: Mapping[str, Any], seed: int,
+                 m: Mapping[str, np.ndarray], world: World, wall: float) -> dict[str, Any]:
+    """The headline metrics of ``summary.json`` (SPEC §5)."""
+    N = scenario.sim.n_control_steps
+    dt = scenario.sim.control_period
+    thr = scenario.sim.error_threshold
+    u = m["applied_commands"][:N]
+    agent_energy = ((u ** 2).sum(-1) * dt).sum(0)
+    err = m["error_norm"]
+    max_err = err.max(axis=1)
+    t = m["t"]
+    summary: dict[str, Any] = {
+        "scenario": scenario.name,
+        "scenario_file": scenario.source,
+        "controller": cname,
+        "parameters": {k: v for k, v in params.items()},
+        "seed": seed,
+        "versions": _versions(),
+        "n_agents": scenario.agents.n,
+        "duration": scenario.sim.duration,
+        "control_period": dt,
+        "physics_step": scenario.sim.physics_step,
+        "team_energy": float(agent_energy.sum()),
+        "agent_energy": agent_energy.tolist(),
+        "physical_work": world.energy.work.tolist(),
+        "physical_force_sq": world.energy.force_sq.tolist(),
+        "team_physical_work": float(world.energy.work.sum()),
+        "final_positions": m["positions"][N].tolist(),
+        "final_max_error": float(max_err[N]),
+        "H_final": float(m["H"][N]),
+        "H_norm_final": float(m["H_norm"][N]),
+        "H_norm_mean": float(np.mean(m["H_norm"])),
+        "error_threshold": thr,
+        "time_to_threshold": first_time_below(t, max_err, thr),
+        "settling_time": settle_time(t, max_err, thr),
+        "agent_settling_time": [settle_time(t, err[:, i], thr) for i in range(err.shape[1])],
+        "final_cost_J": m["cost_J"][N].tolist(),
+        "wall_time_s": wall,
+        "scenario_definition": scenario.to_dict(),
+    }
+    for key in ("info_are_rel_error",):
+        if key in m:
+            summary["max_are_rel_error"] = float(np.nanmax(m[key])) if np.isfinite(m[key]).any() else None
+    if "info_skipped" in m:
+        summary["skipped_steps"] = int(np.nansum(m["info_skipped"]))
+    return summary

@@ -1,0 +1,141 @@
+"""Scripted target (threat) paths: static, linear, oscillating, waypoints (SPEC §6).
+
+A path is a pure function of time, ``state(t) -> (position, velocity)``, so the density
+snapshot at any instant is exact (no integration drift) and a run stays a pure function of
+its scenario.  A target that reaches the workspace boundary stops there or leaves, by option
+(SPEC §6: it never moves the density outside Ω unannounced).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+PATH_KINDS = ("static", "linear", "oscillating", "waypoints")
+
+
+class Path(Protocol):
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position (2,) and velocity (2,) at time ``t`` (s)."""
+
+
+@dataclass(frozen=True)
+class StaticPath:
+    start: tuple[float, float]
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.start, float), np.zeros(2)
+
+
+@dataclass(frozen=True)
+class LinearPath:
+    """q̄(t) = q̄₀ + v t."""
+
+    start: tuple[float, float]
+    velocity: tuple[float, float]
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        v = np.array(self.velocity, float)
+        return np.array(self.start, float) + v * t, v
+
+
+@dataclass(frozen=True)
+class OscillatingPath:
+    """q̄(t) = q̄₀ + v t + A sin(2π t / P) ê_axis (SPEC §6, the thesis's oscillating target)."""
+
+    start: tuple[float, float]
+    velocity: tuple[float, float]
+    amplitude: float
+    period: float
+    axis: int  # 0 = x, 1 = y
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        w = 2.0 * np.pi / self.period
+        pos = np.array(self.start, float) + np.array(self.velocity, float) * t
+        vel = np.array(self.velocity, float)
+        pos[self.axis] += self.amplitude * np.sin(w * t)
+        vel[self.axis] += self.amplitude * w * np.cos(w * t)
+        return pos, vel
+
+
+@dataclass(frozen=True)
+class WaypointPath:
+    """Constant speed along a polyline start → points[0] → …; holds at the last point
+    (or loops back to the start when ``loop``)."""
+
+    start: tuple[float, float]
+    points: tuple[tuple[float, float], ...]
+    speed: float
+    loop: bool = False
+    _knots: np.ndarray = field(init=False, repr=False, compare=False)
+    _s: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        pts = [self.start, *self.points]
+        if self.loop:
+            pts.append(self.start)
+        knots = np.asarray(pts, float)
+        seg = np.linalg.norm(np.diff(knots, axis=0), axis=1)
+        object.__setattr__(self, "_knots", knots)
+        object.__setattr__(self, "_s", np.concatenate([[0.0], np.cumsum(seg)]))
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        total = self._s[-1]
+        if total <= 0.0:
+            return self._knots[0].copy(), np.zeros(2)
+        s = self.speed * t
+        if self.loop:
+            s = s % total
+        elif s >= total:
+            return self._knots[-1].copy(), np.zeros(2)
+        k = int(np.searchsorted(self._s, s, side="right") - 1)
+        k = min(k, len(self._s) - 2)
+        d = self._knots[k + 1] - self._knots[k]
+        u = d / np.linalg.norm(d)
+        return self._knots[k] + u * (s - self._s[k]), u * self.speed
+
+
+@dataclass(frozen=True)
+class BoundedPath:
+    """Wraps a path so the target stops where it would first leave the workspace.
+
+    The exit time is found once, by sampling at ``resolution`` s and bisection, over
+    ``[0, horizon]``; after it the target holds still (velocity 0).
+    """
+
+    inner: Path
+    exit_time: float  # inf when it never leaves within the horizon
+
+    @staticmethod
+    def build(inner: Path, contains, horizon: float, resolution: float = 0.05) -> "BoundedPath":
+        ts = np.arange(0.0, horizon + resolution, resolution)
+        pos = np.array([inner.state(float(t))[0] for t in ts])
+        inside = contains(pos)
+        # A target may start on the boundary; it "leaves" only once it has been inside.
+        first_in = np.argmax(inside) if inside.any() else len(ts)
+        out = np.nonzero(~inside[first_in:])[0]
+        if len(out) == 0:
+            return BoundedPath(inner, float("inf"))
+        k = first_in + int(out[0])
+        lo, hi = float(ts[k - 1]) if k > 0 else 0.0, float(ts[k])
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if contains(inner.state(mid)[0][None, :])[0]:
+                lo = mid
+            else:
+                hi = mid
+        return BoundedPath(inner, lo)
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        if t >= self.exit_time:
+            return self.inner.state(self.exit_time)[0], np.zeros(2)
+        return self.inner.state(t)
+
+
+def targets_state(paths: tuple[Path, ...], t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stack every target's (position, velocity) at time t into (L, 2) arrays."""
+    if not paths:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    states = [p.state(t) for p in paths]
+    return np.array([s[0] for s in states]), np.array([s[1] for s in states])

@@ -26,7 +26,7 @@ from .controllers.base import (
 from .density import RiskDensity, Sensing
 from .metrics import Recorder, first_time_below, settle_time
 from .partition import compute_coverage
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 from .world import World
 
 
@@ -90,7 +90,10 @@ def run(
         cname = controller or scenario.controller.name
         cparams = dict(scenario.controller.params) if controller in (None, scenario.controller.name) else {}
         cparams.update(params or {})
-        ctrl = make_controller(cname, cparams)
+        try:
+            ctrl = make_controller(cname, cparams)
+        except ValueError as exc:
+            raise ScenarioError(scenario.source, "controller", str(exc)) from None
     else:
         ctrl, cparams = controller, dict(params or {})
         cname = controller_name(ctrl, type(controller).__name__)
@@ -115,14 +118,8 @@ def run(
 
     rec = Recorder(n, N, L, dt_c)
     trace_every = max(1, int(round(1.0 / (sim.trace_rate * sim.physics_step))))
-    substep = [0]
-
-    def trace(w: World) -> None:
-        substep[0] += 1
-        if substep[0] % trace_every == 0:
-            rec.log_trace(w.time, w.data.qpos.copy(), w.data.mocap_pos[:, :2].copy() if L else np.zeros((0, 2)))
-
-    rec.log_trace(0.0, world.data.qpos.copy(), world.data.mocap_pos[:, :2].copy() if L else np.zeros((0, 2)))
+    tp0, _ = world.targets(0.0)
+    rec.log_trace(0.0, world.data.qpos.copy(), tp0)
     bar = _progress(N, progress, f"{scenario.name} / {cname}")
     has_info = callable(getattr(ctrl, "info", None))
     try:
@@ -152,15 +149,10 @@ def run(
             if on_step is not None:
                 on_step(k, obs, applied)
             if k < N:
-                fsum = np.zeros((n, 2))
-                steps = sim.substeps
-
-                def substep_hook(w: World, _f=fsum) -> None:
-                    _f += w.data.actuator_force[w._u]
-                    trace(w)
-
-                world.advance(dt_c, on_substep=substep_hook)
-                rec.log_forces(k, fsum / steps)
+                log = world.advance(dt_c)
+                rec.log_forces(k, log.agent_forces.mean(axis=0))
+                for s_ in range(trace_every - 1, len(log.t), trace_every):
+                    rec.log_trace(float(log.t[s_]), log.qpos[s_], log.targets[s_])
                 if bar is not None:
                     bar.update(1)
     finally:

@@ -19,10 +19,21 @@ class Path(Protocol):
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Position (2,) and velocity (2,) at time ``t`` (s)."""
 
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        """Positions (len(ts), 2) at many times (vectorized; used every physics step)."""
+
+
+class _LoopPositions:
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        return np.array([self.state(float(t))[0] for t in np.atleast_1d(ts)]).reshape(-1, 2)
+
 
 @dataclass(frozen=True)
 class StaticPath:
     start: tuple[float, float]
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(np.array(self.start, float), (len(np.atleast_1d(ts)), 2)).copy()
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.start, float), np.zeros(2)
@@ -38,6 +49,10 @@ class LinearPath:
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         v = np.array(self.velocity, float)
         return np.array(self.start, float) + v * t, v
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        ts = np.atleast_1d(np.asarray(ts, float))
+        return np.array(self.start, float) + np.array(self.velocity, float) * ts[:, None]
 
 
 @dataclass(frozen=True)
@@ -58,9 +73,15 @@ class OscillatingPath:
         vel[self.axis] += self.amplitude * w * np.cos(w * t)
         return pos, vel
 
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        ts = np.atleast_1d(np.asarray(ts, float))
+        pos = np.array(self.start, float) + np.array(self.velocity, float) * ts[:, None]
+        pos[:, self.axis] += self.amplitude * np.sin(2.0 * np.pi / self.period * ts)
+        return pos
+
 
 @dataclass(frozen=True)
-class WaypointPath:
+class WaypointPath(_LoopPositions):
     """Constant speed along a polyline start → points[0] → …; holds at the last point
     (or loops back to the start when ``loop``)."""
 
@@ -131,6 +152,18 @@ class BoundedPath:
         if t >= self.exit_time:
             return self.inner.state(self.exit_time)[0], np.zeros(2)
         return self.inner.state(t)
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        ts = np.atleast_1d(np.asarray(ts, float))
+        return self.inner.positions(np.minimum(ts, self.exit_time))
+
+
+def targets_positions(paths: tuple[Path, ...], ts: np.ndarray) -> np.ndarray:
+    """All targets' positions at many times: (len(ts), L, 2)."""
+    ts = np.atleast_1d(np.asarray(ts, float))
+    if not paths:
+        return np.zeros((len(ts), 0, 2))
+    return np.stack([p.positions(ts) for p in paths], axis=1)
 
 
 def targets_state(paths: tuple[Path, ...], t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from .resources import models_dir
-from .targets import Path, targets_state
+from .targets import Path, targets_positions, targets_state
 
 #: Distinct, colour-blind-friendly agent colours (RGBA); the renderer and plots reuse them.
 AGENT_COLORS = np.array([
@@ -43,6 +43,16 @@ class EnergyAccumulator:
     @classmethod
     def zeros(cls, n: int) -> "EnergyAccumulator":
         return cls(np.zeros(n), np.zeros(n))
+
+
+@dataclass(frozen=True)
+class StepLog:
+    """Per-physics-step record of one :meth:`World.advance`."""
+
+    t: np.ndarray  # (s,)
+    qpos: np.ndarray  # (s, nq)
+    agent_forces: np.ndarray  # (s, n, 2)
+    targets: np.ndarray  # (s, L, 2)
 
 
 def build_spec(scenario) -> mujoco.MjSpec:
@@ -194,22 +204,34 @@ class World:
         self.data.ctrl[self._u] = u
         return u
 
-    def advance(self, duration: float, on_substep=None) -> None:
+    def advance(self, duration: float) -> "StepLog":
         """Step the physics for ``duration`` seconds (a whole number of steps), moving the
-        targets every step and accumulating physical energy. ``on_substep(world)`` is called
-        after each step (for traces)."""
+        targets' mocap bodies every step and accumulating physical energy (SPEC §5).
+
+        Returns the per-substep log (time, qpos, actuator forces, target positions) so the
+        caller can keep traces without a Python callback per physics step."""
         m, d = self.model, self.data
         dt = m.opt.timestep
         steps = int(round(duration / dt))
-        for _ in range(steps):
-            self._move_targets(d.time + dt)
+        ts = d.time + dt * np.arange(1, steps + 1)
+        tpos = targets_positions(self.paths, ts)
+        qpos = np.empty((steps, m.nq))
+        force = np.empty((steps, m.nu))
+        qvel = np.empty((steps, m.nv))
+        mocap = self._mocap
+        has_targets = len(mocap) > 0
+        for s in range(steps):
+            if has_targets:
+                d.mocap_pos[mocap, :2] = tpos[s]
             mujoco.mj_step(m, d)
-            f = d.actuator_force[self._u]
-            v = d.qvel[self._v]
-            self.energy.work += np.abs((f * v).sum(axis=1)) * dt
-            self.energy.force_sq += (f * f).sum(axis=1) * dt
-            if on_substep is not None:
-                on_substep(self)
+            qpos[s] = d.qpos
+            qvel[s] = d.qvel
+            force[s] = d.actuator_force
+        f = force[:, self._u]  # (steps, n, 2)
+        v = qvel[:, self._v]
+        self.energy.work += np.abs((f * v).sum(axis=2)).sum(axis=0) * dt
+        self.energy.force_sq += (f * f).sum(axis=2).sum(axis=0) * dt
+        return StepLog(t=ts, qpos=qpos, agent_forces=f, targets=tpos)
 
     def _move_targets(self, t: float) -> None:
         if len(self._mocap) == 0:

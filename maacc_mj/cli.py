@@ -1,0 +1,54 @@
+"""``maacc-mj``: the command line. Each sub-command lives in :mod:`maacc_mj.commands` as a
+module with ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``main(args) -> int``; they are
+discovered, so adding a command touches no other file."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from . import __version__, commands
+
+
+def _command_modules():
+    mods = []
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        mod = importlib.import_module(f"{commands.__name__}.{info.name}")
+        if hasattr(mod, "NAME") and hasattr(mod, "main"):
+            mods.append(mod)
+    return sorted(mods, key=lambda m: getattr(m, "ORDER", 50))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="maacc-mj", description=(
+        "Multi-agent area coverage control of surface vehicles in a harbour, with MuJoCo physics."))
+    parser.add_argument("--version", action="version", version=f"maacc-mj {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for mod in _command_modules():
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP))
+        mod.add_arguments(p)
+        p.set_defaults(_main=mod.main)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .controllers.base import ControllerError, ControllerNotFound
+    from .scenario import ScenarioError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._main(args) or 0)
+    except (ScenarioError, ControllerError, ControllerNotFound) as exc:
+        print(f"maacc-mj: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"maacc-mj: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("maacc-mj: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

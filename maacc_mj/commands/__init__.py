@@ -1,0 +1,26 @@
+"""Sub-commands of ``maacc-mj`` (discovered by :mod:`maacc_mj.cli`)."""
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """The options every simulating command shares."""
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key, e.g. --set controller.kp=0.5 --set sim.duration=30 "
+                        "(TOML value syntax; repeatable)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's sim.seed)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    from ..scenario import ScenarioError, parse_value
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ScenarioError("<command line>", f"--set {item}", "expected KEY=VALUE, e.g. controller.kp=0.5")
+        out[key.strip()] = parse_value(value.strip())
+    return out

@@ -1,0 +1,150 @@
+"""MaaccPI / MaaccNN on a CoverageState-free fake observation (SPEC §4.1–4.3)."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from maacc_mj.controllers.base import ControllerContext, Observation
+from maacc_mj.controllers.learned import MaaccNN, MaaccPI
+from maacc_mj.learning import discretize, thesis_model
+
+I2 = np.eye(2)
+
+
+class FakeCoverage:
+    def __init__(self, centroids, masses, jac_diag, dcdt, dmdt):
+        self._cs = SimpleNamespace(centroids=np.asarray(centroids, float), masses=np.asarray(masses, float),
+                                   jac_diag=np.asarray(jac_diag, float), dcdt=np.asarray(dcdt, float),
+                                   dmdt=np.asarray(dmdt, float))
+
+    def centroid_set(self, kind="generalized"):
+        return self._cs
+
+
+def _obs(J, t=0.0, control_period=1.0, dmdt=None):
+    n = len(J)
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 10, (n, 2))
+    c = p + rng.normal(0, 0.5, (n, 2))
+    cov = FakeCoverage(c, np.ones(n), J, np.zeros((n, 2)), np.zeros(n) if dmdt is None else dmdt)
+    return Observation(t=t, positions=p, velocities=np.zeros((n, 2)), target_positions=np.zeros((0, 2)),
+                       target_velocities=np.zeros((0, 2)), coverage=cov, control_period=control_period)
+
+
+def _ctx(n):
+    return ControllerContext(n_agents=n, workspace=None, control_period=1.0, duration=10.0,
+                             sensing_mu=1.0, sensing_lam=1.0, seed=0, rng=np.random.default_rng(0))
+
+
+J_CVT = np.array([[[0.3, 0.1], [0.1, 0.2]],          # symmetric, eig < 1: K* = −I
+                  [[0.4, 0.2], [-0.1, 0.1]],         # non-symmetric
+                  [[1.5, 0.0], [0.0, 1.2]]])         # eig > 1: u = e does not stabilize
+
+
+def test_pi_consistent_matches_care_and_commands():
+    ctrl = MaaccPI(K0=-0.5)
+    ctrl.reset(_ctx(3))
+    obs = _obs(J_CVT)
+    u = ctrl.act(obs)
+    info = ctrl.info()
+    assert u.shape == (3, 2) and np.all(np.isfinite(u))
+    assert np.all(info["status"] == 0), info["reason"]
+    assert np.all(info["rel_err"] < 1e-6)
+    assert np.all(info["rank"] == 7)
+    for i in range(3):
+        B = J_CVT[i] - I2
+        P = sla.solve_continuous_are(np.zeros((2, 2)), B, I2, I2)
+        K = B.T @ P
+        np.testing.assert_allclose(info["gain"][i], K, atol=1e-6)
+        e = obs.coverage.centroid_set().centroids[i] - obs.positions[i]
+        np.testing.assert_allclose(u[i], -K @ e, atol=1e-6 * (1 + np.linalg.norm(e)))
+    np.testing.assert_allclose(info["gain"][0], -I2, atol=1e-6)  # SPEC §4.2: K* = −I at a CVT
+
+
+def test_pi_thesis_model_gain_0414():
+    ctrl = MaaccPI(error_model="thesis", kp=1.0)
+    ctrl.reset(_ctx(1))
+    obs = _obs(np.zeros((1, 2, 2)))
+    u = ctrl.act(obs)
+    info = ctrl.info()
+    assert info["status"][0] == 0, info["reason"]
+    np.testing.assert_allclose(info["gain"][0], -(np.sqrt(2) - 1) * I2, atol=1e-6)
+    e = obs.coverage.centroid_set().centroids[0] - obs.positions[0]
+    np.testing.assert_allclose(u[0], 0.41421356 * e, atol=1e-6)
+
+
+def test_pi_keeps_last_gain_on_singular_model():
+    ctrl = MaaccPI(K0=-0.7)
+    ctrl.reset(_ctx(1))
+    J_sing = np.array([[[1.0, 0.0], [0.0, 0.5]]])  # B = J − I singular, A = 0: not stabilizable
+    ctrl.act(_obs(J_sing))
+    info = ctrl.info()
+    assert info["status"][0] == 1 and "stabilizable" in str(info["reason"][0])
+    np.testing.assert_allclose(info["gain"][0], -0.7 * I2)
+    assert ctrl.log
+    # a good model afterwards learns, then a bad one keeps the learned gain
+    ctrl.act(_obs(J_CVT[:1]))
+    K_good = ctrl.info()["gain"][0].copy()
+    assert ctrl.info()["status"][0] == 0
+    ctrl.act(_obs(J_sing))
+    np.testing.assert_array_equal(ctrl.info()["gain"][0], K_good)
+
+
+def test_pi_refuses_too_few_intervals():
+    ctrl = MaaccPI(n_intervals=5, K0=-0.5)
+    ctrl.reset(_ctx(1))
+    ctrl.act(_obs(J_CVT[:1]))
+    info = ctrl.info()
+    assert info["status"][0] == 2 and "rank" in str(info["reason"][0])
+    np.testing.assert_allclose(info["gain"][0], -0.5 * I2)
+
+
+def test_pi_relearn_period_and_determinism():
+    a, b = MaaccPI(relearn_period=2), MaaccPI(relearn_period=2)
+    for c in (a, b):
+        c.reset(_ctx(3))
+    obs = _obs(J_CVT)
+    ua = [a.act(obs) for _ in range(3)]
+    ub = [b.act(obs) for _ in range(3)]
+    for x, y in zip(ua, ub):
+        np.testing.assert_array_equal(x, y)
+    assert np.all(a.info()["status"] == 0)
+    a.act(obs)  # step index 3: not relearned
+    assert np.all(a.info()["status"] == 5)
+    with pytest.raises(ValueError):
+        MaaccPI(dt=0.05)
+    with pytest.raises(ValueError):
+        MaaccPI(error_model="bogus")
+
+
+@pytest.mark.parametrize("error_model", ["consistent", "thesis"])
+@pytest.mark.parametrize("period", [0.5, 1.0])
+def test_nn_matches_dare(error_model, period):
+    J = J_CVT[:2]
+    ctrl = MaaccNN(error_model=error_model)
+    ctrl.reset(_ctx(2))
+    obs = _obs(J, control_period=period)
+    u = ctrl.act(obs)
+    info = ctrl.info()
+    assert np.all(info["status"] == 0), info["reason"]
+    assert np.all(info["rel_err"] < 1e-6)
+    for i in range(2):
+        A, B = ctrl.model(J[i], 1.0, 0.0)
+        Ad, Bd = discretize(A, B, period)
+        P = sla.solve_discrete_are(Ad, Bd, I2, I2)
+        L = -np.linalg.solve(I2 + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+        np.testing.assert_allclose(info["gain"][i], L, atol=1e-6)
+        e = obs.coverage.centroid_set().centroids[i] - obs.positions[i]
+        np.testing.assert_allclose(u[i], L @ e, atol=1e-6 * (1 + np.linalg.norm(e)))
+
+
+def test_nn_keeps_gain_on_singular_model():
+    ctrl = MaaccNN(L0=0.3)
+    ctrl.reset(_ctx(1))
+    ctrl.act(_obs(np.array([[[1.0, 0.0], [0.0, 0.5]]])))
+    info = ctrl.info()
+    assert info["status"][0] == 1
+    np.testing.assert_allclose(info["gain"][0], 0.3 * I2)

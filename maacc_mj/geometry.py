@@ -5,7 +5,7 @@
   polygon is the same set, so the integrals are unchanged.
 * :func:`voronoi_cells` — V_i = Ω ∩ ⋂_j {q : (p_j − p_i)·q ≤ (‖p_j‖² − ‖p_i‖²)/2} by
   Sutherland–Hodgman clipping of Ω with the bisectors of the Delaunay neighbours only
-  (SPEC §2); all pairs are used for n ≤ 3 or when Qhull fails (collinear generators).
+  (SPEC §2); all pairs are used for n ≤ 8 or when Qhull fails (collinear generators).
   Each cell edge carries a label: the neighbour index j, or −1 for ∂Ω.
 """
 from __future__ import annotations
@@ -19,6 +19,7 @@ import numpy as np
 __all__ = ["Workspace", "VoronoiCell", "voronoi_cells", "clip_halfplane", "delaunay_pairs"]
 
 BOUNDARY = -1
+_ALL_PAIRS_MAX = 8  # use all pairs (no Delaunay) up to this many generators
 
 
 def _segments_intersect(p1, p2, p3, p4) -> bool:
@@ -267,11 +268,11 @@ def _clip_py(pv: list, lv: list, ax: float, ay: float, b: float, label: int):
 
 
 def delaunay_pairs(positions: np.ndarray) -> List[np.ndarray]:
-    """Candidate neighbour lists: Delaunay neighbours, or all pairs for n ≤ 3 / Qhull failure."""
+    """Candidate neighbour lists: Delaunay neighbours, or all pairs for n ≤ 8 / Qhull failure."""
     p = np.asarray(positions, dtype=np.float64)
     n = p.shape[0]
     allpairs = [np.array([j for j in range(n) if j != i], dtype=np.intp) for i in range(n)]
-    if n <= 3:
+    if n <= _ALL_PAIRS_MAX:  # Qhull costs more than clipping by all pairs here
         return allpairs
     from scipy.spatial import Delaunay
     from scipy.spatial import QhullError
@@ -304,10 +305,17 @@ def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float
     if not np.all(np.isfinite(p)):
         raise ValueError("positions must be finite")
     scale = workspace.diameter_scale
-    if n > 1:
+    eps = 1e-12 * scale
+    if 1 < n <= 64:
+        d2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1)
+        d2[np.diag_indices(n)] = np.inf
+        if d2.min() <= eps * eps:
+            i, j = np.unravel_index(int(np.argmin(d2)), d2.shape)
+            raise ValueError(f"coincident generators {int(i)} and {int(j)} at {p[i].tolist()}")
+    elif n > 64:
         from scipy.spatial import cKDTree
 
-        pairs = cKDTree(p).query_pairs(1e-12 * scale, output_type="ndarray")
+        pairs = cKDTree(p).query_pairs(eps, output_type="ndarray")
         if len(pairs):
             i, j = pairs[0]
             raise ValueError(f"coincident generators {int(i)} and {int(j)} at {p[i].tolist()}")

@@ -154,13 +154,43 @@ class CoverageState:
         raise ValueError(f"kind must be 'generalized' or 'plain', got {kind!r}")
 
 
-def default_h_max(density: RiskDensity, sensing: Sensing) -> float:
-    """Largest quadrature sub-element size: ½ of the smallest Gaussian width in play
-    (β of the targets, 1/√(2λ) of the sensing function)."""
-    scales = [1.0 / np.sqrt(2.0 * sensing.lam)]
+def _segment_sums(F: np.ndarray, owner: np.ndarray, nseg: int) -> np.ndarray:
+    """Σ of the columns F[:, k] over runs of equal, non-decreasing ``owner``: (K, P) -> (K, nseg)."""
+    out = np.zeros((F.shape[0], nseg))
+    if owner.size == 0:
+        return out
+    starts = np.flatnonzero(np.concatenate([[True], owner[1:] != owner[:-1]]))
+    out[:, owner[starts]] = np.add.reduceat(F, starts, axis=1)
+    return out
+
+
+#: Defaults of the quadrature (chosen by a convergence study, see tests/test_partition.py):
+#: collapsed Gauss–Legendre of order 8 (exact degree 14) on sub-triangles no longer than
+#: H_FACTOR × the local Gaussian width, Gauss–Legendre of order 9 on edge pieces as long.
+#: Errors against a converged reference: ~1e-10 in centroids and Jacobian blocks (harbour,
+#: β = (0.4, 0.5), λ = 0.5; tests/test_partition.py::test_quadrature_converged).
+TRI_ORDER = 8
+EDGE_ORDER = 9
+H_FACTOR = 2.5
+#: a triangle farther than NEAR_SIGMAS × max(β) from every target sees < e^{-24} of its Gaussian
+NEAR_SIGMAS = 7.0
+
+
+def local_h_max(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing,
+                h_factor: Optional[float] = None) -> np.ndarray:
+    """Per-element sub-element size: h_factor × min(β) near a target, else h_factor × 1/√(2λ)
+    (the sensing Gaussian's width). ``centers``/``radii`` bound each element by a disc."""
+    if h_factor is None:
+        h_factor = H_FACTOR
+    h_far = h_factor / np.sqrt(2.0 * sensing.lam)
+    h = np.full(centers.shape[0], h_far)
     if density.n_targets:
-        scales.append(density.length_scale)
-    return 0.5 * float(min(scales))
+        h_near = min(h_far, h_factor * density.length_scale)
+        reach = NEAR_SIGMAS * max(density.beta) + radii
+        tp = density.target_positions
+        d2 = np.min(np.sum((centers[:, None, :] - tp[None, :, :]) ** 2, axis=-1), axis=1)
+        h[d2 <= reach * reach] = h_near
+    return h
 
 
 def compute_coverage(
@@ -171,8 +201,8 @@ def compute_coverage(
     t: float = 0.0,
     *,
     h_max: Optional[float] = None,
-    order: int = 5,
-    edge_order: int = 6,
+    order: int = TRI_ORDER,
+    edge_order: int = EDGE_ORDER,
 ) -> CoverageState:
     """Partition, integrals, Jacobians and time derivatives at one instant (SPEC §2–3).
 
@@ -181,7 +211,7 @@ def compute_coverage(
     positions: (n, 2) generator (agent) positions.
     workspace, density, sensing: Ω, the density snapshot φ(·, t) and f.
     t: time stamp stored in the result (the density is already a snapshot at t).
-    h_max: quadrature sub-element size (default :func:`default_h_max`).
+    h_max: fixed quadrature sub-element size; default: adaptive, :func:`local_h_max`.
     order, edge_order: Gauss–Legendre orders of the triangle and segment rules.
 
     Raises ValueError for bad shapes, coincident generators or an empty cell (a generator far
@@ -191,8 +221,6 @@ def compute_coverage(
     if p.ndim != 2 or p.shape[1] != 2:
         raise ValueError(f"positions must have shape (n, 2), got {p.shape}")
     n = p.shape[0]
-    if h_max is None:
-        h_max = default_h_max(density, sensing)
     cells = voronoi_cells(p, workspace)
     k = np.fromiter((len(c.vertices) for c in cells), dtype=np.intp, count=n)
     if np.any(k < 3):
@@ -201,51 +229,48 @@ def compute_coverage(
     V = np.concatenate([c.vertices for c in cells], axis=0)
     lab = np.concatenate([c.labels for c in cells])
     offs = np.concatenate([[0], np.cumsum(k)[:-1]])
+    lam2 = 2.0 * sensing.lam
 
-    # ---- fan triangulation of every cell from its first vertex
+    # ---- fan triangulation of every cell from its first vertex (triangles grouped by cell)
     ntri = k - 2
     cell_of_tri = np.repeat(np.arange(n), ntri)
     tri_start = np.concatenate([[0], np.cumsum(ntri)[:-1]])
     local = np.arange(cell_of_tri.size) - np.repeat(tri_start, ntri) + 1
     i0 = offs[cell_of_tri]
     tri = np.stack([V[i0], V[i0 + local], V[i0 + local + 1]], axis=1)
-    q, w, towner = triangle_quadrature(tri, h_max, order)
-    own = cell_of_tri[towner]
+    if h_max is None:
+        ctr = tri.mean(axis=1)
+        rad = np.sqrt(np.max(np.sum((tri - ctr[:, None, :]) ** 2, axis=-1), axis=1))
+        h_tri = local_h_max(ctr, rad, density, sensing)
+    else:
+        h_tri = float(h_max)
+    q, w, towner = triangle_quadrature(tri, h_tri, order)
+    own = cell_of_tri[towner]  # non-decreasing
 
-    lam2 = 2.0 * sensing.lam
     phi, dphi = density.phi_and_dphi(q)
     d = q - p[own]
-    r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
-    fw = sensing.f(r2)
-    gen = lam2 * fw * phi
-    dgen = lam2 * fw * dphi
-
-    def bc(vals: np.ndarray) -> np.ndarray:
-        return np.bincount(own, weights=vals, minlength=n)
-
-    qx, qy = q[:, 0], q[:, 1]
-    wp, wg = w * phi, w * gen
-    areas = bc(w)
-    m = bc(wp)
-    M = np.stack([bc(wp * qx), bc(wp * qy)], axis=1)
-    gm = bc(wg)
-    gM = np.stack([bc(wg * qx), bc(wg * qy)], axis=1)
+    fw = sensing.f(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    G = np.empty((7, q.shape[0]))
+    G[0] = w
+    np.multiply(w, phi, out=G[1])                      # w φ
+    np.multiply(w, dphi, out=G[3])                     # w ∂tφ
+    lf = lam2 * fw
+    np.multiply(lf, G[1], out=G[2])                    # w φ̃
+    np.multiply(lf, G[3], out=G[4])                    # w ∂tφ̃
+    np.multiply(lam2 * G[2], d[:, 0], out=G[5])        # w 2λ φ̃ (q − p_i)_x  (area term)
+    np.multiply(lam2 * G[2], d[:, 1], out=G[6])
+    B = np.empty((3, q.shape[0]))
+    B[0] = 1.0
+    B[1:] = q.T
+    S = _segment_sums((G[:, None, :] * B[None, :, :]).reshape(21, -1), own, n).reshape(7, 3, n)
+    areas, m, gm, dm, gdm = S[0, 0], S[1, 0], S[2, 0], S[3, 0], S[4, 0]
+    M, gM, dM, gdM = S[1, 1:].T, S[2, 1:].T, S[3, 1:].T, S[4, 1:].T
+    area_dm = S[5:7, 0].T                              # ∫ 2λ (q − p_i)ᵀ φ̃_i
+    area_dM = S[5:7, 1:].transpose(2, 1, 0)            # [i, a, b] = ∫ q_a 2λ (q − p_i)_b φ̃_i
     c = M / m[:, None]
     gc = gM / gm[:, None]
-    wd, wdg = w * dphi, w * dgen
-    dm = bc(wd)
-    dM = np.stack([bc(wd * qx), bc(wd * qy)], axis=1)
-    gdm = bc(wdg)
-    gdM = np.stack([bc(wdg * qx), bc(wdg * qy)], axis=1)
     dcdt = (gdM - gc * gdm[:, None]) / gm[:, None]
     plain_dcdt = (dM - c * dm[:, None]) / m[:, None]
-
-    # area term of the generalized density: ∫ ∂φ̃_i/∂p_i = ∫ 2λ (q − p_i)ᵀ φ̃_i
-    wa = lam2 * wg
-    wax, way = wa * d[:, 0], wa * d[:, 1]
-    area_dm = np.stack([bc(wax), bc(way)], axis=1)  # (n, 2)
-    area_dM = np.stack([np.stack([bc(wax * qx), bc(way * qx)], axis=1),
-                        np.stack([bc(wax * qy), bc(way * qy)], axis=1)], axis=1)  # (n, a, b)
 
     # ---- shared Voronoi edges (each directed (i, j) once, from cell i's polygon)
     cell_of_edge = np.repeat(np.arange(n), k)
@@ -254,51 +279,52 @@ def compute_coverage(
     sh = lab >= 0
     ei_e, ej_e = cell_of_edge[sh], lab[sh]
     E = ei_e.size
-    qe, we, eo = segment_quadrature(V[sh], V[nxt[sh]], h_max, edge_order)
+    ea, eb = V[sh], V[nxt[sh]]
+    if h_max is None:
+        ectr = 0.5 * (ea + eb)
+        h_edge = local_h_max(ectr, 0.5 * np.linalg.norm(eb - ea, axis=1), density, sensing)
+    else:
+        h_edge = float(h_max)
+    qe, we, eo = segment_quadrature(ea, eb, h_edge, edge_order)
     ei, ej = ei_e[eo], ej_e[eo]
     phie = density.phi(qe)
     de_i = qe - p[ei]
-    gene = lam2 * sensing.f(de_i[:, 0] ** 2 + de_i[:, 1] ** 2) * phie
-    dist = np.linalg.norm(p[ej_e] - p[ei_e], axis=1)[eo]
-    ui = de_i / dist[:, None]              # (q − p_i)/d_ij
-    uj = (p[ej] - qe) / dist[:, None]      # (p_j − q)/d_ij
-
-    def edge_terms(psi_w: np.ndarray):
-        """Per directed edge: ∫ψ u_j, ∫ψ q u_jᵀ; per cell: Σ ∫ψ u_i, Σ ∫ψ q u_iᵀ."""
-        def be(v):
-            return np.bincount(eo, weights=v, minlength=E)
-
-        def bi(v):
-            return np.bincount(ei, weights=v, minlength=n)
-
-        a0, a1 = psi_w * uj[:, 0], psi_w * uj[:, 1]
-        off_dm = np.stack([be(a0), be(a1)], axis=1)
-        off_dM = np.stack([np.stack([be(a0 * qe[:, 0]), be(a1 * qe[:, 0])], axis=1),
-                           np.stack([be(a0 * qe[:, 1]), be(a1 * qe[:, 1])], axis=1)], axis=1)
-        b0, b1 = psi_w * ui[:, 0], psi_w * ui[:, 1]
-        dia_dm = np.stack([bi(b0), bi(b1)], axis=1)
-        dia_dM = np.stack([np.stack([bi(b0 * qe[:, 0]), bi(b1 * qe[:, 0])], axis=1),
-                           np.stack([bi(b0 * qe[:, 1]), bi(b1 * qe[:, 1])], axis=1)], axis=1)
-        return off_dm, off_dM, dia_dm, dia_dM
+    inv_d = (1.0 / np.linalg.norm(p[ej_e] - p[ei_e], axis=1))[eo]
+    wpe = we * phie * inv_d
+    wge = lam2 * sensing.f(de_i[:, 0] ** 2 + de_i[:, 1] ** 2) * wpe
+    uj = p[ej] - qe                      # (p_j − q), 1/d_ij folded into the weights
+    qex, qey = qe[:, 0], qe[:, 1]
+    cols = []
+    for psi in (wpe, wge):
+        a0, a1 = psi * uj[:, 0], psi * uj[:, 1]
+        b0, b1 = psi * de_i[:, 0], psi * de_i[:, 1]
+        cols += [a0, a1, a0 * qex, a1 * qex, a0 * qey, a1 * qey,
+                 b0, b1, b0 * qex, b1 * qex, b0 * qey, b1 * qey]
+    Fe = np.stack(cols)
+    Se = _segment_sums(Fe, eo, E)                          # per directed edge
+    Sd = _segment_sums(Se[[6, 7, 8, 9, 10, 11, 18, 19, 20, 21, 22, 23]], ei_e, n)  # per cell
 
     # pair ordering: diagonal + directed edges, sorted by (i, j)
     pi = np.concatenate([np.arange(n), ei_e])
     pj = np.concatenate([np.arange(n), ej_e])
     order_idx = np.lexsort((pj, pi))
     pairs = np.stack([pi, pj], axis=1)[order_idx]
+    rows = pairs[:, 0]
 
-    def blocks(mass, cen, off_dm, off_dM, dia_dm, dia_dM):
+    def blocks(mass, cen, off, dia, extra_dm=None, extra_dM=None):
+        off_dm, off_dM = off[0:2].T, off[2:6].T.reshape(-1, 2, 2)
+        dia_dm, dia_dM = dia[0:2].T, dia[2:6].T.reshape(-1, 2, 2)
+        if extra_dm is not None:
+            dia_dm = dia_dm + extra_dm
+            dia_dM = dia_dM + extra_dM
         all_dm = np.concatenate([dia_dm, off_dm], axis=0)[order_idx]
         all_dM = np.concatenate([dia_dM, off_dM], axis=0)[order_idx]
-        rows = pairs[:, 0]
         return (all_dM - cen[rows, :, None] * all_dm[:, None, :]) / mass[rows, None, None]
 
-    o_dm, o_dM, d_dm, d_dM = edge_terms(we * phie)
-    plain_blocks = blocks(m, c, o_dm, o_dM, d_dm, d_dM)
-    o_dm, o_dM, d_dm, d_dM = edge_terms(we * gene)
-    gen_blocks = blocks(gm, gc, o_dm, o_dM, d_dm + area_dm, d_dM + area_dM)
+    plain_blocks = blocks(m, c, Se[0:6], Sd[0:6])
+    gen_blocks = blocks(gm, gc, Se[12:18], Sd[6:12], area_dm, area_dM)
 
-    neighbors = [np.unique(cl.labels[cl.labels >= 0]) for cl in cells]
+    neighbors = [np.array(sorted({x for x in cl.labels.tolist() if x >= 0}), dtype=np.intp) for cl in cells]
     total = float(m.sum())
     H = float(gm.sum()) / lam2
     return CoverageState(

@@ -103,18 +103,21 @@ def triangle_quadrature(
     Parameters
     ----------
     triangles: (T, 3, 2) vertex coordinates (any orientation).
-    h_max: longest sub-triangle edge allowed (e.g. a fraction of the density's β).
+    h_max: longest sub-triangle edge allowed (scalar, or (T,) per triangle), e.g. a multiple
+        of the density's β where the Gaussian matters.
     order: Gauss–Legendre order of the collapsed rule (exact degree 2·order − 2).
 
     Returns ``(points (P, 2), weights (P,), owner (P,))`` with ``weights`` including the
-    triangle's area, so ``Σ weights[owner == k] == area(triangle k)``.
+    triangle's area, so ``Σ weights[owner == k] == area(triangle k)``. ``owner`` is
+    non-decreasing (points are grouped by triangle, in input order).
     """
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 2):
         raise ValueError(f"triangles must have shape (T, 3, 2), got {tri.shape}")
     if tri.shape[0] == 0:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.intp)
-    if not h_max > 0:
+    h_max = np.asarray(h_max, dtype=np.float64)
+    if not np.all(h_max > 0):
         raise ValueError(f"h_max must be > 0, got {h_max}")
     a = tri[:, 0, :]
     e1 = tri[:, 1, :] - a
@@ -129,17 +132,22 @@ def triangle_quadrature(
         groups = [(int(levels[0]), np.arange(tri.shape[0]))]
     else:
         groups = [(int(lv), np.flatnonzero(m == lv)) for lv in levels]
+    Emat = np.stack([e1, e2], axis=1)  # (T, 2, 2): rows e1, e2
     P, W, O = [], [], []
     for lv, idx in groups:
         st, w = _sub_rule(lv, order)
-        pts = (a[idx, None, :] + st[None, :, 0, None] * e1[idx, None, :]
-               + st[None, :, 1, None] * e2[idx, None, :])
+        if len(groups) == 1:
+            pts = a[:, None, :] + st[None] @ Emat
+        else:
+            pts = a[idx, None, :] + st[None] @ Emat[idx]
         P.append(pts.reshape(-1, 2))
         W.append((area[idx, None] * w[None, :]).reshape(-1))
         O.append(np.repeat(idx, w.size))
     if len(P) == 1:
         return P[0], W[0], O[0]
-    return np.concatenate(P), np.concatenate(W), np.concatenate(O)
+    pts, ww, own = np.concatenate(P), np.concatenate(W), np.concatenate(O)
+    perm = np.argsort(own, kind="stable")  # keep points grouped by triangle, in order
+    return pts[perm], ww[perm], own[perm]
 
 
 def segment_quadrature(
@@ -149,7 +157,8 @@ def segment_quadrature(
 
     Each segment is split into ``ceil(length / h_max)`` equal pieces with an ``order``-point
     rule on each (exact for degree 2·order − 1 per piece). Returns
-    ``(points (P, 2), weights (P,), owner (P,))``; weights include the length (ds).
+    ``(points (P, 2), weights (P,), owner (P,))``; weights include the length (ds) and
+    ``owner`` is non-decreasing.
     """
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -157,7 +166,8 @@ def segment_quadrature(
         raise ValueError(f"a and b must both have shape (S, 2), got {a.shape} and {b.shape}")
     if a.shape[0] == 0:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.intp)
-    if not h_max > 0:
+    h_max = np.asarray(h_max, dtype=np.float64)
+    if not np.all(h_max > 0):
         raise ValueError(f"h_max must be > 0, got {h_max}")
     x, w = gauss_legendre_01(order)
     d = b - a
@@ -176,4 +186,6 @@ def segment_quadrature(
         O.append(np.repeat(idx, s.size))
     if len(P) == 1:
         return P[0], W[0], O[0]
-    return np.concatenate(P), np.concatenate(W), np.concatenate(O)
+    pts, ww, own = np.concatenate(P), np.concatenate(W), np.concatenate(O)
+    perm = np.argsort(own, kind="stable")
+    return pts[perm], ww[perm], own[perm]

@@ -130,7 +130,12 @@ class _Learned(BaseController):
         if self._step % self.relearn_period == 0:
             for i in range(n):
                 A, B = self.model(Jd[i], float(cs.masses[i]), float(cs.dmdt[i]))
-                self._learn(i, A, B, E[i], obs)
+                try:
+                    with np.errstate(over="ignore", invalid="ignore"):
+                        self._learn(i, A, B, E[i], obs)
+                except (LearningError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+                    self._keep(i, obs.t, KEPT_NOT_STABILIZABLE if isinstance(exc, LearningError)
+                               else KEPT_REFUSED, f"{type(exc).__name__}: {exc}")
         else:
             self._status[:] = NOT_RELEARNED
         self._step += 1

@@ -136,7 +136,14 @@ def care_reference(
     if not np.all(np.isfinite(P)):
         raise LearningError("CARE: non-finite solution")
     P = 0.5 * (P + P.T)
-    K = np.linalg.solve(R, B.T @ P)
+    try:
+        K = np.linalg.solve(R, B.T @ P)
+    except np.linalg.LinAlgError as exc:
+        raise LearningError(f"CARE: R singular: {exc}") from exc
+    res = A.T @ P + P @ A - P @ B @ K + Q
+    if not np.all(np.isfinite(K)) or np.linalg.norm(res) > 1e-6 * max(1.0, np.linalg.norm(P)) * max(
+            1.0, np.linalg.norm(A), np.linalg.norm(B) ** 2 * np.linalg.norm(P)):
+        raise LearningError("CARE: SciPy's solution does not satisfy the CARE (ill-conditioned model)")
     return P, K
 
 
@@ -160,5 +167,12 @@ def dare_reference(
     if not np.all(np.isfinite(P)):
         raise LearningError("DARE: non-finite solution")
     P = 0.5 * (P + P.T)
-    L = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    try:
+        L = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    except np.linalg.LinAlgError as exc:
+        raise LearningError(f"DARE: R + BᵀPB singular (ill-conditioned model): {exc}") from exc
+    res = A.T @ P @ A - P + Q + A.T @ P @ B @ L
+    scale = max(1.0, np.linalg.norm(P)) * max(1.0, np.linalg.norm(A)) ** 2
+    if not np.all(np.isfinite(L)) or np.linalg.norm(res) > 1e-6 * scale:
+        raise LearningError("DARE: SciPy's solution does not satisfy the DARE (ill-conditioned model)")
     return P, L

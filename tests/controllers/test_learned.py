@@ -148,3 +148,20 @@ def test_nn_keeps_gain_on_singular_model():
     info = ctrl.info()
     assert info["status"][0] == 1
     np.testing.assert_allclose(info["gain"][0], 0.3 * I2)
+
+
+def test_nn_thesis_ill_conditioned_model_does_not_raise():
+    # far from a CVT the thesis model can have A = B with an eigenvalue ≈ 55 at a 1 s period:
+    # expm overflows the DARE's conditioning; the controller must keep its gain, not raise.
+    B = np.array([[54.650334580579425, 4.261871452105378], [-12.315749749979595, -2.3645701299498705]])
+    # invert B = (2I + J)(J − I) is awkward; feed the model directly through a subclass
+    class Fixed(MaaccNN):
+        def model(self, J_ii, mass, dmdt):
+            return B.copy(), B.copy()
+    ctrl = Fixed(L0=0.2)
+    ctrl.reset(_ctx(1))
+    u = ctrl.act(_obs(J_CVT[:1]))
+    info = ctrl.info()
+    assert np.all(np.isfinite(u))
+    assert info["status"][0] != 0
+    np.testing.assert_allclose(info["gain"][0], 0.2 * I2)

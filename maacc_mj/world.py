@@ -51,7 +51,7 @@ class StepLog:
 
     t: np.ndarray  # (s,)
     qpos: np.ndarray  # (s, nq)
-    agent_forces: np.ndarray  # (s, n, 2)
+    agent_forces: np.ndarray  # (s, n, 2) force applied over each step (see advance)
     targets: np.ndarray  # (s, L, 2)
 
 
@@ -155,6 +155,9 @@ class World:
             m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"target{h}/target")]
             for h in range(len(scenario.targets))
         ], dtype=int)
+        self._kv = m.actuator_gainprm[self._u, 0]  # (n, 2)
+        flim = m.actuator_forcelimited[self._u].astype(bool)
+        self._flim = np.where(flim, m.actuator_forcerange[self._u, 1], np.inf) if flim.any() else None
         self.energy = EnergyAccumulator.zeros(n)
         self.reset()
 
@@ -219,6 +222,7 @@ class World:
         force = np.empty((steps, m.nu))
         qvel = np.empty((steps, m.nv))
         mocap = self._mocap
+        v0 = d.qvel[self._v].copy()
         has_targets = len(mocap) > 0
         for s in range(steps):
             if has_targets:
@@ -227,9 +231,18 @@ class World:
             qpos[s] = d.qpos
             qvel[s] = d.qvel
             force[s] = d.actuator_force
-        f = force[:, self._u]  # (steps, n, 2)
+        # implicitfast integrates the velocity servo implicitly: the force it applies over a
+        # step is kv (u − v_{k+1}) (clamped to forcerange), not the kv (u − v_k) that
+        # actuator_force reports. With it and the step's mean velocity, ∫F·v dt equals the
+        # kinetic energy gained exactly (tested).
+        ctrl = d.ctrl[self._u]
         v = qvel[:, self._v]
-        self.energy.work += np.abs((f * v).sum(axis=2)).sum(axis=0) * dt
+        f = self._kv * (ctrl[None] - v)
+        if self._flim is not None:
+            f = np.clip(f, -self._flim, self._flim)
+        v_prev = np.concatenate([v0[None], v[:-1]], axis=0)
+        v_mid = 0.5 * (v + v_prev)
+        self.energy.work += np.abs((f * v_mid).sum(axis=2)).sum(axis=0) * dt
         self.energy.force_sq += (f * f).sum(axis=2).sum(axis=0) * dt
         return StepLog(t=ts, qpos=qpos, agent_forces=f, targets=tpos)
 

@@ -1,0 +1,109 @@
+"""The MuJoCo world: real physics, checked against what the model promises (DESIGN.md)."""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from maacc_mj.scenario import load_scenario
+from maacc_mj.world import World
+
+pytestmark = pytest.mark.physics
+
+
+def make(overrides=None) -> World:
+    return World(load_scenario("thesis_one_target_linear", overrides or {}))
+
+
+def test_agents_start_at_the_scenario_positions():
+    w = make()
+    np.testing.assert_allclose(w.positions(), w.scenario.agents.positions)
+    np.testing.assert_allclose(w.velocities(), 0.0)
+    assert w.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert w.model.opt.timestep == pytest.approx(0.005)
+    assert w.model.nu == 10 and w.model.nmocap == 1
+
+
+def test_velocity_actuator_tracks_command_with_first_order_lag():
+    w = make()
+    u = np.tile([0.05, -0.02], (5, 1))
+    w.command(u)
+    w.advance(1.0)
+    np.testing.assert_allclose(w.velocities(), u, rtol=1e-6)
+    # First-order lag with τ ≈ m/kv (+ dt for implicit integration): displacement = u (T − τ).
+    tau = w.scenario.agents.mass / w.scenario.agents.kv
+    disp = w.positions() - np.asarray(w.scenario.agents.positions)
+    lag = 1.0 - disp[:, 0] / u[:, 0]
+    assert np.all(np.abs(lag - tau) < 0.01), lag
+
+
+def test_speed_limit_scales_the_command_keeping_direction():
+    w = make({"agents.max_speed": 0.1})
+    applied = w.command(np.tile([0.3, 0.4], (5, 1)))
+    np.testing.assert_allclose(np.linalg.norm(applied, axis=1), 0.1)
+    np.testing.assert_allclose(applied[0] / np.linalg.norm(applied[0]), [0.6, 0.8])
+    w.advance(1.0)
+    assert np.all(np.linalg.norm(w.velocities(), axis=1) <= 0.1 + 1e-9)
+
+
+def test_thrust_limit_bounds_actuator_force():
+    w = make({"agents.max_force": 0.2})
+    w.command(np.tile([0.5, 0.0], (5, 1)))
+    log = w.advance(0.5)
+    assert np.abs(log.agent_forces).max() <= 0.2 + 1e-12
+    assert np.abs(log.agent_forces).max() == pytest.approx(0.2)
+
+
+def test_walls_keep_a_fast_agent_inside():
+    w = make()
+    u = np.zeros((5, 2))
+    u[0] = [-2.0, 0.0]  # agent 0 at (0.2, 2.2) driven hard into the west wall x = 0.05
+    w.command(u)
+    log = w.advance(2.0)
+    x = log.qpos[:, w._qx[0]]
+    r = w.scenario.agents.radius
+    assert x.min() > 0.05 + r - 0.02, x.min()  # ~1 cm overshoot at 2 m/s (DESIGN.md)
+    assert w.positions()[0, 0] == pytest.approx(0.05 + r, abs=0.01)
+
+
+def test_agent_agent_contact_is_an_option():
+    for collide in (False, True):
+        w = make({"agents.collide": collide, "agents.positions": [[1.0, 1.5], [1.3, 1.5]]})
+        w.command(np.array([[0.3, 0.0], [-0.3, 0.0]]))
+        w.advance(1.0)
+        x0, x1 = w.positions()[:, 0]
+        if collide:  # they meet and stay about two radii apart
+            assert x1 - x0 == pytest.approx(2 * w.scenario.agents.radius, abs=0.01)
+        else:  # they pass through each other
+            assert x0 - x1 == pytest.approx(0.27, abs=0.01)
+
+
+def test_targets_follow_their_path_every_step():
+    w = make()
+    log = w.advance(1.0)
+    (path,) = w.paths
+    np.testing.assert_allclose(log.targets[:, 0], path.positions(log.t))
+    np.testing.assert_allclose(w.data.mocap_pos[0, :2], path.state(1.0)[0])
+
+
+def test_energy_accumulates_physical_work():
+    w = make()
+    u = np.tile([0.1, 0.0], (5, 1))
+    w.command(u)
+    w.advance(1.0)
+    # From rest to v: work ≈ ½ m v² (no drag); the velocity servo does exactly that.
+    body_mass = w.model.body_mass[w.model.jnt_bodyid[w._qx[0]]]
+    half_mv2 = 0.5 * body_mass * np.sum(w.velocities() ** 2, axis=1)
+    np.testing.assert_allclose(w.energy.work, half_mv2, rtol=1e-9)
+
+
+def test_snapshots_restore_exactly():
+    w = make()
+    w.command(np.tile([0.05, 0.01], (5, 1)))
+    w.advance(0.5)
+    s = w.get_state()
+    w.advance(0.5)
+    p1 = w.positions()
+    w.set_state(s)
+    w.advance(0.5)
+    np.testing.assert_array_equal(w.positions(), p1)

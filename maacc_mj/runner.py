@@ -20,6 +20,7 @@ from .controllers.base import (
     ControllerContext,
     ControllerError,
     Observation,
+    accepted_params,
     controller_name,
     make_controller,
 )
@@ -88,7 +89,11 @@ def run(
     seed = scenario.sim.seed if seed is None else int(seed)
     if controller is None or isinstance(controller, str):
         cname = controller or scenario.controller.name
-        cparams = dict(scenario.controller.params) if controller in (None, scenario.controller.name) else {}
+        cparams = dict(scenario.controller.params)
+        if cname != scenario.controller.name:
+            # Switching controllers keeps the scenario's shared parameters (kp, centroid)
+            # that the new one accepts; explicit ``params`` stay strict.
+            cparams = accepted_params(cname, cparams)
         cparams.update(params or {})
         try:
             ctrl = make_controller(cname, cparams)

@@ -34,7 +34,9 @@ def main(args: argparse.Namespace) -> int:
     seed = scenario.sim.seed if args.seed is None else args.seed
     cname = args.controller or scenario.controller.name
     out = Path(args.out) if args.out else default_out(scenario, cname.replace(":", "."), seed)
-    result = run(scenario, args.controller, seed=seed, out_dir=out, progress=False if args.quiet else None)
+    explicit = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("controller.") and k != "controller.name"}
+    result = run(scenario, args.controller, params=explicit if args.controller else None, seed=seed,
+                 out_dir=out, progress=False if args.quiet else None)
     s = result.summary
     print(f"{s['scenario']} / {s['controller']} (seed {seed}): team energy {s['team_energy']:.4f}, "
           f"final max error {s['final_max_error']:.2e} m, H_norm(T) {s['H_norm_final']:.4f}, "

@@ -197,5 +197,13 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None):
     return ctrl
 
 
+def accepted_params(name: str, params: Mapping[str, Any]) -> dict[str, Any]:
+    """The subset of ``params`` that controller ``name``'s constructor accepts."""
+    sig = inspect.signature(resolve_controller(name))
+    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
+        return dict(params)
+    return {k: v for k, v in params.items() if k in sig.parameters}
+
+
 def controller_name(ctrl: Any, fallback: str) -> str:
     return str(getattr(ctrl, "name", None) or fallback)

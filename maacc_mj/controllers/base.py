@@ -75,6 +75,11 @@ class LocalView:
     def error(self) -> np.ndarray:
         return self.centroid - self.position
 
+    @property
+    def neighbor_errors(self) -> np.ndarray:
+        """(d, 2) c_j − p_j of the neighbours."""
+        return self.neighbor_centroids - self.neighbor_positions
+
 
 @dataclass(frozen=True)
 class Observation:
@@ -100,12 +105,20 @@ class Observation:
         return self.centroids(kind) - self.positions
 
     def local_view(self, i: int, kind: str = "generalized") -> LocalView:
-        cs = self.coverage.centroid_set(kind)
+        """Agent ``i``'s own cell and its Voronoi neighbours' data (see :class:`LocalView`).
+
+        Reads the Jacobian blocks of row i directly (O(deg i)), so a distributed controller can
+        call it for every agent each step without building the 2n × 2n sparse Jacobian."""
         cov = self.coverage
+        cs = cov.centroid_set(kind)
         nb = np.asarray(cov.neighbors[i], dtype=int)
-        J = cov.jacobian_sparse(kind)
-        Jii = J[2 * i: 2 * i + 2, 2 * i: 2 * i + 2].toarray()
-        Jij = np.array([J[2 * i: 2 * i + 2, 2 * j: 2 * j + 2].toarray() for j in nb]).reshape(-1, 2, 2)
+        pairs = np.asarray(cs.jac_pairs)
+        rows = np.flatnonzero(pairs[:, 0] == i)
+        blocks = {int(pairs[r, 1]): r for r in rows}
+        B = np.asarray(cs.jacobian_blocks)
+        zero = np.zeros((2, 2))
+        Jii = B[blocks[i]].copy() if i in blocks else zero
+        Jij = np.array([B[blocks[j]] if j in blocks else zero for j in nb.tolist()]).reshape(-1, 2, 2)
         return LocalView(
             agent=i, position=self.positions[i], cell=cov.cells[i], mass=float(cs.masses[i]),
             centroid=cs.centroids[i], dcdt=cs.dcdt[i], dmdt=float(cs.dmdt[i]), J_ii=Jii,

@@ -1,0 +1,483 @@
+"""Headless videos of a run from its recorded MuJoCo states (issue 4).
+
+One frame function, :meth:`FrameRenderer.frame`, turns a time ``t`` into an RGB array from
+the run's *recorded* states (``trace_qpos`` / ``trace_targets`` of ``metrics.npz``, linearly
+interpolated to ``t``) — it never simulates. ``maacc-mj run --video`` and
+``maacc-mj render RUN_DIR`` both call :func:`render_run` on the finished run folder, so the
+frames are identical whatever produced them.
+
+Per frame: set ``qpos`` and the targets' ``mocap_pos``, ``mj_kinematics``, re-colour the water
+plane's texture with φ(·, t) and upload it, ``update_scene``, append overlay geoms (harbour
+outline, Voronoi edges, centroids, trails, risk ellipses), ``render``, then the text line.
+Rendering runs in this thread; text + encoding (an ``ffmpeg`` subprocess fed through a pipe)
+run in a worker thread, so the two cores overlap. Shadows, MSAA, reflections, skybox off.
+
+Outputs (in the run folder unless ``out`` is given): ``video.mp4`` (H.264, yuv420p, even
+dimensions) and, with ``gif=True``, ``video.gif``. Files are written under a temporary name
+and renamed when complete.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import threading
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from .backend import RenderUnavailable, ensure_backend
+
+__all__ = ["RenderOptions", "Recording", "FrameRenderer", "render_run", "iter_frames",
+           "frame_times", "RenderUnavailable"]
+
+CAMERAS = ("top", "oblique")
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """What to render; defaults come from the scenario's ``[render]`` table."""
+
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    frames_per_sim_second: float = 2.0
+    camera: str = "top"
+    gif: bool = False
+    mp4: bool = True
+    trail_seconds: float = 30.0
+    trail_step: float = 0.5  # seconds between trail vertices
+    texture_size: int = 256
+    heatmap: bool = True
+    overlays: bool = True
+    text: bool = True
+    crf: int = 20
+    preset: str = "veryfast"
+
+    @classmethod
+    def from_scenario(cls, scenario, **overrides) -> "RenderOptions":
+        r = scenario.render
+        base = cls(width=r.width, height=r.height, fps=r.fps,
+                   frames_per_sim_second=r.frames_per_sim_second, camera=r.camera, gif=r.gif,
+                   trail_seconds=r.trail_seconds)
+        return base.with_(**overrides)
+
+    def with_(self, **overrides) -> "RenderOptions":
+        o = replace(self, **{k: v for k, v in overrides.items() if v is not None})
+        if o.camera not in CAMERAS:
+            raise ValueError(f"camera must be one of {', '.join(CAMERAS)}, got {o.camera!r}")
+        if o.width < 2 or o.height < 2 or o.fps <= 0 or o.frames_per_sim_second <= 0:
+            raise ValueError(f"bad render size/rate: {o.width}x{o.height}, fps {o.fps}, "
+                             f"frames per simulated second {o.frames_per_sim_second}")
+        # H.264 with yuv420p needs even dimensions: round up.
+        return replace(o, width=o.width + o.width % 2, height=o.height + o.height % 2)
+
+
+@dataclass
+class Recording:
+    """The recorded states of a finished run, interpolated to any time in [0, T]."""
+
+    scenario: object
+    controller: str
+    trace_t: np.ndarray        # (T,)
+    trace_qpos: np.ndarray     # (T, nq)
+    trace_targets: np.ndarray  # (T, L, 2)
+    t: np.ndarray              # (K,) control instants
+    centroids: np.ndarray      # (K, n, 2)
+    H_norm: np.ndarray         # (K,)
+    team_energy: np.ndarray    # (K,) Σ_i ∫‖u_i‖² dt so far
+    positions: np.ndarray = field(repr=False, default=None)  # (K, n, 2)
+
+    @classmethod
+    def from_run_dir(cls, run_dir, scenario=None) -> "Recording":
+        from ..outputs import load_run
+
+        summary, m = load_run(run_dir)
+        if scenario is None:
+            from ..scenario import parse_scenario
+
+            scenario = parse_scenario(summary["scenario_definition"],
+                                      summary.get("scenario_file", str(run_dir)))
+        if "trace_qpos" not in m:
+            raise ValueError(f"{run_dir}: metrics.npz has no trace_qpos (recorded states)")
+        return cls(scenario=scenario, controller=str(summary.get("controller", "?")),
+                   trace_t=m["trace_t"], trace_qpos=m["trace_qpos"],
+                   trace_targets=m["trace_targets"].reshape(len(m["trace_t"]), -1, 2),
+                   t=m["t"], centroids=m["centroids"], H_norm=m["H_norm"],
+                   team_energy=m["energy_cumulative"].sum(axis=1), positions=m["positions"])
+
+    @property
+    def duration(self) -> float:
+        return float(self.trace_t[-1])
+
+    def _interp_index(self, t: float) -> tuple[int, float]:
+        tt = self.trace_t
+        j = int(np.clip(np.searchsorted(tt, t, side="right") - 1, 0, len(tt) - 2)) if len(tt) > 1 else 0
+        if len(tt) == 1:
+            return 0, 0.0
+        w = float(np.clip((t - tt[j]) / (tt[j + 1] - tt[j]), 0.0, 1.0))
+        return j, w
+
+    def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(qpos (nq,), targets (L, 2)) at time t, linear between recorded samples."""
+        j, w = self._interp_index(t)
+        if len(self.trace_t) == 1:
+            return self.trace_qpos[0].copy(), self.trace_targets[0].copy()
+        q = (1 - w) * self.trace_qpos[j] + w * self.trace_qpos[j + 1]
+        p = (1 - w) * self.trace_targets[j] + w * self.trace_targets[j + 1]
+        return q, p
+
+    def control_at(self, t: float) -> tuple[np.ndarray, float, float]:
+        """(centroids (n, 2), H_norm, team energy so far), linear between control instants."""
+        tk = self.t
+        j = int(np.clip(np.searchsorted(tk, t, side="right") - 1, 0, max(len(tk) - 2, 0)))
+        if len(tk) == 1:
+            return self.centroids[0], float(self.H_norm[0]), float(self.team_energy[0])
+        w = float(np.clip((t - tk[j]) / (tk[j + 1] - tk[j]), 0.0, 1.0))
+        lerp = lambda a: (1 - w) * a[j] + w * a[j + 1]
+        return lerp(self.centroids), float(lerp(self.H_norm)), float(lerp(self.team_energy))
+
+
+def frame_times(duration: float, frames_per_sim_second: float) -> np.ndarray:
+    """Frame instants k/f for k = 0..⌊T·f⌋ (both ends included when T·f is whole)."""
+    n = int(np.floor(duration * frames_per_sim_second + 1e-9))
+    return np.arange(n + 1) / frames_per_sim_second
+
+
+def text_strip_height(opts: RenderOptions) -> int:
+    """Pixels at the top of each frame taken by the status line (0 without text)."""
+    return int(max(10, round(opts.height / 30)) * 1.5) if opts.text else 0
+
+
+def _fit_top_camera(spec, scenario, opts: RenderOptions, margin: float = 0.04) -> None:
+    """Fit the orthographic "top" camera to the workspace for this image size, leaving the
+    status line's strip free above it (orthographic: ``fovy`` is the visible height, m)."""
+    v = np.asarray(scenario.workspace.vertices, float)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    ext = (hi - lo) * (1 + 2 * margin) + 2 * 0.05  # walls
+    f = text_strip_height(opts) / opts.height
+    fovy = max(ext[1] / (1 - f), ext[0] * opts.height / opts.width)
+    cam = spec.camera("top")
+    mid = 0.5 * (lo + hi)
+    cam.pos = [mid[0], mid[1] + 0.5 * f * fovy, float(cam.pos[2])]
+    cam.fovy = float(fovy)
+
+
+def _render_spec(scenario, opts: RenderOptions):
+    """The world's MjSpec plus a dynamic texture on the water plane (no World is built)."""
+    import mujoco
+
+    from ..world import build_spec
+
+    spec = build_spec(scenario)
+    g = spec.visual.global_
+    g.offwidth = max(int(g.offwidth), opts.width)
+    g.offheight = max(int(g.offheight), opts.height)
+    spec.visual.quality.shadowsize = 0
+    spec.visual.quality.offsamples = 0
+    _fit_top_camera(spec, scenario, opts)
+    if opts.heatmap:
+        N = opts.texture_size
+        spec.add_texture(name="risk", type=mujoco.mjtTexture.mjTEXTURE_2D, width=N, height=N,
+                         nchannel=3, builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+                         rgb1=[0.16, 0.32, 0.5], rgb2=[0.16, 0.32, 0.5])
+        mat = spec.add_material(name="risk")
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "risk"
+        mat.texuniform = False
+        mat.texrepeat = [1, 1]
+        mat.specular = 0.0
+        mat.shininess = 0.0
+        mat.reflectance = 0.0
+        mat.emission = 1.0  # texture colours shown as they are, independent of the light
+        spec.geom("water").material = "risk"
+    return spec
+
+
+class FrameRenderer:
+    """The frame function: ``frame(t) -> (H, W, 3) uint8`` from a :class:`Recording`.
+
+    Use as a context manager (or call :meth:`close`): the GL context is released explicitly,
+    never left to interpreter shutdown.
+    """
+
+    def __init__(self, recording: Recording, options: RenderOptions | None = None):
+        ensure_backend()
+        import mujoco
+
+        from ..density import RiskDensity
+        from .overlays import HeatTexture, TextOverlay
+
+        self.rec = recording
+        sc = recording.scenario
+        self.opts = opts = options or RenderOptions.from_scenario(sc)
+        self.spec = _render_spec(sc, opts)
+        self.model = m = self.spec.compile()
+        self.data = mujoco.MjData(m)
+        if m.nq != recording.trace_qpos.shape[1]:
+            raise ValueError(f"recorded qpos has {recording.trace_qpos.shape[1]} entries, the "
+                             f"scenario's model {m.nq}: the run folder does not match its scenario")
+        self._mj = mujoco
+        self._RiskDensity = RiskDensity
+        n = sc.agents.n
+        jid = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        self._qxy = np.array([[m.jnt_qposadr[jid(f"agent{i}/x")], m.jnt_qposadr[jid(f"agent{i}/y")]]
+                              for i in range(n)])
+        self._mocap = np.array([
+            m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"target{h}/target")]
+            for h in range(len(sc.targets))], dtype=int)
+        self.renderer = mujoco.Renderer(m, opts.height, opts.width, max_geom=4000)
+        self._closed = False
+        scn = self.renderer.scene
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG):
+            scn.flags[flag] = False
+        self.camera = opts.camera
+        self.vopt = mujoco.MjvOption()
+        verts = np.asarray(sc.workspace.vertices, float)
+        self._outline = np.vstack([verts, verts[:1]])
+        self.heat = None
+        if opts.heatmap:
+            center = np.asarray(m.geom_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "water")][:2])
+            half = float(m.geom_size[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "water")][0])
+            vmax = sc.density.phi0 + 1.0
+            self.heat = HeatTexture(opts.texture_size, center, half, sc.workspace, vmax)
+            self._texid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "risk")
+            a = int(m.tex_adr[self._texid])
+            self._texslice = slice(a, a + opts.texture_size ** 2 * 3)
+        self.text = TextOverlay(opts.width, opts.height) if opts.text else None
+        from ..world import agent_color
+
+        self._colors = [np.asarray(agent_color(i), float) for i in range(n)]
+        self._px = opts.height / 240.0  # line widths scale with the image
+
+    # ------------------------------------------------------------------ pieces
+    def set_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Put the recorded state at t into ``data``; return (agent positions, targets)."""
+        qpos, targets = self.rec.state_at(t)
+        d = self.data
+        d.qpos[:] = qpos
+        if len(self._mocap):
+            d.mocap_pos[self._mocap, :2] = targets
+        self._mj.mj_kinematics(self.model, d)
+        self._mj.mj_camlight(self.model, d)  # cameras and lights: not part of mj_kinematics
+        return qpos[self._qxy], targets
+
+    def _upload_heat(self, targets: np.ndarray) -> None:
+        sc = self.rec.scenario
+        dens = self._RiskDensity(sc.density.phi0, sc.density.beta, targets)
+        self.model.tex_data[self._texslice] = self.heat.image(dens).reshape(-1)
+        r = self.renderer
+        r._gl_context.make_current()
+        self._mj.mjr_uploadTexture(self.model, r._mjr_context, self._texid)
+
+    def _trail(self, i: int, t: float, p_now: np.ndarray) -> np.ndarray:
+        rec, o = self.rec, self.opts
+        t0 = max(0.0, t - o.trail_seconds)
+        ts = np.arange(np.ceil(t0 / o.trail_step) * o.trail_step, t, o.trail_step)
+        if len(ts) == 0:
+            return p_now[None]
+        qx, qy = self._qxy[i]
+        xs = np.interp(ts, rec.trace_t, rec.trace_qpos[:, qx])
+        ys = np.interp(ts, rec.trace_t, rec.trace_qpos[:, qy])
+        return np.vstack([np.stack([xs, ys], axis=1), p_now[None]])
+
+    def _add_overlays(self, t: float, pos: np.ndarray, targets: np.ndarray) -> None:
+        from .overlays import GeomBatch, ellipse_points, voronoi_edges
+
+        sc = self.rec.scenario
+        b = GeomBatch(self.renderer.scene)
+        w = self._px
+        b.lines(self._outline, (1.0, 1.0, 1.0, 0.9), 2.0 * w, z=0.004)
+        try:
+            edges = voronoi_edges(pos, sc.workspace)
+        except ValueError:
+            edges = np.zeros((0, 2, 2))
+        b.segments(edges, (0.95, 0.95, 0.95, 1.0), 1.5 * w, z=0.003)
+        for h in range(len(targets)):
+            b.lines(ellipse_points(targets[h], sc.density.beta), (0.9, 0.15, 0.15, 1.0), 1.5 * w, z=0.004)
+        cents, _, _ = self.rec.control_at(t)
+        r = sc.agents.radius
+        for i, c in enumerate(self._colors):
+            if self.opts.trail_seconds > 0:
+                b.lines(self._trail(i, t, pos[i]), (c[0], c[1], c[2], 0.85), 1.5 * w, z=0.002)
+            b.disc(cents[i], 0.45 * r, (1.0, 1.0, 1.0, 1.0), z=0.005)
+            b.disc(cents[i], 0.30 * r, (c[0] * 0.7, c[1] * 0.7, c[2] * 0.7, 1.0), z=0.006)
+
+    def status(self, t: float) -> str:
+        _, hn, energy = self.rec.control_at(t)
+        return (f"t = {t:6.1f} s   {self.rec.controller}   H_norm = {hn:.4f}   "
+                f"team energy = {energy:.3f}")
+
+    # ------------------------------------------------------------------ the frame function
+    def scene_rgb(self, t: float) -> np.ndarray:
+        """The rendered image at t, before the text line."""
+        pos, targets = self.set_state(t)
+        if self.heat is not None:
+            self._upload_heat(targets)
+        r = self.renderer
+        r.update_scene(self.data, camera=self.camera, scene_option=self.vopt)
+        if self.opts.overlays:
+            self._add_overlays(t, pos, targets)
+        return r.render()
+
+    def finish(self, t: float, rgb: np.ndarray) -> np.ndarray:
+        """Add the text line (in place) — the part that may run in another thread."""
+        if self.text is not None:
+            self.text.draw(rgb, self.status(t))
+        return rgb
+
+    def frame(self, t: float) -> np.ndarray:
+        """The complete frame at time t: (height, width, 3) uint8."""
+        return self.finish(t, self.scene_rgb(t))
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.renderer.close()
+
+    def __enter__(self) -> "FrameRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - safety net
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def iter_frames(run_dir, *, scenario=None, options: RenderOptions | None = None,
+                **overrides) -> Iterator[tuple[float, np.ndarray]]:
+    """Yield (t, rgb) for every frame of a finished run (single-threaded, for tests/tools)."""
+    rec = Recording.from_run_dir(run_dir, scenario)
+    opts = options or RenderOptions.from_scenario(rec.scenario, **overrides)
+    with FrameRenderer(rec, opts) as fr:
+        for t in frame_times(rec.duration, opts.frames_per_sim_second):
+            yield float(t), fr.frame(float(t))
+
+
+class _Sink:
+    """ffmpeg writers for MP4 (libx264, yuv420p) and GIF, to temporary names."""
+
+    def __init__(self, targets: list[tuple[Path, str]], opts: RenderOptions):
+        import imageio_ffmpeg
+
+        self.items = []
+        for final, kind in targets:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            tmp = final.with_name(f".{final.stem}.partial{final.suffix}")
+            if kind == "mp4":
+                gen = imageio_ffmpeg.write_frames(
+                    str(tmp), (opts.width, opts.height), fps=opts.fps, codec="libx264",
+                    pix_fmt_out="yuv420p", quality=None, macro_block_size=2,
+                    ffmpeg_log_level="error",
+                    output_params=["-preset", opts.preset, "-crf", str(opts.crf),
+                                   "-movflags", "+faststart"])
+            else:
+                gen = imageio_ffmpeg.write_frames(
+                    str(tmp), (opts.width, opts.height), fps=opts.fps, codec="gif",
+                    pix_fmt_out="rgb8", quality=None, macro_block_size=1,
+                    ffmpeg_log_level="error",
+                    output_params=["-vf", "split[a][b];[a]palettegen=max_colors=128[p];[b][p]paletteuse",
+                                   "-loop", "0"])
+            gen.send(None)
+            self.items.append((gen, tmp, final))
+
+    def write(self, rgb: np.ndarray) -> None:
+        buf = np.ascontiguousarray(rgb)
+        for gen, _, _ in self.items:
+            gen.send(buf)
+
+    def close(self, ok: bool) -> list[Path]:
+        done = []
+        for gen, tmp, final in self.items:
+            try:
+                gen.close()
+            finally:
+                if ok and tmp.exists():
+                    os.replace(tmp, final)
+                    done.append(final)
+                elif tmp.exists():
+                    tmp.unlink()
+        return done
+
+
+def render_run(run_dir, *, scenario=None, out: str | Path | None = None,
+               width: int | None = None, height: int | None = None, fps: int | None = None,
+               frames_per_sim_second: float | None = None, camera: str | None = None,
+               gif: bool | None = None, mp4: bool = True, trail_seconds: float | None = None,
+               options: RenderOptions | None = None,
+               on_frame: Callable[[int, float, np.ndarray], None] | None = None,
+               progress: bool = False) -> list[Path]:
+    """Render a finished run folder to ``video.mp4`` (and ``video.gif``); return the paths.
+
+    ``scenario`` (the run's own, as ``maacc-mj run`` passes it) defaults to the one rebuilt
+    from ``summary.json``'s ``scenario_definition``; the keyword options override its
+    ``[render]`` table. ``out`` names the MP4 (the GIF gets the same stem). ``on_frame(k, t,
+    rgb)`` sees every final RGB frame before encoding (from the encoding thread, in order).
+    """
+    run_dir = Path(run_dir)
+    rec = Recording.from_run_dir(run_dir, scenario)
+    opts = options or RenderOptions.from_scenario(
+        rec.scenario, width=width, height=height, fps=fps,
+        frames_per_sim_second=frames_per_sim_second, camera=camera, gif=gif,
+        trail_seconds=trail_seconds)
+    opts = replace(opts, mp4=mp4)
+    mp4_path = Path(out) if out is not None else run_dir / "video.mp4"
+    targets = []
+    if opts.mp4:
+        targets.append((mp4_path, "mp4"))
+    if opts.gif:
+        targets.append((mp4_path.with_suffix(".gif"), "gif"))
+    times = frame_times(rec.duration, opts.frames_per_sim_second)
+
+    with FrameRenderer(rec, opts) as fr:
+        sink = _Sink(targets, opts) if targets else None
+        q: queue.Queue = queue.Queue(maxsize=4)
+        errors: list[BaseException] = []
+
+        def worker() -> None:
+            while True:
+                item = q.get()
+                if item is None:
+                    return
+                if errors:
+                    continue
+                k, t, rgb = item
+                try:
+                    rgb = fr.finish(t, rgb)
+                    if on_frame is not None:
+                        on_frame(k, t, rgb)
+                    if sink is not None:
+                        sink.write(rgb)
+                except BaseException as exc:  # surfaced in the main thread
+                    errors.append(exc)
+
+        th = threading.Thread(target=worker, name="maacc-encode", daemon=True)
+        th.start()
+        ok = False
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(times), desc="render", unit="frame", leave=False)
+        try:
+            for k, t in enumerate(times):
+                if errors:
+                    break
+                q.put((k, float(t), fr.scene_rgb(float(t))))
+                if bar is not None:
+                    bar.update(1)
+            ok = not errors
+        finally:
+            q.put(None)
+            th.join()
+            if bar is not None:
+                bar.close()
+            paths = sink.close(ok and not errors) if sink is not None else []
+        if errors:
+            raise errors[0]
+    return paths

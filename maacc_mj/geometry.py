@@ -267,24 +267,30 @@ def _clip_py(pv: list, lv: list, ax: float, ay: float, b: float, label: int):
     return ov, ol
 
 
-def delaunay_pairs(positions: np.ndarray) -> List[np.ndarray]:
-    """Candidate neighbour lists: Delaunay neighbours, or all pairs for n ≤ 8 / Qhull failure."""
+def delaunay_pairs(positions: np.ndarray) -> Tuple[List[int], List[int]]:
+    """Candidate neighbours in CSR form ``(indptr, indices)`` as Python lists, each row sorted
+    by distance (nearest first): the Delaunay neighbours, or all other generators for n ≤ 8 or
+    when Qhull fails (e.g. all generators collinear)."""
     p = np.asarray(positions, dtype=np.float64)
     n = p.shape[0]
-    allpairs = [np.array([j for j in range(n) if j != i], dtype=np.intp) for i in range(n)]
-    if n <= _ALL_PAIRS_MAX:  # Qhull costs more than clipping by all pairs here
-        return allpairs
-    from scipy.spatial import Delaunay
-    from scipy.spatial import QhullError
+    indptr = indices = None
+    if n > _ALL_PAIRS_MAX:
+        from scipy.spatial import Delaunay, QhullError
 
-    try:
-        tri = Delaunay(p)
-    except (QhullError, ValueError):
-        return allpairs  # e.g. all generators collinear
-    indptr, indices = tri.vertex_neighbor_vertices
-    if len(tri.coplanar):  # points Qhull dropped: be safe
-        return allpairs
-    return [indices[indptr[i]:indptr[i + 1]] for i in range(n)]
+        try:
+            tri = Delaunay(p)
+            if len(tri.coplanar) == 0:  # Qhull dropped no point
+                indptr, indices = tri.vertex_neighbor_vertices
+        except (QhullError, ValueError):
+            pass
+    if indptr is None:
+        indptr = np.arange(0, n * (n - 1) + 1, max(n - 1, 1)) if n > 1 else np.zeros(n + 1, dtype=np.intp)
+        full = np.tile(np.arange(n), (n, 1))
+        indices = full[~np.eye(n, dtype=bool)]
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    dd = np.sum((p[indices] - p[rows]) ** 2, axis=1)
+    order = np.lexsort((dd, rows))
+    return indptr.tolist(), indices[order].tolist()
 
 
 def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float = 1e-10) -> List[VoronoiCell]:
@@ -319,7 +325,7 @@ def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float
         if len(pairs):
             i, j = pairs[0]
             raise ValueError(f"coincident generators {int(i)} and {int(j)} at {p[i].tolist()}")
-    cand = delaunay_pairs(p)
+    indptr, cand = delaunay_pairs(p)
     base_v = [tuple(map(float, q)) for q in workspace.vertices]
     base_l = [BOUNDARY] * len(base_v)
     pl = p.tolist()
@@ -327,13 +333,9 @@ def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float
     cells: List[VoronoiCell] = []
     for i in range(n):
         xi, yi = pl[i]
-        nb = cand[i]
-        if len(nb) > 1:
-            dj = p[nb] - p[i]
-            nb = nb[np.argsort(dj[:, 0] ** 2 + dj[:, 1] ** 2, kind="stable")]
         pv, lv = base_v, base_l
         ni2 = xi * xi + yi * yi
-        for j in nb.tolist():
+        for j in cand[indptr[i]:indptr[i + 1]]:
             xj, yj = pl[j]
             pv, lv = _clip_py(pv, lv, xj - xi, yj - yi, 0.5 * (xj * xj + yj * yj - ni2), j)
             if not pv:

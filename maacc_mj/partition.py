@@ -164,33 +164,43 @@ def _segment_sums(F: np.ndarray, owner: np.ndarray, nseg: int) -> np.ndarray:
     return out
 
 
-#: Defaults of the quadrature (chosen by a convergence study, see tests/test_partition.py):
-#: collapsed Gauss–Legendre of order 8 (exact degree 14) on sub-triangles no longer than
-#: H_FACTOR × the local Gaussian width, Gauss–Legendre of order 9 on edge pieces as long.
-#: Errors against a converged reference: ~1e-10 in centroids and Jacobian blocks (harbour,
-#: β = (0.4, 0.5), λ = 0.5; tests/test_partition.py::test_quadrature_converged).
-TRI_ORDER = 8
-EDGE_ORDER = 9
+#: Quadrature defaults (from a convergence study on Gaussians; see
+#: tests/test_partition.py::test_quadrature_converged). Each element (fan triangle or edge) is
+#: measured against the local Gaussian width s — min(β) near a target, 1/√(2λ) elsewhere —
+#: by r = (longest edge) / s. It is split into m = ceil(r / H_FACTOR) pieces per side and each
+#: piece gets the Gauss–Legendre order ORDER_TABLE[k][1] of the first row with r/m ≤
+#: ORDER_TABLE[k][0]. (High order on large pieces needs the fewest points.) Per-element
+#: relative error ≲ 1e-10.
+ORDER_TABLE = ((0.2, 4), (0.5, 5), (0.8, 6), (1.2, 7), (1.8, 8), (2.5, 9))
 H_FACTOR = 2.5
 #: a triangle farther than NEAR_SIGMAS × max(β) from every target sees < e^{-24} of its Gaussian
 NEAR_SIGMAS = 7.0
 
 
-def local_h_max(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing,
-                h_factor: Optional[float] = None) -> np.ndarray:
-    """Per-element sub-element size: h_factor × min(β) near a target, else h_factor × 1/√(2λ)
-    (the sensing Gaussian's width). ``centers``/``radii`` bound each element by a disc."""
-    if h_factor is None:
-        h_factor = H_FACTOR
-    h_far = h_factor / np.sqrt(2.0 * sensing.lam)
-    h = np.full(centers.shape[0], h_far)
+def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing) -> np.ndarray:
+    """Local Gaussian width per element: min(β) if a target is within NEAR_SIGMAS·max(β) of the
+    element's bounding disc (``centers``, ``radii``), else the sensing width 1/√(2λ)."""
+    far = 1.0 / np.sqrt(2.0 * sensing.lam)
+    sc = np.full(centers.shape[0], far)
     if density.n_targets:
-        h_near = min(h_far, h_factor * density.length_scale)
+        near = min(far, density.length_scale)
         reach = NEAR_SIGMAS * max(density.beta) + radii
         tp = density.target_positions
         d2 = np.min(np.sum((centers[:, None, :] - tp[None, :, :]) ** 2, axis=-1), axis=1)
-        h[d2 <= reach * reach] = h_near
-    return h
+        sc[d2 <= reach * reach] = near
+    return sc
+
+
+def local_rule(size: np.ndarray, scale: np.ndarray, max_order: Optional[int] = None):
+    """(h_max, order) per element from r = size/scale and :data:`ORDER_TABLE` (see above)."""
+    m = np.maximum(np.ceil(size / (H_FACTOR * scale)), 1.0)
+    r = size / (scale * m)
+    order = np.full(r.shape, ORDER_TABLE[-1][1], dtype=np.intp)
+    for lim, o in reversed(ORDER_TABLE):
+        order[r <= lim] = o
+    if max_order is not None:
+        order = np.minimum(order, max_order)
+    return H_FACTOR * scale, order
 
 
 def compute_coverage(
@@ -201,8 +211,8 @@ def compute_coverage(
     t: float = 0.0,
     *,
     h_max: Optional[float] = None,
-    order: int = TRI_ORDER,
-    edge_order: int = EDGE_ORDER,
+    order: Optional[int] = None,
+    edge_order: Optional[int] = None,
 ) -> CoverageState:
     """Partition, integrals, Jacobians and time derivatives at one instant (SPEC §2–3).
 
@@ -211,8 +221,10 @@ def compute_coverage(
     positions: (n, 2) generator (agent) positions.
     workspace, density, sensing: Ω, the density snapshot φ(·, t) and f.
     t: time stamp stored in the result (the density is already a snapshot at t).
-    h_max: fixed quadrature sub-element size; default: adaptive, :func:`local_h_max`.
-    order, edge_order: Gauss–Legendre orders of the triangle and segment rules.
+    h_max: fixed quadrature sub-element size (then ``order``/``edge_order`` are used for every
+        element, default 8 and 9); default None: adaptive, :func:`local_scale`/:func:`local_rule`.
+    order, edge_order: with ``h_max``, the Gauss–Legendre orders of the triangle and segment rules;
+        without it, caps on the adaptive orders.
 
     Raises ValueError for bad shapes, coincident generators or an empty cell (a generator far
     outside Ω).
@@ -241,10 +253,11 @@ def compute_coverage(
     if h_max is None:
         ctr = tri.mean(axis=1)
         rad = np.sqrt(np.max(np.sum((tri - ctr[:, None, :]) ** 2, axis=-1), axis=1))
-        h_tri = local_h_max(ctr, rad, density, sensing)
+        longest = np.sqrt(np.max(np.sum((tri - np.roll(tri, 1, axis=1)) ** 2, axis=-1), axis=1))
+        h_tri, o_tri = local_rule(longest, local_scale(ctr, rad, density, sensing), order)
     else:
-        h_tri = float(h_max)
-    q, w, towner = triangle_quadrature(tri, h_tri, order)
+        h_tri, o_tri = float(h_max), (8 if order is None else order)
+    q, w, towner = triangle_quadrature(tri, h_tri, o_tri)
     own = cell_of_tri[towner]  # non-decreasing
 
     phi, dphi = density.phi_and_dphi(q)
@@ -282,10 +295,11 @@ def compute_coverage(
     ea, eb = V[sh], V[nxt[sh]]
     if h_max is None:
         ectr = 0.5 * (ea + eb)
-        h_edge = local_h_max(ectr, 0.5 * np.linalg.norm(eb - ea, axis=1), density, sensing)
+        elen = np.linalg.norm(eb - ea, axis=1)
+        h_edge, o_edge = local_rule(elen, local_scale(ectr, 0.5 * elen, density, sensing), edge_order)
     else:
-        h_edge = float(h_max)
-    qe, we, eo = segment_quadrature(ea, eb, h_edge, edge_order)
+        h_edge, o_edge = float(h_max), (9 if edge_order is None else edge_order)
+    qe, we, eo = segment_quadrature(ea, eb, h_edge, o_edge)
     ei, ej = ei_e[eo], ej_e[eo]
     phie = density.phi(qe)
     de_i = qe - p[ei]

@@ -95,8 +95,16 @@ def _sub_rule(m: int, order: int) -> Tuple[np.ndarray, np.ndarray]:
     return pts, ww
 
 
+def _levels(length: np.ndarray, h_max, order) -> np.ndarray:
+    m = np.clip(np.ceil(length / h_max), 1, _MAX_SPLIT).astype(np.intp)
+    o = np.broadcast_to(np.asarray(order, dtype=np.intp), m.shape)
+    if np.any(o < 1):
+        raise ValueError(f"order must be >= 1, got {order}")
+    return m * 1024 + o
+
+
 def triangle_quadrature(
-    triangles: np.ndarray, h_max: float, order: int = 5
+    triangles: np.ndarray, h_max, order=5
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quadrature points for many triangles at once.
 
@@ -105,7 +113,8 @@ def triangle_quadrature(
     triangles: (T, 3, 2) vertex coordinates (any orientation).
     h_max: longest sub-triangle edge allowed (scalar, or (T,) per triangle), e.g. a multiple
         of the density's β where the Gaussian matters.
-    order: Gauss–Legendre order of the collapsed rule (exact degree 2·order − 2).
+    order: Gauss–Legendre order of the collapsed rule (exact degree 2·order − 2); scalar or
+        (T,) per triangle.
 
     Returns ``(points (P, 2), weights (P,), owner (P,))`` with ``weights`` including the
     triangle's area, so ``Σ weights[owner == k] == area(triangle k)``. ``owner`` is
@@ -126,19 +135,17 @@ def triangle_quadrature(
     longest = np.sqrt(np.max(
         [np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2),
          np.einsum("ij,ij->i", e2 - e1, e2 - e1)], axis=0))
-    m = np.clip(np.ceil(longest / h_max), 1, _MAX_SPLIT).astype(np.intp)
-    levels = np.unique(m)
-    if levels.size == 1:
-        groups = [(int(levels[0]), np.arange(tri.shape[0]))]
-    else:
-        groups = [(int(lv), np.flatnonzero(m == lv)) for lv in levels]
+    key = _levels(longest, h_max, order)
+    levels = np.unique(key)
     Emat = np.stack([e1, e2], axis=1)  # (T, 2, 2): rows e1, e2
     P, W, O = [], [], []
-    for lv, idx in groups:
-        st, w = _sub_rule(lv, order)
-        if len(groups) == 1:
+    for lv in levels.tolist():
+        st, w = _sub_rule(lv // 1024, lv % 1024)
+        if levels.size == 1:
+            idx = np.arange(tri.shape[0])
             pts = a[:, None, :] + st[None] @ Emat
         else:
+            idx = np.flatnonzero(key == lv)
             pts = a[idx, None, :] + st[None] @ Emat[idx]
         P.append(pts.reshape(-1, 2))
         W.append((area[idx, None] * w[None, :]).reshape(-1))
@@ -151,12 +158,13 @@ def triangle_quadrature(
 
 
 def segment_quadrature(
-    a: np.ndarray, b: np.ndarray, h_max: float, order: int = 6
+    a: np.ndarray, b: np.ndarray, h_max, order=6
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gauss–Legendre points on many segments [a_k, b_k] at once.
 
     Each segment is split into ``ceil(length / h_max)`` equal pieces with an ``order``-point
-    rule on each (exact for degree 2·order − 1 per piece). Returns
+    rule on each (exact for degree 2·order − 1 per piece); ``h_max`` and ``order`` may be
+    scalars or per-segment (S,) arrays. Returns
     ``(points (P, 2), weights (P,), owner (P,))``; weights include the length (ds) and
     ``owner`` is non-decreasing.
     """
@@ -169,17 +177,17 @@ def segment_quadrature(
     h_max = np.asarray(h_max, dtype=np.float64)
     if not np.all(h_max > 0):
         raise ValueError(f"h_max must be > 0, got {h_max}")
-    x, w = gauss_legendre_01(order)
     d = b - a
     length = np.hypot(d[:, 0], d[:, 1])
-    m = np.clip(np.ceil(length / h_max), 1, _MAX_SPLIT).astype(np.intp)
-    levels = np.unique(m)
+    key = _levels(length, h_max, order)
+    levels = np.unique(key)
     P, W, O = [], [], []
-    for lv in levels:
-        lv = int(lv)
-        idx = np.flatnonzero(m == lv) if levels.size > 1 else np.arange(a.shape[0])
-        s = ((np.arange(lv)[:, None] + x[None, :]) / lv).reshape(-1)
-        ws = np.tile(w, lv) / lv
+    for lv in levels.tolist():
+        m, o = lv // 1024, lv % 1024
+        x, w = gauss_legendre_01(o)
+        idx = np.flatnonzero(key == lv) if levels.size > 1 else np.arange(a.shape[0])
+        s = ((np.arange(m)[:, None] + x[None, :]) / m).reshape(-1)
+        ws = np.tile(w, m) / m
         pts = a[idx, None, :] + s[None, :, None] * d[idx, None, :]
         P.append(pts.reshape(-1, 2))
         W.append((length[idx, None] * ws[None, :]).reshape(-1))

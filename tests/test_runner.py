@@ -146,3 +146,9 @@ def test_summary_is_valid_json(result):
     with open(result.out_dir / "summary.json") as fh:
         s = json.load(fh)
     assert s["scenario_definition"]["name"] == "thesis-one-target-linear"
+
+
+def test_same_seed_writes_identical_metrics_files(short, tmp_path):
+    run(short, out_dir=tmp_path / "a", progress=False)
+    run(short, out_dir=tmp_path / "b", progress=False)
+    assert (tmp_path / "a" / "metrics.npz").read_bytes() == (tmp_path / "b" / "metrics.npz").read_bytes()

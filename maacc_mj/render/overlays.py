@@ -32,7 +32,9 @@ _ZERO3 = np.zeros(3)
 
 
 class GeomBatch:
-    """Append decoration geoms to a scene, up to its capacity (``maxgeom``)."""
+    """Append decoration geoms to a scene, up to its capacity (``maxgeom``).
+
+    Keep them opaque: transparent geoms are depth-sorted and cost ≈ 2× to render."""
 
     def __init__(self, scene: mujoco.MjvScene):
         self.scene = scene

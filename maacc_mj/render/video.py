@@ -47,7 +47,7 @@ class RenderOptions:
     gif: bool = False
     mp4: bool = True
     trail_seconds: float = 30.0
-    trail_step: float = 0.5  # seconds between trail vertices
+    trail_step: float = 1.0  # seconds between trail vertices (geoms cost render time)
     texture_size: int = 256
     heatmap: bool = True
     overlays: bool = True
@@ -288,19 +288,19 @@ class FrameRenderer:
         sc = self.rec.scenario
         b = GeomBatch(self.renderer.scene)
         w = self._px
-        b.lines(self._outline, (1.0, 1.0, 1.0, 0.9), 2.0 * w, z=0.004)
+        b.lines(self._outline, (1.0, 1.0, 1.0, 1.0), 2.0 * w, z=0.004)
         try:
             edges = voronoi_edges(pos, sc.workspace)
         except ValueError:
             edges = np.zeros((0, 2, 2))
         b.segments(edges, (0.95, 0.95, 0.95, 1.0), 1.5 * w, z=0.003)
         for h in range(len(targets)):
-            b.lines(ellipse_points(targets[h], sc.density.beta), (0.9, 0.15, 0.15, 1.0), 1.5 * w, z=0.004)
+            b.lines(ellipse_points(targets[h], sc.density.beta, 32), (0.9, 0.15, 0.15, 1.0), 1.5 * w, z=0.004)
         cents, _, _ = self.rec.control_at(t)
         r = sc.agents.radius
         for i, c in enumerate(self._colors):
             if self.opts.trail_seconds > 0:
-                b.lines(self._trail(i, t, pos[i]), (c[0], c[1], c[2], 0.85), 1.5 * w, z=0.002)
+                b.lines(self._trail(i, t, pos[i]), (c[0], c[1], c[2], 1.0), 1.5 * w, z=0.002)
             b.disc(cents[i], 0.45 * r, (1.0, 1.0, 1.0, 1.0), z=0.005)
             b.disc(cents[i], 0.30 * r, (c[0] * 0.7, c[1] * 0.7, c[2] * 0.7, 1.0), z=0.006)
 

@@ -1,0 +1,52 @@
+"""``maacc-mj render RUN_DIR``: re-render a finished run's video from its recorded states.
+
+No simulation: the frames come from ``metrics.npz``'s ``trace_qpos``/``trace_targets``
+through the same frame function ``maacc-mj run --video`` uses (:mod:`maacc_mj.render.video`),
+so at the same options the frames are identical; change the resolution, speed or view freely.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "render"
+HELP = "re-render a finished run's video (MP4, optionally GIF) from its recorded states"
+ORDER = 30
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a finished run folder (with summary.json)")
+    p.add_argument("--width", type=int, default=None, help="image width in pixels (default: scenario's [render])")
+    p.add_argument("--height", type=int, default=None, help="image height in pixels")
+    p.add_argument("--fps", type=int, default=None, help="output frames per second")
+    p.add_argument("--frames-per-sim-second", type=float, default=None,
+                   help="frames per simulated second (time-lapse: video speed = fps / this)")
+    p.add_argument("--camera", choices=("top", "oblique"), default=None, help="view")
+    p.add_argument("--gif", action="store_true", default=None, help="also write a GIF next to the MP4")
+    p.add_argument("--trail-seconds", type=float, default=None, help="length of the agents' trails")
+    p.add_argument("--out", default=None, metavar="FILE", help="the MP4 to write (default: RUN_DIR/video.mp4)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    from ..render.backend import RenderUnavailable, ensure_backend
+
+    if not (Path(args.run_dir) / "summary.json").exists():
+        print(f"maacc-mj render: error: {args.run_dir}: no summary.json — not a finished run folder",
+              file=sys.stderr)
+        return 2
+    try:
+        ensure_backend()  # before anything imports mujoco's GL context
+    except RenderUnavailable as exc:
+        print(f"maacc-mj render: error: {exc}", file=sys.stderr)
+        return 3
+    from ..render.video import render_run
+
+    paths = render_run(args.run_dir, out=args.out, width=args.width, height=args.height, fps=args.fps,
+                       frames_per_sim_second=args.frames_per_sim_second, camera=args.camera,
+                       gif=args.gif, trail_seconds=args.trail_seconds,
+                       progress=not args.quiet and sys.stderr.isatty())
+    for p in paths:
+        print(f"  wrote {p}")
+    return 0

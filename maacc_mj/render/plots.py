@@ -1,0 +1,284 @@
+"""Headless figures of runs (matplotlib, Agg): the thesis's Figure 4.2, 4.8 and 4.13 kinds.
+
+- :func:`plot_run` — every run: ``figures/coverage_panels.png`` (error norm and control norm
+  per agent, H_norm, value V, cost J, cumulative energy) and ``figures/snapshots.png`` (start,
+  middle, end: density, Voronoi cells, agents, centroids, targets with their risk ellipse).
+- :func:`plot_compare` — several runs (controllers) overlaid: error norm, control norm, H_norm
+  (Figure 4.8).
+- :func:`plot_energy_bars` — energy per agent and controller as grouped bars (Figure 4.13).
+
+The ``make_*_figure`` functions return the :class:`matplotlib.figure.Figure` (for tests and
+notebooks); the ``plot_*`` ones write PNG (and optionally SVG) atomically and return paths.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+__all__ = ["plot_run", "plot_compare", "plot_energy_bars", "make_coverage_figure",
+           "make_snapshot_figure", "make_compare_figure", "make_energy_figure", "save_figure"]
+
+DPI = 110
+
+
+def _colors(n: int) -> list:
+    from ..world import agent_color
+
+    return [tuple(agent_color(i)[:3]) for i in range(n)]
+
+
+def save_figure(fig: Figure, path: str | Path, *, dpi: int = DPI) -> Path:
+    """Write ``fig`` to ``path`` (format from the suffix) through a temporary file."""
+    from ..outputs import atomic_write
+
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), mode="wb")
+    return path
+
+
+def _scenario_from(summary: Mapping[str, Any], scenario=None):
+    if scenario is not None:
+        return scenario
+    from ..scenario import parse_scenario
+
+    return parse_scenario(summary["scenario_definition"], summary.get("scenario_file", "<run>"))
+
+
+# ----------------------------------------------------------------------------- one run
+def make_coverage_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray]) -> Figure:
+    """Figure 4.2's time series: 2×3 panels, one line per agent where per-agent."""
+    t = metrics["t"]
+    n = metrics["error_norm"].shape[1]
+    cols = _colors(n)
+    fig = Figure(figsize=(12, 6.4), layout="constrained")
+    axs = fig.subplots(2, 3)
+    N = len(t) - 1
+    per_agent = [
+        (axs[0, 0], metrics["error_norm"], "‖c_i − p_i‖ (m)", "error norm", slice(None)),
+        (axs[0, 1], metrics["command_norm"], "‖u_i‖ (m/s)", "control norm", slice(0, N)),
+        (axs[1, 0], metrics["value_V"], "V_i", "value function V", slice(None)),
+        (axs[1, 1], metrics["cost_J"], "J_i", "cost J", slice(None)),
+        (axs[1, 2], metrics["energy_cumulative"], "∫‖u_i‖² dt", "cumulative energy", slice(None)),
+    ]
+    for ax, y, ylabel, title, sl in per_agent:
+        for i in range(n):
+            ax.plot(t[sl], y[sl, i], color=cols[i], lw=1.4, label=f"agent {i + 1}")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+    axs[0, 0].set_yscale("log") if np.all(metrics["error_norm"] > 0) else None
+    axs[0, 0].legend(fontsize=8, ncol=2)
+    ax = axs[0, 2]
+    ax.plot(t, metrics["H_norm"], color="k", lw=1.6)
+    ax.set_ylabel("H / H_max")
+    ax.set_title("normalized coverage H_norm")
+    for a in axs.flat:
+        a.set_xlabel("t (s)")
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')} "
+                 f"(team energy {summary.get('team_energy', float('nan')):.4g})")
+    return fig
+
+
+def _density_grid(scenario, targets: np.ndarray, res: int = 160):
+    from ..density import RiskDensity
+
+    v = np.asarray(scenario.workspace.vertices, float)
+    lo, hi = v.min(0), v.max(0)
+    xs = np.linspace(lo[0], hi[0], res)
+    ys = np.linspace(lo[1], hi[1], res)
+    X, Y = np.meshgrid(xs, ys)
+    q = np.stack([X, Y], -1)
+    phi = RiskDensity(scenario.density.phi0, scenario.density.beta, targets).phi(q)
+    inside = scenario.workspace.contains(q.reshape(-1, 2), tol=1e-9).reshape(phi.shape)
+    return X, Y, np.ma.masked_where(~inside, phi)
+
+
+def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],
+                         scenario=None, indices: Sequence[int] | None = None) -> Figure:
+    """Configuration snapshots (start, middle, end by default): φ, cells, agents, centroids,
+    targets with their (β_x, β_y) ellipse, and each agent's path so far."""
+    from matplotlib.patches import Ellipse, Polygon
+
+    from ..geometry import voronoi_cells
+
+    sc = _scenario_from(summary, scenario)
+    t, P, C, T = metrics["t"], metrics["positions"], metrics["centroids"], metrics["targets"]
+    K = len(t)
+    idx = list(indices) if indices is not None else [0, (K - 1) // 2, K - 1]
+    n = P.shape[1]
+    cols = _colors(n)
+    fig = Figure(figsize=(4.2 * len(idx), 4.4), layout="constrained")
+    axs = np.atleast_1d(fig.subplots(1, len(idx)))
+    verts = np.asarray(sc.workspace.vertices, float)
+    beta = sc.density.beta
+    vmax = sc.density.phi0 + 1.0
+    for ax, k in zip(axs, idx):
+        X, Y, phi = _density_grid(sc, T[k])
+        ax.pcolormesh(X, Y, phi, cmap="Reds", vmin=0.0, vmax=vmax, shading="auto", rasterized=True)
+        ax.add_patch(Polygon(verts, closed=True, fill=False, ec="k", lw=1.6))
+        try:
+            cells = voronoi_cells(P[k], sc.workspace)
+        except ValueError:
+            cells = []
+        for i, cell in enumerate(cells):
+            if len(cell.vertices) >= 3:
+                ax.add_patch(Polygon(cell.vertices, closed=True, fill=False, ec="0.25", lw=0.9))
+        for i in range(n):
+            ax.plot(P[: k + 1, i, 0], P[: k + 1, i, 1], color=cols[i], lw=1.0, alpha=0.7)
+            ax.plot(*P[k, i], "o", color=cols[i], ms=7, mec="k", mew=0.6)
+            ax.plot(*C[k, i], "x", color=cols[i], ms=7, mew=2.0)
+        for h in range(T.shape[1]):
+            ax.plot(*T[k, h], "*", color="crimson", ms=12, mec="k", mew=0.5)
+            ax.add_patch(Ellipse(T[k, h], 2 * beta[0], 2 * beta[1], fill=False, ec="crimson",
+                                 lw=1.2, ls="--"))
+        ax.set_aspect("equal")
+        pad = 0.05
+        ax.set_xlim(verts[:, 0].min() - pad, verts[:, 0].max() + pad)
+        ax.set_ylim(verts[:, 1].min() - pad, verts[:, 1].max() + pad)
+        ax.set_title(f"t = {t[k]:.0f} s, H_norm = {metrics['H_norm'][k]:.3f}")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')}: "
+                 "agents (o), centroids (x), targets (*) and risk ellipses")
+    return fig
+
+
+def plot_run(run_dir, *, scenario=None, svg: bool = False, dpi: int = DPI) -> list[Path]:
+    """Write a finished run's figures into ``run_dir/figures/``; return their paths."""
+    from ..outputs import load_run
+
+    run_dir = Path(run_dir)
+    summary, metrics = load_run(run_dir)
+    out = []
+    figs = [("coverage_panels", make_coverage_figure(summary, metrics)),
+            ("snapshots", make_snapshot_figure(summary, metrics, scenario))]
+    for name, fig in figs:
+        for ext in ("png", "svg") if svg else ("png",):
+            out.append(save_figure(fig, run_dir / "figures" / f"{name}.{ext}", dpi=dpi))
+    return out
+
+
+# ----------------------------------------------------------------------------- comparisons
+def make_compare_figure(runs: Sequence[tuple[str, Mapping[str, Any], Mapping[str, np.ndarray]]]) -> Figure:
+    """Figure 4.8: one colour per run (label), max-over-agents error norm, team control norm
+    (mean over agents), H_norm."""
+    import matplotlib as mpl
+
+    fig = Figure(figsize=(13, 3.9), layout="constrained")
+    axs = fig.subplots(1, 3)
+    cyc = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
+    for r, (label, _s, m) in enumerate(runs):
+        c = cyc[r % len(cyc)]
+        t = m["t"]
+        N = len(t) - 1
+        axs[0].plot(t, m["error_norm"].max(axis=1), color=c, lw=1.5, label=label)
+        axs[1].plot(t[:N], m["command_norm"][:N].mean(axis=1), color=c, lw=1.5, label=label)
+        axs[2].plot(t, m["H_norm"], color=c, lw=1.5, label=label)
+    axs[0].set_title("max error norm max_i ‖c_i − p_i‖ (m)")
+    axs[1].set_title("mean control norm ‖u_i‖ (m/s)")
+    axs[2].set_title("normalized coverage H_norm")
+    if all(np.all(m["error_norm"] > 0) for _, _, m in runs):
+        axs[0].set_yscale("log")
+    for a in axs:
+        a.set_xlabel("t (s)")
+        a.grid(alpha=0.3)
+    axs[2].legend(fontsize=8)
+    return fig
+
+
+def plot_compare(run_dirs: Sequence[str | Path], out_path: str | Path, *,
+                 labels: Sequence[str] | None = None, dpi: int = DPI) -> Path:
+    """Overlay several finished runs (typically one per controller) like the thesis's Fig. 4.8.
+
+    Parameters
+    ----------
+    run_dirs: run folders (each with ``summary.json`` and ``metrics.npz``).
+    out_path: the image to write (``.png`` or ``.svg``; parent folders are created).
+    labels: legend entries (default: each run's ``summary["controller"]``).
+
+    Returns ``Path(out_path)``. Panels: max-over-agents error norm (log scale), mean control
+    norm, H_norm, all against time.
+    """
+    from ..outputs import load_run
+
+    runs = []
+    for k, d in enumerate(run_dirs):
+        s, m = load_run(d)
+        runs.append((labels[k] if labels else str(s.get("controller", Path(d).name)), s, m))
+    return save_figure(make_compare_figure(runs), out_path, dpi=dpi)
+
+
+def _energy_table(table) -> tuple[list[str], np.ndarray]:
+    """(controller names, energies (C, n)) from a mapping or a list of rows (see plot_energy_bars)."""
+    if isinstance(table, Mapping):
+        names = [str(k) for k in table]
+        rows = [np.atleast_1d(np.asarray(v, float)) for v in table.values()]
+    else:
+        grouped: dict[str, dict[int, float]] = {}
+        for row in table:
+            ctrl = str(row["controller"])
+            if "agent_energy" in row:
+                for i, e in enumerate(row["agent_energy"]):
+                    grouped.setdefault(ctrl, {})[i] = float(e)
+            else:
+                agent = int(row.get("agent", 1)) - 1
+                val = row["energy"] if "energy" in row else row["team_energy"]
+                grouped.setdefault(ctrl, {})[agent] = float(val)
+        names = list(grouped)
+        rows = [np.array([g[i] for i in sorted(g)]) for g in grouped.values()]
+    n = max(len(r) for r in rows)
+    E = np.full((len(rows), n), np.nan)
+    for c, r in enumerate(rows):
+        E[c, : len(r)] = r
+    return names, E
+
+
+def make_energy_figure(table) -> Figure:
+    """Figure 4.13: grouped bars, agents on the x axis, one bar per controller; a second
+    panel with the team total per controller."""
+    import matplotlib as mpl
+
+    names, E = _energy_table(table)
+    C, n = E.shape
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    ax, axt = fig.subplots(1, 2, width_ratios=[2.2, 1])
+    cyc = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
+    w = 0.8 / C
+    x = np.arange(n)
+    for c in range(C):
+        ax.bar(x + (c - (C - 1) / 2) * w, E[c], w, color=cyc[c % len(cyc)], label=names[c])
+    ax.set_xticks(x, [f"agent {i + 1}" for i in range(n)])
+    ax.set_ylabel("energy Σ∫‖u_i‖² dt")
+    ax.set_title("energy per agent")
+    ax.legend(fontsize=8)
+    tot = np.nansum(E, axis=1)
+    axt.bar(np.arange(C), tot, color=[cyc[c % len(cyc)] for c in range(C)])
+    axt.set_xticks(np.arange(C), names, rotation=30, ha="right")
+    axt.set_title("team energy")
+    for a in (ax, axt):
+        a.grid(axis="y", alpha=0.3)
+    return fig
+
+
+def plot_energy_bars(table, out_path: str | Path, *, dpi: int = DPI) -> Path:
+    """Energy bars like the thesis's Figure 4.13; returns ``Path(out_path)``.
+
+    ``table`` is either
+
+    * a mapping ``{controller: per-agent energies (sequence of n floats)}`` (a single float
+      = team energy only), or
+    * a list of row dicts, each with ``"controller"`` and either ``"agent_energy"`` (list of n
+      floats, e.g. straight from ``summary.json``), or ``"agent"`` (1-based) and ``"energy"``
+      (one row per agent), or ``"team_energy"`` (one row per controller).
+
+    Left panel: grouped bars per agent (one colour per controller); right: team totals.
+    """
+    return save_figure(make_energy_figure(table), out_path, dpi=dpi)

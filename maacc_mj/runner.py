@@ -27,6 +27,7 @@ from .controllers.base import (
 from .density import RiskDensity, Sensing
 from .metrics import Recorder, first_time_below, settle_time
 from .partition import compute_coverage
+from .plant import PlantProbe
 from .scenario import Scenario, ScenarioError
 from .world import World
 
@@ -115,7 +116,7 @@ def run(
     rng = np.random.default_rng(seed)
     ctx = ControllerContext(n_agents=n, workspace=scenario.workspace, control_period=dt_c,
                             duration=sim.duration, sensing_mu=sensing.mu, sensing_lam=sensing.lam,
-                            seed=seed, rng=rng)
+                            seed=seed, rng=rng, plant=PlantProbe(world, scenario, sensing))
     try:
         ctrl.reset(ctx)
     except Exception as exc:
@@ -226,9 +227,13 @@ def make_summary(scenario: Scenario, cname: str, params: Mapping[str, Any], seed
         "wall_time_s": wall,
         "scenario_definition": scenario.to_dict(),
     }
-    for key in ("info_are_rel_error",):
-        if key in m:
-            summary["max_are_rel_error"] = float(np.nanmax(m[key])) if np.isfinite(m[key]).any() else None
-    if "info_skipped" in m:
-        summary["skipped_steps"] = int(np.nansum(m["info_skipped"]))
+    if "info_rel_err" in m:
+        re_ = np.asarray(m["info_rel_err"], float)
+        st_ = np.asarray(m["info_status"], float) if "info_status" in m else np.zeros_like(re_)
+        ok_ = np.isfinite(re_) & (st_ == 0)  # only freshly learned steps (status 0)
+        summary["max_are_rel_error"] = float(re_[ok_].max()) if ok_.any() else None
+    if "info_status" in m:
+        st_ = np.asarray(m["info_status"], float)
+        # a (step, agent) is skipped when the learner kept its last gain (status not 0 or 5)
+        summary["skipped_steps"] = int(np.sum(np.isfinite(st_) & (st_ != 0) & (st_ != 5)))
     return summary

@@ -48,6 +48,8 @@ class ControllerContext:
     sensing_lam: float
     seed: int
     rng: np.random.Generator = field(repr=False, compare=False)
+    #: optional plant probe (:class:`maacc_mj.plant.PlantProbe`): digital-twin excitation rollouts
+    plant: Any = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)

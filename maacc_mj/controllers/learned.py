@@ -13,6 +13,12 @@ Each control step (every ``relearn_period`` steps), for every agent i:
 3. on any failure (model not stabilizable, rank-deficient data, no convergence) keep the last
    good gain and say why in :meth:`info` (``status`` / ``reason``).
 
+:class:`MaaccPI` also learns from the simulated vehicles (``data_source="plant"``): through
+``context.plant`` (:class:`maacc_mj.plant.PlantProbe`) it excites the MuJoCo agents in a
+digital-twin rollout from the current state — one agent at a time (``learning="turns"``) or
+all together (``"simultaneous"``) — and measures e(t) = c̃(p(t)) − p(t); the model (A_i, B_i)
+is then used only for the SciPy reference it is compared with (see docs/learning.md).
+
 :meth:`info` also records, per agent, the learned P and gain, iterations/sweeps, data rank, the
 SciPy reference (CARE / DARE) and the relative Frobenius error of P against it.
 """
@@ -28,6 +34,7 @@ from ..learning import (
     care_reference,
     collect_model_data,
     consistent_model,
+    data_from_displacement,
     dare_reference,
     discretize,
     hdp,
@@ -40,6 +47,31 @@ __all__ = ["MaaccPI", "MaaccNN"]
 
 # status codes in info()["status"]
 OK, KEPT_NOT_STABILIZABLE, KEPT_REFUSED, KEPT_NOT_CONVERGED, KEPT_NO_K0, NOT_RELEARNED = 0, 1, 2, 3, 4, 5
+
+
+#: default plant excitation frequencies, rad/s (SPEC §4.2: 1–20 rad/s)
+PLANT_FREQUENCIES = (1.1, 1.9, 3.1, 4.3, 6.7, 9.1, 12.7, 16.3, 19.7)
+
+
+class _CachedExcitation:
+    """An :class:`Excitation` that remembers its last few time grids (the model-mode rollouts
+    reuse identical grids every control step, and evaluating the sinusoids dominated them)."""
+
+    def __init__(self, exc: Excitation):
+        self.exc = exc
+        self._cache: dict[tuple, np.ndarray] = {}
+
+    def __call__(self, t):
+        tt = np.asarray(t, dtype=float)
+        if tt.ndim == 0 or tt.size < 16:
+            return self.exc(tt)
+        key = (tt.size, float(tt[0]), float(tt[-1]), float(tt[1] - tt[0]))
+        out = self._cache.get(key)
+        if out is None:
+            if len(self._cache) > 8:
+                self._cache.clear()
+            out = self._cache[key] = self.exc(tt)
+        return out
 
 
 def _as_matrix(x: float | Sequence[Sequence[float]] | np.ndarray, name: str) -> np.ndarray:
@@ -96,6 +128,8 @@ class _Learned(BaseController):
         self._P_ref = nan22.copy()
         self._G_ref = nan22.copy()
         self._rel_err = np.full(n, np.nan)
+        self._gain_err = np.full(n, np.nan)
+        self._cl = np.full(n, np.nan)
         self._iters = np.zeros(n, dtype=int)
         self._rank = np.zeros(n, dtype=int)
         self._status = np.full(n, NOT_RELEARNED, dtype=int)
@@ -114,7 +148,20 @@ class _Learned(BaseController):
     def _learn(self, i: int, A: np.ndarray, B: np.ndarray, e: np.ndarray, obs: Observation) -> None:
         raise NotImplementedError  # pragma: no cover
 
+    def _learn_team(self, obs: Observation, E: np.ndarray, Jd: np.ndarray, cs: Any) -> bool:
+        """Learn for all agents at once (plant data); False: use the per-agent :meth:`_learn`."""
+        return False
+
+    def _diagnose(self, i: int) -> None:
+        """Gain error against the reference and the closed-loop stability margin of the model."""
+        G, Gr = self._gain[i], self._G_ref[i]
+        if np.all(np.isfinite(Gr)) and np.all(np.isfinite(G)):
+            self._gain_err[i] = np.linalg.norm(G - Gr) / max(np.linalg.norm(Gr), 1e-300)
+        else:
+            self._gain_err[i] = np.nan
+
     def _keep(self, i: int, t: float, status: int, reason: str) -> None:
+        self._gain_err[i] = np.nan
         self._status[i] = status
         self._reason[i] = reason
         self.log.append(f"t = {t:.3f} s, agent {i}: kept last gain — {reason}")
@@ -128,14 +175,15 @@ class _Learned(BaseController):
         E = np.asarray(cs.centroids) - np.asarray(obs.positions)
         Jd = np.asarray(cs.jac_diag)
         if self._step % self.relearn_period == 0:
-            for i in range(n):
-                A, B = self.model(Jd[i], float(cs.masses[i]), float(cs.dmdt[i]))
-                try:
-                    with np.errstate(over="ignore", invalid="ignore"):
-                        self._learn(i, A, B, E[i], obs)
-                except (LearningError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
-                    self._keep(i, obs.t, KEPT_NOT_STABILIZABLE if isinstance(exc, LearningError)
-                               else KEPT_REFUSED, f"{type(exc).__name__}: {exc}")
+            if not self._learn_team(obs, E, Jd, cs):
+                for i in range(n):
+                    A, B = self.model(Jd[i], float(cs.masses[i]), float(cs.dmdt[i]))
+                    try:
+                        with np.errstate(over="ignore", invalid="ignore"):
+                            self._learn(i, A, B, E[i], obs)
+                    except (LearningError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+                        self._keep(i, obs.t, KEPT_NOT_STABILIZABLE if isinstance(exc, LearningError)
+                                   else KEPT_REFUSED, f"{type(exc).__name__}: {exc}")
         else:
             self._status[:] = NOT_RELEARNED
         self._step += 1
@@ -153,6 +201,8 @@ class _Learned(BaseController):
             "P_ref": self._P_ref.copy(),
             "gain_ref": self._G_ref.copy(),
             "rel_err": self._rel_err.copy(),
+            "gain_rel_err": self._gain_err.copy(),
+            "cl_eig": self._cl.copy(),
             "status": self._status.copy(),
             "reason": np.array(self._reason, dtype=str),
         }
@@ -192,9 +242,38 @@ class MaaccPI(_Learned):
         R: float | np.ndarray = 1.0,
         centroid: str = "generalized",
         kp: float = 1.0,
+        data_source: str = "model",
+        learning: str = "turns",
+        plant_window: float = 2.0,
+        plant_intervals: int = 20,
+        plant_sample_dt: float = 0.01,
+        plant_amplitude: float = 0.05,
+        plant_frequencies: Sequence[float] | None = None,
+        plant_input: str = "displacement",
     ):
         super().__init__(error_model=error_model, relearn_period=relearn_period, Q=Q, R=R,
                          tol=tol, centroid=centroid, kp=kp)
+        if data_source not in ("model", "plant"):
+            raise ValueError(f"data_source must be 'model' or 'plant', got {data_source!r}")
+        if learning not in ("turns", "simultaneous"):
+            raise ValueError(f"learning must be 'turns' or 'simultaneous', got {learning!r}")
+        if plant_input not in ("displacement", "command"):
+            raise ValueError(f"plant_input must be 'displacement' or 'command', got {plant_input!r}")
+        if not plant_window > 0 or int(plant_intervals) < 1 or not 0 < plant_sample_dt <= 0.01:
+            raise ValueError("plant_window > 0, plant_intervals ≥ 1 and plant_sample_dt in (0, 0.01] s "
+                             "are required (SPEC §4.2)")
+        if not plant_amplitude > 0:
+            raise ValueError(f"plant_amplitude must be positive, got {plant_amplitude}")
+        self.data_source = data_source
+        self.learning = learning
+        self.plant_window = float(plant_window)
+        self.plant_intervals = int(plant_intervals)
+        self.plant_sample_dt = float(plant_sample_dt)
+        self.plant_amplitude = float(plant_amplitude)
+        self.plant_frequencies = tuple(float(f) for f in plant_frequencies) if plant_frequencies \
+            else PLANT_FREQUENCIES
+        self.plant_input = plant_input
+        self._exc_cache: dict[int, _CachedExcitation] = {}
         if not 0 < dt <= 0.01:
             raise ValueError(f"dt must be in (0, 0.01] s (SPEC §4.2), got {dt}")
         if int(n_intervals) < 1 or not interval_length > 0:
@@ -212,9 +291,87 @@ class MaaccPI(_Learned):
     def _initial_gain(self) -> np.ndarray:
         return self.K0.copy()
 
-    def _excitation(self, i: int) -> Excitation:
-        return Excitation(self.excitation_amplitude, self.excitation_frequencies, m=2,
-                          seed=self.excitation_seed + i)
+    def _excitation(self, i: int) -> "_CachedExcitation":
+        if i not in self._exc_cache:
+            self._exc_cache[i] = _CachedExcitation(Excitation(
+                self.excitation_amplitude, self.excitation_frequencies, m=2, seed=self.excitation_seed + i))
+        return self._exc_cache[i]
+
+    def _plant_excitation(self, i: int) -> Excitation:
+        # per-sinusoid amplitude so that |ε_c(t)| ≤ plant_amplitude on each axis
+        return Excitation(self.plant_amplitude / len(self.plant_frequencies), self.plant_frequencies,
+                          m=2, seed=self.excitation_seed + i)
+
+    # ------------------------------------------------------------ plant data (SPEC §4.2)
+    def _learn_team(self, obs: Observation, E: np.ndarray, Jd: np.ndarray, cs: Any) -> bool:
+        if self.data_source != "plant":
+            return False
+        probe = getattr(self.context, "plant", None) if self.context is not None else None
+        n = obs.n_agents
+        if probe is None:
+            for i in range(n):
+                self._keep(i, obs.t, KEPT_REFUSED, "data_source='plant' but the context has no plant "
+                                                   "probe (run through maacc_mj.runner.run)")
+            return True
+        exc = [self._plant_excitation(i) for i in range(n)]
+        gains = self._gain.copy()
+        W, h = self.plant_window, self.plant_sample_dt
+
+        def law(active: list[int]):
+            def inputs(tau: float, p: np.ndarray, e: np.ndarray) -> np.ndarray:
+                u = np.zeros((n, 2))
+                for j in active:
+                    u[j] = -gains[j] @ e[j] + exc[j](tau)
+                return u
+            return inputs
+
+        trajs: dict[int, Any] = {}
+        if self.learning == "turns":
+            for i in range(n):
+                trajs[i] = probe.excite(law([i]), W, h, kind=self.centroid)
+        else:
+            tr = probe.excite(law(list(range(n))), W, h, kind=self.centroid)
+            trajs = {i: tr for i in range(n)}
+        for i in range(n):
+            A, B = self.model(Jd[i], float(cs.masses[i]), float(cs.dmdt[i]))
+            try:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    self._learn_from_plant(i, A, B, trajs[i], obs)
+            except (LearningError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc_:
+                self._keep(i, obs.t, KEPT_REFUSED, f"{type(exc_).__name__}: {exc_}")
+        return True
+
+    def _learn_from_plant(self, i: int, A: np.ndarray, B: np.ndarray, tr: Any, obs: Observation) -> None:
+        try:
+            self._P_ref[i], self._G_ref[i] = care_reference(A, B, self.Q, self.R)
+        except LearningError:
+            self._P_ref[i] = self._G_ref[i] = np.nan  # the data are model-free: learn anyway
+        tau = tr.tau
+        N = len(tau) - 1
+        spi = max(1, N // self.plant_intervals)
+        bounds = np.arange(0, spi * self.plant_intervals + 1, spi)
+        if self.plant_input == "displacement":
+            p = tr.positions[:, i]
+        else:  # ∫ e⊗u with the commanded u (biased by actuator lag, SPEC §4.2)
+            p = np.vstack([np.zeros((1, 2)), np.cumsum(tr.commands[:, i] * np.diff(tau)[:, None], axis=0)])
+        data = data_from_displacement(tau, tr.errors[:, i], p, boundaries=bounds)
+        K0 = self._gain[i]
+        res = policy_iteration(data, K0, self.Q, self.R, tol=self.tol, max_iter=self.max_iter)
+        self._rank[i] = res.rank if res.rank is not None else 0
+        self._iters[i] = res.iterations
+        if res.P is None or res.K is None:
+            return self._keep(i, obs.t, KEPT_REFUSED, res.reason)
+        if not res.converged:
+            return self._keep(i, obs.t, KEPT_NOT_CONVERGED, res.reason)
+        if not np.all(np.isfinite(res.P)) or np.min(np.linalg.eigvalsh(0.5 * (res.P + res.P.T))) <= 0:
+            return self._keep(i, obs.t, KEPT_REFUSED, "learned P is not positive definite")
+        self._P[i], self._gain[i] = res.P, res.K
+        self._rel_err[i] = (np.linalg.norm(res.P - self._P_ref[i]) / max(np.linalg.norm(self._P_ref[i]), 1e-300)
+                            if np.all(np.isfinite(self._P_ref[i])) else np.nan)
+        self._cl[i] = float(np.max(np.linalg.eigvals(A - B @ res.K).real))
+        self._diagnose(i)
+        self._status[i] = OK
+        self._reason[i] = f"plant ({self.learning}): {res.reason}"
 
     def _learn(self, i: int, A: np.ndarray, B: np.ndarray, e: np.ndarray, obs: Observation) -> None:
         try:
@@ -246,6 +403,8 @@ class MaaccPI(_Learned):
             return self._keep(i, obs.t, status, res.reason)
         self._P[i], self._gain[i] = res.P, res.K
         self._rel_err[i] = np.linalg.norm(res.P - P_ref) / max(np.linalg.norm(P_ref), 1e-300)
+        self._cl[i] = float(np.max(np.linalg.eigvals(A - B @ res.K).real))
+        self._diagnose(i)
         self._status[i] = OK
         self._reason[i] = res.reason
 
@@ -323,6 +482,8 @@ class MaaccNN(_Learned):
             return self._keep(i, obs.t, status, res.reason)
         self._P[i], self._gain[i] = res.P, res.L
         self._rel_err[i] = np.linalg.norm(res.P - P_ref) / max(np.linalg.norm(P_ref), 1e-300)
+        self._cl[i] = float(np.max(np.abs(np.linalg.eigvals(Ad + Bd @ res.L))))
+        self._diagnose(i)
         self._status[i] = OK
         self._reason[i] = res.reason
 

@@ -21,6 +21,7 @@ from .pi import (
     PIResult,
     P_from_phat,
     collect_model_data,
+    data_from_displacement,
     data_from_trajectory,
     kleinman,
     policy_iteration,
@@ -31,5 +32,5 @@ __all__ = [
     "LearningError", "care_reference", "consistent_model", "dare_reference", "discretize",
     "is_stabilizable", "thesis_model", "Excitation", "HDPResult", "P_from_critic", "hdp",
     "hdp_basis", "sample_states", "PIData", "PIResult", "P_from_phat", "collect_model_data",
-    "data_from_trajectory", "kleinman", "policy_iteration", "quad_basis",
+    "data_from_trajectory", "data_from_displacement", "kleinman", "policy_iteration", "quad_basis",
 ]

@@ -39,6 +39,7 @@ __all__ = [
     "P_from_phat",
     "collect_model_data",
     "data_from_trajectory",
+    "data_from_displacement",
     "policy_iteration",
     "kleinman",
 ]
@@ -268,6 +269,41 @@ def data_from_trajectory(
         I_ee=_segment_integrals(t, qb, bounds, method),
         I_eu=_segment_integrals(t, eu, bounds, method),
     )
+
+
+def data_from_displacement(
+    t: np.ndarray,
+    e: np.ndarray,
+    p: np.ndarray,
+    *,
+    boundaries: Sequence[int],
+) -> PIData:
+    """PI data whose input integrals come from the measured displacement (SPEC §4.2, turns).
+
+    t (N,), e (N, n) sampled errors, p (N, m) sampled positions of the excited agent.  With
+    ṗ = v the agent's real velocity, ∫ e⊗v dτ over one sample is approximated by the
+    trapezoid ½(e_k + e_{k+1}) ⊗ (p_{k+1} − p_k) — no commanded input and no actuator model is
+    used, so actuator lag cannot bias it.  I_ee by the trapezoid rule, δ_ee exact.
+    """
+    t = np.asarray(t, dtype=float).ravel()
+    e = np.asarray(e, dtype=float)
+    p = np.asarray(p, dtype=float)
+    if e.ndim != 2 or p.ndim != 2 or len(e) != len(t) or len(p) != len(t):
+        raise ValueError("t (N,), e (N, n) and p (N, m) must have the same length N")
+    N, n = e.shape
+    m = p.shape[1]
+    bounds = np.asarray(boundaries, dtype=int)
+    if len(bounds) < 2 or np.any(np.diff(bounds) <= 0) or bounds[0] < 0 or bounds[-1] >= N:
+        raise ValueError("boundaries must be strictly increasing indices into t")
+    em = 0.5 * (e[1:] + e[:-1])
+    dp = np.diff(p, axis=0)
+    deu = (em[:, :, None] * dp[:, None, :]).reshape(N - 1, n * m)
+    qb = quad_basis(e)
+    dq = 0.5 * (qb[1:] + qb[:-1]) * np.diff(t)[:, None]
+    c_eu = np.vstack([np.zeros((1, n * m)), np.cumsum(deu, axis=0)])
+    c_ee = np.vstack([np.zeros((1, dq.shape[1])), np.cumsum(dq, axis=0)])
+    return PIData(delta_ee=np.diff(qb[bounds], axis=0), I_ee=np.diff(c_ee[bounds], axis=0),
+                  I_eu=np.diff(c_eu[bounds], axis=0))
 
 
 # --------------------------------------------------------------------------- iteration

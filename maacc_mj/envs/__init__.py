@@ -1,0 +1,283 @@
+"""Reinforcement-learning adapters (optional extra ``maacc-mj[rl]``; docs/envs.md).
+
+* :class:`maacc_mj.envs.gym_env.CoverageEnv` — a centralized Gymnasium ``Env`` (one action
+  for the whole team), registered as ``"maacc_mj/Coverage-v0"``;
+* :class:`maacc_mj.envs.pettingzoo_env.CoverageParallelEnv` — a PettingZoo ``ParallelEnv``,
+  one agent per vehicle, each observing its own local (Voronoi-neighbour) view.
+
+Both are thin layers over :class:`CoverageSim` below: the runner's closed loop cut at the
+controller — ``World`` (MuJoCo) + :func:`maacc_mj.partition.compute_coverage`, one env step =
+one control period (the command is held for ``sim.control_period`` s of physics), the same
+:class:`maacc_mj.controllers.base.Observation` a controller sees, and the runner's own
+command check. Episodes are truncated at the scenario's ``sim.duration``.
+
+``make_gym_env`` / ``make_parallel_env`` import lazily so ``import maacc_mj.envs`` does not need
+gymnasium or pettingzoo.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..controllers.base import Observation
+from ..density import RiskDensity, Sensing
+from ..partition import compute_coverage
+from ..scenario import Scenario, load_scenario
+from ..world import World, agent_color
+from .rewards import RewardConfig, RewardTerms, as_reward_fn, step_reward
+
+__all__ = ["CoverageSim", "StepResult", "RewardConfig", "RewardTerms", "step_reward",
+           "make_gym_env", "make_parallel_env", "Renderer", "raster_frame", "resolve_scenario"]
+
+
+def resolve_scenario(scenario: str | Path | Scenario, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """A bundled name, a TOML path or a ``Scenario``, with dotted-key overrides."""
+    if isinstance(scenario, Scenario):
+        return scenario.with_overrides(dict(overrides)) if overrides else scenario
+    return load_scenario(scenario, dict(overrides or {}))
+
+
+@dataclass(frozen=True)
+class StepResult:
+    obs: Observation          # after the step
+    prev: Observation         # before the step
+    applied: np.ndarray       # (n, 2) command the world applied (m/s)
+    failed: str | None        # why the coverage could not be computed (episode over), or None
+
+
+class CoverageSim:
+    """One closed-loop episode, stepped from outside: the runner's loop body (runner.run)
+    without the controller and the recorder.
+
+    ``reset(positions=None)`` → :class:`Observation` at t = 0; ``step(u)`` holds the (n, 2)
+    velocity command for one control period and returns a :class:`StepResult`. ``k`` counts
+    control periods; ``truncated`` is True once k reaches ``sim.n_control_steps``.
+    """
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.world = World(scenario)
+        self.n = scenario.agents.n
+        self.n_targets = len(scenario.targets)
+        self.dt = scenario.sim.control_period
+        self.n_steps = scenario.sim.n_control_steps
+        self.sensing = Sensing(scenario.sensing.mu, scenario.sensing.lam)
+        self.k = 0
+        self.obs: Observation | None = None
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    @property
+    def truncated(self) -> bool:
+        return self.k >= self.n_steps
+
+    def observe(self) -> Observation:
+        """The observation at t = k Δ (what runner.run builds for the controller)."""
+        t = self.t
+        w, sc = self.world, self.scenario
+        p, v = w.positions(), w.velocities()
+        tp, tv = w.targets(t)
+        density = RiskDensity(sc.density.phi0, sc.density.beta, tp, tv)
+        cov = compute_coverage(p, sc.workspace, density, sensing=self.sensing, t=t)
+        return Observation(t=t, positions=p, velocities=v, target_positions=tp,
+                           target_velocities=tv, coverage=cov, control_period=self.dt)
+
+    def reset(self, positions: np.ndarray | None = None) -> Observation:
+        self.world.reset()
+        if positions is not None:
+            self.world.set_positions(np.asarray(positions, float).reshape(self.n, 2))
+        self.k = 0
+        self.obs = self.observe()
+        return self.obs
+
+    def step(self, u: np.ndarray, name: str = "env action") -> StepResult:
+        from ..runner import _check_command  # the runner's check: shape (n, 2), finite
+
+        if self.obs is None:
+            raise RuntimeError("call reset() before step()")
+        if self.truncated:
+            raise RuntimeError(f"episode is over (t = {self.t:.3f} s = sim.duration); call reset()")
+        u = _check_command(u, self.n, name, self.t)
+        prev = self.obs
+        applied = self.world.command(u)
+        self.world.advance(self.dt)
+        self.k += 1
+        try:
+            self.obs = self.observe()
+            failed = None
+        except ValueError as exc:  # e.g. coincident agents: no Voronoi partition
+            failed = f"coverage failed at t = {self.t:.3f} s: {exc}"
+        return StepResult(self.obs if failed is None else prev, prev, applied, failed)
+
+    def random_start(self, rng: np.random.Generator, noise: float) -> np.ndarray:
+        """The scenario's start positions plus N(0, noise²) per coordinate, projected at least
+        one agent radius inside Ω."""
+        p0 = np.asarray(self.scenario.agents.positions, float)
+        if noise <= 0:
+            return p0.copy()
+        p = p0 + rng.normal(0.0, noise, size=p0.shape)
+        return self.scenario.workspace.project_inside(p, margin=self.scenario.agents.radius)
+
+
+# --------------------------------------------------------------------------- rendering
+
+def _segment_pixels(a: np.ndarray, b: np.ndarray, to_px, step: float) -> tuple[np.ndarray, np.ndarray]:
+    n = max(2, int(np.linalg.norm(b - a) / step) + 1)
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return to_px(a + s * (b - a))
+
+
+def raster_frame(scenario: Scenario, obs: Observation, size: tuple[int, int] = (480, 480),
+                 centroid: str = "generalized") -> np.ndarray:
+    """A top-down ``(H, W, 3) uint8`` picture in pure NumPy (no OpenGL): water inside Ω,
+    land outside, Voronoi cell edges, centroids (small white dots), agents (coloured discs),
+    targets (red discs)."""
+    W, H = int(size[0]), int(size[1])
+    verts = np.asarray(scenario.workspace.vertices, float)
+    lo, hi = verts.min(0), verts.max(0)
+    pad = 0.04 * float((hi - lo).max())
+    lo, hi = lo - pad, hi + pad
+    scale = min(W / (hi[0] - lo[0]), H / (hi[1] - lo[1]))
+    off = np.array([(W - scale * (hi[0] - lo[0])) / 2, (H - scale * (hi[1] - lo[1])) / 2])
+
+    def to_px(q):
+        q = np.atleast_2d(q)
+        x = off[0] + (q[:, 0] - lo[0]) * scale
+        y = H - 1 - (off[1] + (q[:, 1] - lo[1]) * scale)
+        return np.clip(y.astype(int), 0, H - 1), np.clip(x.astype(int), 0, W - 1)
+
+    jj, ii = np.meshgrid(np.arange(W), np.arange(H))
+    world_pts = np.stack([lo[0] + (jj + 0.5 - off[0]) / scale,
+                          lo[1] + (H - 1 - ii + 0.5 - off[1]) / scale], axis=-1)
+    img = np.empty((H, W, 3), np.uint8)
+    img[:] = (92, 87, 77)
+    img[scenario.workspace.contains(world_pts)] = (36, 68, 104)
+
+    def disc(center, radius_m, color):
+        r = max(1.5, radius_m * scale)
+        cy, cx = to_px(center)
+        y0, y1 = max(0, int(cy[0] - r)), min(H, int(cy[0] + r) + 1)
+        x0, x1 = max(0, int(cx[0] - r)), min(W, int(cx[0] + r) + 1)
+        yy, xx = np.ogrid[y0:y1, x0:x1]
+        m = (yy - cy[0]) ** 2 + (xx - cx[0]) ** 2 <= r * r
+        img[y0:y1, x0:x1][m] = color
+
+    step = 0.5 / scale
+    for cell in obs.coverage.cells:
+        c = np.asarray(cell, float)
+        for a, b in zip(c, np.roll(c, -1, axis=0)):
+            img[_segment_pixels(a, b, to_px, step)] = (170, 190, 210)
+    for a, b in zip(verts, np.roll(verts, -1, axis=0)):
+        img[_segment_pixels(a, b, to_px, step)] = (235, 235, 235)
+    r_agent = scenario.agents.radius
+    for tp in obs.target_positions:
+        disc(tp, 1.2 * r_agent, (220, 40, 40))
+    for i, p in enumerate(obs.positions):
+        disc(p, r_agent, tuple(int(255 * x) for x in agent_color(i)[:3]))
+    for c in obs.centroids(centroid):
+        disc(c, 0.3 * r_agent, (255, 255, 255))
+    return img
+
+
+class Renderer:
+    """``rgb_array`` frames for the environments.
+
+    ``backend="auto"`` tries the project's MuJoCo renderer (:mod:`maacc_mj.render.video`,
+    imported lazily: ``FrameRenderer`` fed with the episode's own states as a ``Recording``)
+    and falls back to :func:`raster_frame` (pure NumPy) if it is missing, has no usable API or
+    no OpenGL back-end works; ``"mujoco"`` requires it; ``"raster"`` never tries it.
+    :attr:`backend` says which one is in use, :attr:`fallback_reason` why the raster is used.
+    """
+
+    def __init__(self, sim: CoverageSim, backend: str = "auto", size: tuple[int, int] = (480, 480)):
+        if backend not in ("auto", "mujoco", "raster"):
+            raise ValueError(f"render backend must be 'auto', 'mujoco' or 'raster', got {backend!r}")
+        self.sim, self.requested, self.size = sim, backend, size
+        self.backend: str | None = None if backend != "raster" else "raster"
+        self.fallback_reason: str | None = None if backend != "raster" else "requested"
+        self._frames = None
+        self._history: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, float]] = []
+
+    def reset(self) -> None:
+        self._history.clear()
+
+    def record(self, obs: Observation, team_energy: float) -> None:
+        """Remember the state at obs.t (the MuJoCo renderer replays recorded states)."""
+        if self.backend == "raster":
+            return
+        self._history.append((obs.t, self.sim.world.data.qpos.copy(), np.asarray(obs.target_positions),
+                              obs.centroids(), float(obs.coverage.H_norm), team_energy))
+
+    def _mujoco_frame(self) -> np.ndarray:
+        from ..render import video  # lazily: optional and heavy
+
+        Recording, FrameRenderer = video.Recording, video.FrameRenderer
+        h = self._history
+        t = np.array([x[0] for x in h])
+        if len(t) == 1:  # the renderer interpolates between two samples
+            h = h + h
+            t = np.array([t[0], t[0] + 1e-9])
+        sc = self.sim.scenario
+        rec = Recording(scenario=sc, controller="env", trace_t=t,
+                        trace_qpos=np.array([x[1] for x in h]),
+                        trace_targets=np.array([x[2] for x in h]).reshape(len(h), -1, 2),
+                        t=t, centroids=np.array([x[3] for x in h]), H_norm=np.array([x[4] for x in h]),
+                        team_energy=np.array([x[5] for x in h]), positions=None)
+        if self._frames is None:
+            opts = video.RenderOptions.from_scenario(sc, width=self.size[0], height=self.size[1])
+            self._frames = FrameRenderer(rec, opts)
+        self._frames.rec = rec
+        return np.asarray(self._frames.frame(float(t[-1])), np.uint8)
+
+    def frame(self, obs: Observation) -> np.ndarray:
+        if self.backend != "raster":
+            try:
+                img = self._mujoco_frame()
+                self.backend = "mujoco"
+                return img
+            except Exception as exc:  # missing module, changed API, no GL back-end
+                if self.requested == "mujoco":
+                    raise
+                self.backend, self.fallback_reason = "raster", f"{type(exc).__name__}: {exc}"
+                self._history.clear()
+        return raster_frame(self.sim.scenario, obs, self.size)
+
+    def close(self) -> None:
+        if self._frames is not None:
+            try:
+                self._frames.close()
+            finally:
+                self._frames = None
+
+
+# --------------------------------------------------------------------------- lazy factories
+
+def make_gym_env(scenario: str | Path | Scenario = "static_density", **kwargs):
+    """``CoverageEnv(scenario, **kwargs)`` (needs gymnasium)."""
+    from .gym_env import CoverageEnv
+
+    return CoverageEnv(scenario, **kwargs)
+
+
+def make_parallel_env(scenario: str | Path | Scenario = "static_density", **kwargs):
+    """``CoverageParallelEnv(scenario, **kwargs)`` (needs pettingzoo)."""
+    from .pettingzoo_env import CoverageParallelEnv
+
+    return CoverageParallelEnv(scenario, **kwargs)
+
+
+def __getattr__(name: str):
+    if name == "CoverageEnv":
+        from .gym_env import CoverageEnv
+
+        return CoverageEnv
+    if name == "CoverageParallelEnv":
+        from .pettingzoo_env import CoverageParallelEnv
+
+        return CoverageParallelEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

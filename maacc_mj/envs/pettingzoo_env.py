@@ -1,0 +1,226 @@
+"""A PettingZoo ``ParallelEnv``: one agent per vehicle, each seeing its local view (docs/envs.md).
+
+    env = CoverageParallelEnv("thesis_one_target_linear", max_neighbors=4)
+    obs, infos = env.reset(seed=0)
+    while env.agents:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        obs, rewards, terminations, truncations, infos = env.step(actions)
+
+Agents are ``"agent_0" … "agent_{n-1}"`` (vehicle i = agent_i). Every agent acts every step.
+
+* action (per agent): ``Box(-u_max, u_max, (2,), float32)``, its commanded velocity (m/s),
+  held for one control period (u_max as in :mod:`maacc_mj.envs.gym_env`). An agent missing
+  from the action dict commands zero velocity.
+* observation (per agent): a float32 vector built from ``Observation.local_view(i)`` — only
+  agent i's cell and its Voronoi neighbours, all relative to p_i, no absolute positions
+  (unless ``include_position=True``). With K = ``max_neighbors``:
+
+  ====================  ======  ===================================================
+  slice                 size    content
+  ====================  ======  ===================================================
+  [0:2]                 2       e_i = c_i − p_i (m)
+  [2:4]                 2       v_i, own measured velocity (m/s)
+  [4:6]                 2       ∂_t c_i (m/s)
+  [6]                   1       m_i, own cell mass
+  [7]                   1       ∂_t m_i / m_i (1/s)
+  [8 : 8+2K]            2K      p_j − p_i of the K nearest Voronoi neighbours (m), 0-padded
+  [8+2K : 8+4K]         2K      e_j = c_j − p_j of the same neighbours (m), 0-padded
+  [8+4K : 8+5K]         K       mask: 1 for a real neighbour, 0 for padding
+  [8+5K : 10+5K]        2       p_i (m), only with ``include_position=True``
+  ====================  ======  ===================================================
+
+  Neighbours are sorted by distance; beyond K the farthest are dropped. The default K is
+  min(n − 1, 6). Centroids are generalized (c̃) unless ``centroid="plain"``.
+  :attr:`CoverageParallelEnv.obs_layout` gives these slices by name.
+* reward (per agent): r_i of :mod:`maacc_mj.envs.rewards` (shared ΔH_norm term, own energy, own
+  error); ``infos[agent]`` has ``energy``, ``error`` and the team reward.
+* termination: all agents, only when the coverage cannot be computed (coincident agents).
+* truncation: all agents at the scenario's ``sim.duration``; ``agents`` is then empty.
+* ``state()``: the centralized observation (positions, velocities, errors of all agents,
+  flattened), with ``state_space``.
+* ``render_mode="rgb_array"``: as the Gymnasium env (:class:`maacc_mj.envs.Renderer`).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from . import CoverageSim, Renderer, resolve_scenario
+from .gym_env import DEFAULT_U_MAX
+from .rewards import as_reward_fn
+
+__all__ = ["CoverageParallelEnv", "parallel_env"]
+
+
+class CoverageParallelEnv(ParallelEnv):
+    """Distributed coverage control as a multi-agent environment (module docstring)."""
+
+    metadata = {"name": "maacc_coverage_v0", "render_modes": ["rgb_array"], "render_fps": 4,
+                "is_parallelizable": True}
+
+    def __init__(self, scenario: str | Path | Any = "static_density", *,
+                 overrides: Mapping[str, Any] | None = None, reward: Any = None,
+                 max_speed: float | None = None, max_neighbors: int | None = None,
+                 include_position: bool = False, init_noise: float = 0.0,
+                 centroid: str = "generalized", render_mode: str | None = None,
+                 render_backend: str = "auto", render_size: tuple[int, int] = (480, 480)):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.scenario = resolve_scenario(scenario, overrides)
+        self.sim = CoverageSim(self.scenario)
+        n = self.sim.n
+        self.reward_fn, self.reward_config = as_reward_fn(reward)
+        self.centroid = centroid
+        self.init_noise = float(init_noise)
+        self.include_position = bool(include_position)
+        K = min(n - 1, 6) if max_neighbors is None else int(max_neighbors)
+        if K < 0:
+            raise ValueError(f"max_neighbors must be ≥ 0, got {max_neighbors!r}")
+        self.max_neighbors = K
+        u_max = max_speed if max_speed is not None else (self.scenario.agents.max_speed or DEFAULT_U_MAX)
+        self.u_max = float(u_max)
+        self.possible_agents = [f"agent_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.obs_layout = {"error": slice(0, 2), "velocity": slice(2, 4), "dcdt": slice(4, 6),
+                           "mass": slice(6, 7), "dmdt_over_m": slice(7, 8),
+                           "neighbor_rel_positions": slice(8, 8 + 2 * K),
+                           "neighbor_errors": slice(8 + 2 * K, 8 + 4 * K),
+                           "neighbor_mask": slice(8 + 4 * K, 8 + 5 * K)}
+        dim = 8 + 5 * K
+        if self.include_position:
+            self.obs_layout["position"] = slice(dim, dim + 2)
+            dim += 2
+        self.obs_dim = dim
+        self.observation_spaces = {a: spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+                                   for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Box(-self.u_max, self.u_max, (2,), np.float32)
+                              for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (6 * n,), np.float32)
+        self.render_mode = render_mode
+        self._renderer = Renderer(self.sim, render_backend, render_size) if render_mode else None
+        self._rng = np.random.default_rng()
+        self._energy = 0.0
+
+    # the same space object every call (parallel_api_test checks identity)
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    # ------------------------------------------------------------------ encoding
+    def local_observation(self, obs, i: int) -> np.ndarray:
+        """Agent i's observation vector (module docstring) from an ``Observation``."""
+        v = obs.local_view(i, self.centroid)
+        K = self.max_neighbors
+        out = np.zeros(self.obs_dim, np.float64)
+        out[0:2] = v.error
+        out[2:4] = obs.velocities[i]
+        out[4:6] = v.dcdt
+        out[6] = v.mass
+        out[7] = v.dmdt / v.mass if v.mass > 0 else 0.0
+        if K and len(v.neighbors):
+            rel = v.neighbor_positions - v.position
+            order = np.argsort(np.linalg.norm(rel, axis=1), kind="stable")[:K]
+            d = len(order)
+            L = self.obs_layout
+            out[L["neighbor_rel_positions"]][: 2 * d] = rel[order].reshape(-1)
+            out[L["neighbor_errors"]][: 2 * d] = v.neighbor_errors[order].reshape(-1)
+            out[L["neighbor_mask"]][:d] = 1.0
+        if self.include_position:
+            out[self.obs_layout["position"]] = v.position
+        return out.astype(np.float32)
+
+    def _observations(self, obs) -> dict[str, np.ndarray]:
+        return {a: self.local_observation(obs, self._index[a]) for a in self.agents}
+
+    def state(self) -> np.ndarray:
+        o = self.sim.obs
+        if o is None:
+            raise RuntimeError("call reset() before state()")
+        return np.concatenate([o.positions.ravel(), o.velocities.ravel(),
+                               o.errors(self.centroid).ravel()]).astype(np.float32)
+
+    # ------------------------------------------------------------------ the ParallelEnv API
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            for i, a in enumerate(self.possible_agents):
+                self.action_spaces[a].seed(int(seed) + i)
+                self.observation_spaces[a].seed(int(seed) + i)
+        options = options or {}
+        if "positions" in options:
+            p0 = np.asarray(options["positions"], float)
+        else:
+            p0 = self.sim.random_start(self._rng, self.init_noise)
+        obs = self.sim.reset(p0)
+        self.agents = list(self.possible_agents)
+        self._energy = 0.0
+        if self._renderer is not None:
+            self._renderer.reset()
+            self._renderer.record(obs, 0.0)
+        infos = {a: {"t": obs.t} for a in self.agents}
+        return self._observations(obs), infos
+
+    def step(self, actions: Mapping[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended; call reset()")
+        n = self.sim.n
+        u = np.zeros((n, 2))
+        for a, act in actions.items():
+            if a not in self._index:
+                raise KeyError(f"unknown agent {a!r}; agents are {self.possible_agents[0]} … {self.possible_agents[-1]}")
+            u[self._index[a]] = np.clip(np.asarray(act, float).reshape(2), -self.u_max, self.u_max)
+        res = self.sim.step(u, name="CoverageParallelEnv actions")
+        dt = self.sim.dt
+        self._energy += float((res.applied ** 2).sum() * dt)
+        agents = list(self.agents)
+        failed = res.failed is not None
+        if failed:
+            pen = self.reward_config.failure if self.reward_config is not None else 0.0
+            team, per = -pen, np.full(n, -pen)
+        else:
+            team, per = self.reward_fn(res.prev, res.obs, res.applied, dt)
+        truncated = bool(self.sim.truncated and not failed)
+        err = np.linalg.norm(res.obs.errors(self.centroid), axis=1)
+        observations = self._observations(res.obs)
+        rewards = {a: float(per[self._index[a]]) for a in agents}
+        terminations = {a: failed for a in agents}
+        truncations = {a: truncated for a in agents}
+        infos = {a: {"t": res.obs.t, "team_reward": float(team),
+                     "energy": float((res.applied[self._index[a]] ** 2).sum() * dt),
+                     "error": float(err[self._index[a]]), "H_norm": float(res.obs.coverage.H_norm)}
+                 for a in agents}
+        if failed:
+            for a in agents:
+                infos[a]["failure"] = res.failed
+        if self._renderer is not None:
+            self._renderer.record(res.obs, self._energy)
+        if failed or truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self.sim.obs is None:
+            raise RuntimeError("call reset() before render()")
+        return self._renderer.frame(self.sim.obs)
+
+    @property
+    def render_backend(self) -> str | None:
+        return None if self._renderer is None else self._renderer.backend
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+
+
+def parallel_env(scenario: str | Path | Any = "static_density", **kwargs) -> CoverageParallelEnv:
+    """PettingZoo-style constructor."""
+    return CoverageParallelEnv(scenario, **kwargs)

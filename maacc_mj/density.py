@@ -115,46 +115,56 @@ class RiskDensity:
             self.target_velocities,
         )
 
-    def _gaussians(self, q: np.ndarray):
+    def _check_q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=np.float64)
-        if q.shape[-1] != 2:
+        if q.ndim == 0 or q.shape[-1] != 2:
             raise ValueError(f"q must have shape (..., 2), got {q.shape}")
+        return q
+
+    def _gaussians(self, q: np.ndarray):
+        """Offsets and Gaussians in target-major layout (L, P) (fast row-wise NumPy ops)."""
+        P = q.reshape(-1, 2)
+        qx = np.ascontiguousarray(P[:, 0])
+        qy = np.ascontiguousarray(P[:, 1])
         bx, by = self.beta
-        # (..., L)
-        dx = q[..., 0, None] - self.target_positions[:, 0]
-        dy = q[..., 1, None] - self.target_positions[:, 1]
-        g = np.exp(-0.5 * (dx * dx * (1.0 / (bx * bx)) + dy * dy * (1.0 / (by * by))))
-        return q, dx, dy, g
+        dx = qx[None, :] - self.target_positions[:, 0, None]
+        dy = qy[None, :] - self.target_positions[:, 1, None]
+        e = dx * dx
+        e *= -0.5 / (bx * bx)
+        t = dy * dy
+        t *= -0.5 / (by * by)
+        e += t
+        g = np.exp(e, out=e)
+        return dx, dy, g
 
     # ------------------------------------------------------------------ values
     def phi(self, q: np.ndarray) -> np.ndarray:
         """φ(q) (thesis 2.10–2.12), vectorized over q of shape (..., 2)."""
-        q = np.asarray(q, dtype=np.float64)
+        q = self._check_q(q)
         if self.n_targets == 0:
-            if q.shape[-1] != 2:
-                raise ValueError(f"q must have shape (..., 2), got {q.shape}")
             return np.full(q.shape[:-1], self.phi0)
-        _, _, _, g = self._gaussians(q)
-        return self.phi0 + g.sum(axis=-1)
+        _, _, g = self._gaussians(q)
+        return (self.phi0 + g.sum(axis=0)).reshape(q.shape[:-1])
 
     def dphi_dt(self, q: np.ndarray) -> np.ndarray:
         """∂_tφ(q) — the corrected formula of SPEC §1 (not the thesis's)."""
         return self.phi_and_dphi(q)[1]
 
     def phi_and_dphi(self, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """(φ(q), ∂_tφ(q)) sharing the Gaussian evaluations (SPEC §1)."""
-        q = np.asarray(q, dtype=np.float64)
+        """(φ(q), ∂_tφ(q)) sharing the Gaussian evaluations (SPEC §1):
+        ∂_tφ = Σ_h g_h [(q_x−q̄_hx) q̄̇_hx/β_x² + (q_y−q̄_hy) q̄̇_hy/β_y²]."""
+        q = self._check_q(q)
         if self.n_targets == 0:
-            if q.shape[-1] != 2:
-                raise ValueError(f"q must have shape (..., 2), got {q.shape}")
             return np.full(q.shape[:-1], self.phi0), np.zeros(q.shape[:-1])
-        _, dx, dy, g = self._gaussians(q)
+        dx, dy, g = self._gaussians(q)
         bx, by = self.beta
-        vx = self.target_velocities[:, 0] * (1.0 / (bx * bx))
-        vy = self.target_velocities[:, 1] * (1.0 / (by * by))
-        phi = self.phi0 + g.sum(axis=-1)
-        dphi = (g * (dx * vx + dy * vy)).sum(axis=-1)
-        return phi, dphi
+        dx *= (self.target_velocities[:, 0] / (bx * bx))[:, None]
+        dy *= (self.target_velocities[:, 1] / (by * by))[:, None]
+        dx += dy
+        dx *= g
+        phi = self.phi0 + g.sum(axis=0)
+        dphi = dx.sum(axis=0)
+        return phi.reshape(q.shape[:-1]), dphi.reshape(q.shape[:-1])
 
 
 @dataclass(frozen=True)

@@ -155,7 +155,8 @@ class CoverageState:
 
 
 def _segment_sums(F: np.ndarray, owner: np.ndarray, nseg: int) -> np.ndarray:
-    """Σ of the columns F[:, k] over runs of equal, non-decreasing ``owner``: (K, P) -> (K, nseg)."""
+    """Σ of the columns F[:, k] over runs of equal ``owner`` (each owner one contiguous run,
+    runs in any order): (K, P) -> (K, nseg); owners without points get 0."""
     out = np.zeros((F.shape[0], nseg))
     if owner.size == 0:
         return out
@@ -170,9 +171,10 @@ def _segment_sums(F: np.ndarray, owner: np.ndarray, nseg: int) -> np.ndarray:
 #: by r = (longest edge) / s. It is split into m = ceil(r / H_FACTOR) pieces per side and each
 #: piece gets the Gauss–Legendre order ORDER_TABLE[k][1] of the first row with r/m ≤
 #: ORDER_TABLE[k][0]. (High order on large pieces needs the fewest points.) Per-element
-#: relative error ≲ 1e-10.
-ORDER_TABLE = ((0.2, 4), (0.5, 5), (0.8, 6), (1.2, 7), (1.8, 8), (2.5, 9))
-H_FACTOR = 2.5
+#: relative error ≲ 1e-9; measured against a converged reference: ≲ 1e-9 in Jacobian
+#: blocks, ≲ 1e-11 in centroids and ∂t c.
+ORDER_TABLE = ((0.25, 4), (0.6, 5), (1.0, 6), (1.5, 7), (2.2, 8), (3.0, 9))
+H_FACTOR = 3.0
 #: a triangle farther than NEAR_SIGMAS × max(β) from every target sees < e^{-24} of its Gaussian
 NEAR_SIGMAS = 7.0
 
@@ -257,8 +259,8 @@ def compute_coverage(
         h_tri, o_tri = local_rule(longest, local_scale(ctr, rad, density, sensing), order)
     else:
         h_tri, o_tri = float(h_max), (8 if order is None else order)
-    q, w, towner = triangle_quadrature(tri, h_tri, o_tri)
-    own = cell_of_tri[towner]  # non-decreasing
+    q, w, towner = triangle_quadrature(tri, h_tri, o_tri, sort=False)
+    own = cell_of_tri[towner]  # each triangle's points contiguous
 
     phi, dphi = density.phi_and_dphi(q)
     d = q - p[own]
@@ -275,7 +277,8 @@ def compute_coverage(
     B = np.empty((3, q.shape[0]))
     B[0] = 1.0
     B[1:] = q.T
-    S = _segment_sums((G[:, None, :] * B[None, :, :]).reshape(21, -1), own, n).reshape(7, 3, n)
+    S_tri = _segment_sums((G[:, None, :] * B[None, :, :]).reshape(21, -1), towner, tri.shape[0])
+    S = _segment_sums(S_tri, cell_of_tri, n).reshape(7, 3, n)
     areas, m, gm, dm, gdm = S[0, 0], S[1, 0], S[2, 0], S[3, 0], S[4, 0]
     M, gM, dM, gdM = S[1, 1:].T, S[2, 1:].T, S[3, 1:].T, S[4, 1:].T
     area_dm = S[5:7, 0].T                              # ∫ 2λ (q − p_i)ᵀ φ̃_i

@@ -104,7 +104,7 @@ def _levels(length: np.ndarray, h_max, order) -> np.ndarray:
 
 
 def triangle_quadrature(
-    triangles: np.ndarray, h_max, order=5
+    triangles: np.ndarray, h_max, order=5, sort: bool = True
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quadrature points for many triangles at once.
 
@@ -116,9 +116,11 @@ def triangle_quadrature(
     order: Gauss–Legendre order of the collapsed rule (exact degree 2·order − 2); scalar or
         (T,) per triangle.
 
+    sort: if True, ``owner`` is non-decreasing (triangles in input order); if False, each
+        triangle's points are still contiguous but triangles come grouped by rule (cheaper).
+
     Returns ``(points (P, 2), weights (P,), owner (P,))`` with ``weights`` including the
-    triangle's area, so ``Σ weights[owner == k] == area(triangle k)``. ``owner`` is
-    non-decreasing (points are grouped by triangle, in input order).
+    triangle's area, so ``Σ weights[owner == k] == area(triangle k)``.
     """
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 2):
@@ -153,6 +155,8 @@ def triangle_quadrature(
     if len(P) == 1:
         return P[0], W[0], O[0]
     pts, ww, own = np.concatenate(P), np.concatenate(W), np.concatenate(O)
+    if not sort:
+        return pts, ww, own
     perm = np.argsort(own, kind="stable")  # keep points grouped by triangle, in order
     return pts[perm], ww[perm], own[perm]
 

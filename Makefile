@@ -18,11 +18,11 @@ install: $(STAMP)
 
 ## Run the main job: the thesis's one-target scenario end to end, with video and figures.
 demo: $(STAMP)
-	$(VENV)/bin/maacc-mj run scenarios/thesis_one_target_linear.toml --video --out runs/demo
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/maacc-mj run scenarios/thesis_one_target_linear.toml --video --out runs/demo
 
 ## Run the test suite.
 test: $(STAMP)
-	$(VPY) -m pytest -q
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VPY) -m pytest -q
 
 bench: $(STAMP)
 	$(VPY) benchmarks/bench_partition.py

@@ -41,6 +41,7 @@ from ..learning import (
     policy_iteration,
     thesis_model,
 )
+from ..learning._blas import single_thread
 from .base import BaseController, ControllerContext, Observation
 
 __all__ = ["MaaccPI", "MaaccNN"]
@@ -175,19 +176,24 @@ class _Learned(BaseController):
         E = np.asarray(cs.centroids) - np.asarray(obs.positions)
         Jd = np.asarray(cs.jac_diag)
         if self._step % self.relearn_period == 0:
-            if not self._learn_team(obs, E, Jd, cs):
-                for i in range(n):
-                    A, B = self.model(Jd[i], float(cs.masses[i]), float(cs.dmdt[i]))
-                    try:
-                        with np.errstate(over="ignore", invalid="ignore"):
-                            self._learn(i, A, B, E[i], obs)
-                    except (LearningError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
-                        self._keep(i, obs.t, KEPT_NOT_STABILIZABLE if isinstance(exc, LearningError)
-                                   else KEPT_REFUSED, f"{type(exc).__name__}: {exc}")
+            with single_thread():
+                self._learn_all(obs, E, Jd, cs)
         else:
             self._status[:] = NOT_RELEARNED
         self._step += 1
         return self._command(E)
+
+    def _learn_all(self, obs: Observation, E: np.ndarray, Jd: np.ndarray, cs: Any) -> None:
+        if self._learn_team(obs, E, Jd, cs):
+            return
+        for i in range(obs.n_agents):
+            A, B = self.model(Jd[i], float(cs.masses[i]), float(cs.dmdt[i]))
+            try:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    self._learn(i, A, B, E[i], obs)
+            except (LearningError, np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+                self._keep(i, obs.t, KEPT_NOT_STABILIZABLE if isinstance(exc, LearningError)
+                           else KEPT_REFUSED, f"{type(exc).__name__}: {exc}")
 
     def _command(self, E: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"maacc-mj: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `maacc-mj list | head`
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("maacc-mj: interrupted", file=sys.stderr)
         return 130

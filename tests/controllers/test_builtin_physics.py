@@ -2,11 +2,11 @@
 pytest plugin (``maacc_mj.testing``: the ``maacc_run`` fixture and the ``assert_*`` helpers).
 
 Measured on static_density from the thesis positions (kp = 1, Δ = 1 s, 5 agents):
-max_i ‖c̃_i − p_i‖ first ≤ 1e-3 m at t ≈ 63 s for lloyd / energy_efficient / cortes, 14 s for
+max_i ‖c̃_i − p_i‖ first ≤ 1e-3 m at t = 64 s for lloyd / energy_efficient / cortes, 14 s for
 tvd_c and 36 s for tvd_d1. The proportional laws are slow because they follow ė = −k_p(I − J)e:
-the slowest mode of I − J near this CVT has σ_min ≈ 0.05, so the error decays like e^{−0.05 t}
-(≈ ×0.6 per 10 s), while TVD inverts I − J (tvd_c: ė = −k_p e exactly). Hence 80 s runs, with the
-tolerance required from t = 70 s on (≈ 1.7× margin for the slow laws, measured 7e-4 m at 70 s).
+the slowest mode of I − J near this CVT has σ_min ≈ 0.06 (tvd_c's info_sigma_min), so the error
+decays like e^{−0.05 t} (measured: ×0.6 per 10 s), while TVD inverts I − J (tvd_c: ė = −k_p e
+exactly). Hence 80 s runs, with the tolerance required from t = 70 s on (≈ 1.7× margin for the slow laws, measured 7e-4 m at 70 s).
 """
 from __future__ import annotations
 

@@ -299,7 +299,9 @@ def compute_coverage(
     if h_max is None:
         ectr = 0.5 * (ea + eb)
         elen = np.linalg.norm(eb - ea, axis=1)
-        h_edge, o_edge = local_rule(elen, local_scale(ectr, 0.5 * elen, density, sensing), edge_order)
+        # one order for all edges (few points; fewer rule groups = less overhead)
+        h_edge = H_FACTOR * local_scale(ectr, 0.5 * elen, density, sensing)
+        o_edge = ORDER_TABLE[-1][1] if edge_order is None else edge_order
     else:
         h_edge, o_edge = float(h_max), (9 if edge_order is None else edge_order)
     qe, we, eo = segment_quadrature(ea, eb, h_edge, o_edge)

@@ -55,8 +55,13 @@ def main() -> None:
     sens = Sensing(1.0, 0.5)
     print(f"Machine: {cpu_model()}, {os.cpu_count()} logical cores; Python {platform.python_version()}, "
           f"NumPy {np.__version__}")
+    try:
+        with open("/proc/loadavg") as fh:
+            print(f"Load average at start: {' '.join(fh.read().split()[:3])}")
+    except OSError:
+        pass
     print()
-    print("| n agents | median | min | repeats | quadrature points (cells) |")
+    print("| n agents | median | min | repeats | area quadrature points |")
     print("|---:|---:|---:|---:|---:|")
     for n in (5, 32, 128, 1024):
         p = agents(n, ws)

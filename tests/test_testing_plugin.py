@@ -149,3 +149,12 @@ def test_energy_physical():
     assert_energy_below(r, 0.6, which="physical")
     with pytest.raises(AssertionError, match=r"expected physical agent 1 energy ≤ 0\.25 J, got 0\.3 J"):
         assert_energy_below(r, 0.25, agent=1, which="physical")
+
+
+def test_maacc_run_fixture_caches_and_writes(maacc_run):
+    r = maacc_run("static_density", "lloyd", overrides={"sim.duration": 3.0}, write=True)
+    assert maacc_run("static_density", "lloyd", overrides={"sim.duration": 3.0}, write=True) is r
+    assert (r.out_dir / "summary.json").exists() and (r.out_dir / "metrics.npz").exists()
+    other = maacc_run("static_density", "lloyd", overrides={"sim.duration": 3.0}, seed=1)
+    assert other is not r and other.out_dir is None
+    assert_same_metrics(r, r.out_dir)  # the written npz equals the in-memory arrays

@@ -63,13 +63,11 @@ class Workspace:
         if not np.all(np.isfinite(v)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(v), axis=1))[0])
             raise ValueError(f"vertex {bad} is not finite: {v[bad].tolist()}")
-        if v.shape[0] > 3 and np.allclose(v[0], v[-1]):
-            v = v[:-1]  # closed ring given
         scale = float(np.max(np.ptp(v, axis=0)))
         if scale <= 0:
             raise ValueError("degenerate polygon: all vertices coincide")
         tol = 1e-12 * scale * scale
-        # drop exact (to 1e-12 relative) consecutive repeats before the intersection test
+        # drop consecutive repeats (to 1e-12 relative; also a closing vertex equal to the first)
         nxt = np.roll(v, -1, axis=0)
         keep = np.sum((nxt - v) ** 2, axis=1) > tol
         v = v[keep]
@@ -199,8 +197,6 @@ class Workspace:
         q2 = q.reshape(-1, 2)
         poly = self.shrunk(float(margin))
         out = q2.copy()
-        if len(poly) < 3:  # degenerate inner region (segment or point)
-            pass
         A = self._A
         inside = np.all(q2 @ A.T - self._b <= -margin, axis=1)
         if np.all(inside):

@@ -35,6 +35,11 @@ def test_clockwise_input_reoriented():
     np.testing.assert_allclose(w.centroid, ref.centroid, atol=1e-14)
 
 
+def test_closed_ring_accepted():
+    w = Workspace(HARBOUR + [HARBOUR[0]])
+    assert w.vertices.shape == (8, 2) and w.area == pytest.approx(7.86125, abs=1e-12)
+
+
 def test_collinear_and_repeated_vertices_removed():
     w = Workspace([(0, 0), (0.5, 0), (1, 0), (1, 1), (1, 1), (0, 1)])
     assert w.vertices.shape == (4, 2)

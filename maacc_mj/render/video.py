@@ -54,6 +54,8 @@ class RenderOptions:
     text: bool = True
     crf: int = 20
     preset: str = "veryfast"
+    gif_width: int = 320  # GIFs are large: scaled down to this width (never up) ...
+    gif_fps: int = 15     # ... and at most this many frames per second
 
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> "RenderOptions":
@@ -263,10 +265,17 @@ class FrameRenderer:
         self._mj.mj_camlight(self.model, d)  # cameras and lights: not part of mj_kinematics
         return qpos[self._qxy], targets
 
-    def _upload_heat(self, targets: np.ndarray) -> None:
+    def heat_image(self, t: float) -> np.ndarray | None:
+        """The water texture (N, N, 3) at time t: φ(·, t) through the colour map (pure; may
+        run in another thread, see :func:`render_run`)."""
+        if self.heat is None:
+            return None
         sc = self.rec.scenario
-        dens = self._RiskDensity(sc.density.phi0, sc.density.beta, targets)
-        self.model.tex_data[self._texslice] = self.heat.image(dens).reshape(-1)
+        _, targets = self.rec.state_at(t)
+        return self.heat.image(self._RiskDensity(sc.density.phi0, sc.density.beta, targets))
+
+    def _upload_heat(self, image: np.ndarray) -> None:
+        self.model.tex_data[self._texslice] = image.reshape(-1)
         r = self.renderer
         r._gl_context.make_current()
         self._mj.mjr_uploadTexture(self.model, r._mjr_context, self._texid)
@@ -310,11 +319,12 @@ class FrameRenderer:
                 f"team energy = {energy:.3f}")
 
     # ------------------------------------------------------------------ the frame function
-    def scene_rgb(self, t: float) -> np.ndarray:
-        """The rendered image at t, before the text line."""
+    def scene_rgb(self, t: float, heat: np.ndarray | None = None) -> np.ndarray:
+        """The rendered image at t, before the text line (``heat``: ``heat_image(t)`` if
+        already computed)."""
         pos, targets = self.set_state(t)
         if self.heat is not None:
-            self._upload_heat(targets)
+            self._upload_heat(self.heat_image(t) if heat is None else heat)
         r = self.renderer
         r.update_scene(self.data, camera=self.camera, scene_option=self.vopt)
         if self.opts.overlays:
@@ -359,6 +369,15 @@ def iter_frames(run_dir, *, scenario=None, options: RenderOptions | None = None,
             yield float(t), fr.frame(float(t))
 
 
+def _gif_filter(opts: RenderOptions) -> str:
+    gw = min(opts.width, opts.gif_width)
+    chain = [] if opts.fps <= opts.gif_fps else [f"fps={opts.gif_fps}"]
+    if gw < opts.width:
+        chain.append(f"scale={gw}:-2:flags=area")
+    pal = "split[a][b];[a]palettegen=max_colors=128:stats_mode=diff[p];[b][p]paletteuse=dither=bayer"
+    return ",".join(chain + [pal])
+
+
 class _Sink:
     """ffmpeg writers for MP4 (libx264, yuv420p) and GIF, to temporary names."""
 
@@ -381,8 +400,7 @@ class _Sink:
                     str(tmp), (opts.width, opts.height), fps=opts.fps, codec="gif",
                     pix_fmt_out="rgb8", quality=None, macro_block_size=1,
                     ffmpeg_log_level="error",
-                    output_params=["-vf", "split[a][b];[a]palettegen=max_colors=128[p];[b][p]paletteuse",
-                                   "-loop", "0"])
+                    output_params=["-vf", _gif_filter(opts), "-loop", "0"])
             gen.send(None)
             self.items.append((gen, tmp, final))
 
@@ -465,10 +483,18 @@ def render_run(run_dir, *, scenario=None, out: str | Path | None = None,
 
             bar = tqdm(total=len(times), desc="render", unit="frame", leave=False)
         try:
-            for k, t in enumerate(times):
-                if errors:
-                    break
-                q.put((k, float(t), fr.scene_rgb(float(t))))
+            # φ's texture for frame k+1 is computed in a helper thread while frame k renders.
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(1, thread_name_prefix="maacc-heat") as pool:
+                nxt = pool.submit(fr.heat_image, float(times[0])) if len(times) else None
+                for k, t in enumerate(times):
+                    if errors:
+                        break
+                    heat = nxt.result()
+                    if k + 1 < len(times):
+                        nxt = pool.submit(fr.heat_image, float(times[k + 1]))
+                    q.put((k, float(t), fr.scene_rgb(float(t), heat)))
                 if bar is not None:
                     bar.update(1)
             ok = not errors

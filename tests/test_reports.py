@@ -1,0 +1,70 @@
+"""Thesis-style tables (maacc_mj.reports) and the compare command."""
+from __future__ import annotations
+
+import argparse
+import csv
+
+import numpy as np
+import pytest
+
+from maacc_mj.outputs import load_run
+from maacc_mj.reports import energy_rows, learner_rows, pct, thesis_tables, write_learner_tables
+from maacc_mj.runner import run
+from maacc_mj.scenario import load_scenario
+
+
+def test_thesis_tables_packaged():
+    th = thesis_tables()
+    assert th["table_4_5_team_energy"]["linear_1_target"]["maacc_rl_pi"] == 0.9613
+    assert len(th["table_4_1_pi_linear_1_target"]) == 5
+
+
+def test_pct():
+    assert pct(1.1, 1.0) == pytest.approx(10.0)
+    assert pct(None, 1.0) is None and pct(1.0, 0.0) is None
+
+
+def test_learner_table_written_and_consistent(tmp_path):
+    sc = load_scenario("thesis_one_target_linear", {"sim.duration": 8.0})
+    r = run(sc, "maacc_pi", params={"error_model": "thesis"}, out_dir=tmp_path / "pi", progress=False)
+    paths = write_learner_tables(tmp_path / "pi")
+    assert [p.name for p in paths] == ["learner_table.md", "learner_table.csv"]
+    s, m = load_run(tmp_path / "pi")
+    rows = learner_rows(s, m)
+    assert len(rows) == 5
+    N = len(m["t"]) - 1
+    for i, row in enumerate(rows):
+        np.testing.assert_allclose([row["K11"], row["K22"]], m["info_gain"][N, i].diagonal())
+        np.testing.assert_allclose([row["u_x"], row["u_y"]], m["commands"][N, i])
+        assert row["threshold_m"] == s["error_threshold"]
+    with open(paths[1]) as fh:
+        assert len(list(csv.DictReader(fh))) == 5
+    assert "stays below 0.01 m" in paths[0].read_text()
+    # no learner → no table
+    run(sc, "cortes", out_dir=tmp_path / "c", progress=False)
+    assert write_learner_tables(tmp_path / "c") == []
+
+
+def test_energy_rows_percentages():
+    rows = energy_rows([("a", {"team_energy": 1.0}), ("b", {"team_energy": 1.5}), ("c", {"team_energy": 3.0})])
+    assert rows[1]["pct_vs_a"] == pytest.approx(50.0) and rows[2]["pct_vs_previous"] == pytest.approx(100.0)
+    assert rows[0]["pct_vs_previous"] is None
+
+
+def test_compare_command(tmp_path):
+    from maacc_mj.commands import compare
+
+    p = argparse.ArgumentParser()
+    compare.add_arguments(p)
+    args = p.parse_args(["thesis_one_target_linear", "--controllers", "maacc_pi,cortes", "--set",
+                         "sim.duration=5", "--out", str(tmp_path), "--quiet", "--no-figures"])
+    assert compare.main(args) == 0
+    assert (tmp_path / "maacc_pi" / "summary.json").exists() and (tmp_path / "cortes" / "summary.json").exists()
+    assert (tmp_path / "maacc_pi" / "learner_table.md").exists()
+    with open(tmp_path / "energy_table.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["controller"] for r in rows] == ["maacc_pi", "cortes"]
+    sp, _ = load_run(tmp_path / "maacc_pi")
+    sc_, _ = load_run(tmp_path / "cortes")
+    assert sp["seed"] == sc_["seed"] and sp["duration"] == sc_["duration"] == 5.0
+    assert float(rows[1]["pct_vs_maacc_pi"]) == pytest.approx(pct(sc_["team_energy"], sp["team_energy"]), rel=1e-6)

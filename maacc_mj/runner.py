@@ -57,7 +57,20 @@ def _progress(total: int, enabled: bool | None, desc: str):
     return tqdm(total=total, desc=desc, unit="step", leave=False)
 
 
-def _check_command(u: Any, n: int, name: str, t: float) -> np.ndarray:
+def observe(world: World, scenario: Scenario, sensing: Sensing, t: float) -> Observation:
+    """What a controller sees at time ``t``: measured state, the targets, and the coverage
+    quantities of SPEC §2–3 for the density of that instant."""
+    p, v = world.positions(), world.velocities()
+    tp, tv = world.targets(t)
+    density = RiskDensity(scenario.density.phi0, scenario.density.beta, tp, tv)
+    cov = compute_coverage(p, scenario.workspace, density, sensing=sensing, t=t)
+    return Observation(t=t, positions=p, velocities=v, target_positions=tp,
+                       target_velocities=tv, coverage=cov, control_period=scenario.sim.control_period)
+
+
+def check_command(u: Any, n: int, name: str, t: float) -> np.ndarray:
+    """A controller's output as an (n, 2) float array, or :class:`ControllerError` naming
+    the controller, the time and (for NaN/inf) the agent."""
     try:
         arr = np.asarray(u, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -131,19 +144,15 @@ def run(
     try:
         for k in range(N + 1):
             t = k * dt_c
-            p, v = world.positions(), world.velocities()
-            tp, tv = world.targets(t)
-            density = RiskDensity(scenario.density.phi0, scenario.density.beta, tp, tv)
-            cov = compute_coverage(p, scenario.workspace, density, sensing=sensing, t=t)
-            obs = Observation(t=t, positions=p, velocities=v, target_positions=tp,
-                              target_velocities=tv, coverage=cov, control_period=dt_c)
+            obs = observe(world, scenario, sensing, t)
+            p, v, tp, tv, cov = obs.positions, obs.velocities, obs.target_positions, obs.target_velocities, obs.coverage
             try:
                 u_raw = ctrl.act(obs)
             except ControllerError:
                 raise
             except Exception as exc:
                 raise ControllerError(cname, t, f"act() raised {type(exc).__name__}: {exc}") from exc
-            u = _check_command(u_raw, n, cname, t)
+            u = check_command(u_raw, n, cname, t)
             if has_info:
                 try:
                     rec.log_info(k, ctrl.info() or {})
@@ -237,3 +246,6 @@ def make_summary(scenario: Scenario, cname: str, params: Mapping[str, Any], seed
         # a (step, agent) is skipped when the learner kept its last gain (status not 0 or 5)
         summary["skipped_steps"] = int(np.sum(np.isfinite(st_) & (st_ != 0) & (st_ != 5)))
     return summary
+
+
+_check_command = check_command  # older name

@@ -78,14 +78,9 @@ class CoverageSim:
 
     def observe(self) -> Observation:
         """The observation at t = k Δ (what runner.run builds for the controller)."""
-        t = self.t
-        w, sc = self.world, self.scenario
-        p, v = w.positions(), w.velocities()
-        tp, tv = w.targets(t)
-        density = RiskDensity(sc.density.phi0, sc.density.beta, tp, tv)
-        cov = compute_coverage(p, sc.workspace, density, sensing=self.sensing, t=t)
-        return Observation(t=t, positions=p, velocities=v, target_positions=tp,
-                           target_velocities=tv, coverage=cov, control_period=self.dt)
+        from ..runner import observe
+
+        return observe(self.world, self.scenario, self.sensing, self.t)
 
     def reset(self, positions: np.ndarray | None = None) -> Observation:
         self.world.reset()
@@ -96,13 +91,13 @@ class CoverageSim:
         return self.obs
 
     def step(self, u: np.ndarray, name: str = "env action") -> StepResult:
-        from ..runner import _check_command  # the runner's check: shape (n, 2), finite
+        from ..runner import check_command  # the runner's check: shape (n, 2), finite
 
         if self.obs is None:
             raise RuntimeError("call reset() before step()")
         if self.truncated:
             raise RuntimeError(f"episode is over (t = {self.t:.3f} s = sim.duration); call reset()")
-        u = _check_command(u, self.n, name, self.t)
+        u = check_command(u, self.n, name, self.t)
         prev = self.obs
         applied = self.world.command(u)
         self.world.advance(self.dt)

@@ -211,7 +211,10 @@ def write_report(out_dir: str | Path, runs: Mapping[tuple[str, str], Path], *,
         return S[(sk, mk)][0]["team_energy"] if (sk, mk) in S else None
 
     for title, pi_k, nn_k in (("thesis error model", "pi_thesis", "nn_thesis"),
-                              ("consistent error model", "pi_consistent", "nn_consistent")):
+                              ("consistent error model", "pi_consistent", "nn_consistent"),
+                              ("thesis error model at J_ii = 0 (diagnostic)", "pi_thesis_j0", "nn_thesis_j0")):
+        if not any((sk, pi_k) in S for sk in scenarios):
+            continue
         L.append(f"\n## Table 4.5 — team energy, learners with the {title}\n")
         L.append("| scenario | PI (ours) | PI (thesis) | Δ | NN (ours) | NN (thesis) | Δ | CORTES (ours) | "
                  "CORTES (thesis) | Δ | NN vs PI ours / thesis | CORTES vs NN ours / thesis |")
@@ -232,7 +235,7 @@ def write_report(out_dir: str | Path, runs: Mapping[tuple[str, str], Path], *,
     inv = {v: k for k, v in scenarios.items()}
     for num, key, tk, meth, g in spec:
         sk = inv.get(tk)
-        for model in ("thesis", "consistent"):
+        for model in ("thesis", "consistent", "thesis_j0"):
             mk = f"{meth}_{model}"
             if sk is None or (sk, mk) not in S:
                 continue
@@ -312,6 +315,14 @@ def _explanations(S, scenarios, th) -> list[str]:
             f"thesis's column (SPEC §6: 0.963 vs 0.9613), so the thesis's tables behave as if J_ii ≈ 0 (its "
             f"Jacobian 3.18 is wrong, SPEC §3) — with the correct Jacobians the thesis model does not give that "
             f"energy.")
+    if sk and (sk, "pi_thesis_j0") in S:
+        s0 = S[(sk, "pi_thesis_j0")][0]
+        ref = T45["linear_1_target"]["maacc_rl_pi"]
+        E0 = s0["team_energy"]
+        out.append(f"- **Diagnostic `pi_thesis_j0` (the thesis model evaluated with J_ii = 0, i.e. A = sB, "
+                   f"B = −2I):** team energy {E0:.4f} vs the thesis's {ref} ({_pctf(pct(E0, ref))}) on one "
+                   f"linear target — the thesis's PI column is what its model gives when the Jacobian "
+                   f"blocks vanish, gain √(1+s²) − s ≈ 0.414 at s ≈ 1.")
     if sk and (sk, "cortes") in S:
         E = S[(sk, "cortes")][0]["team_energy"]
         ref = T45["linear_1_target"]["cortes_cvt"]

@@ -2,7 +2,8 @@
 
 Runs ``thesis_one_target_linear``, ``thesis_three_targets_linear`` and
 ``thesis_one_target_oscillating`` with MAACC-RL PI and NN — each with the ``thesis`` and the
-``consistent`` error model (SPEC §4.1) — and CORTES-CVT, every run into
+``consistent`` error model (SPEC §4.1) — and CORTES-CVT, plus the diagnostic PI and NN with the
+thesis model at J_ii = 0 (``thesis_j0``: what the thesis's tables behave like), every run into
 ``OUT/<scenario>/<method>/`` (with ``learner_table.md/.csv`` for the learners), one
 ``energy_table.md/.csv`` (+ figures when available) per scenario, and ``OUT/REPORT.md`` with our
 Tables 4.1–4.5 beside the thesis's published figures and an account of every difference.
@@ -30,6 +31,8 @@ METHODS = {
     "pi_consistent": ("maacc_pi", {"error_model": "consistent"}),
     "nn_consistent": ("maacc_nn", {"error_model": "consistent"}),
     "cortes": ("cortes", {}),
+    "pi_thesis_j0": ("maacc_pi", {"error_model": "thesis_j0"}),
+    "nn_thesis_j0": ("maacc_nn", {"error_model": "thesis_j0"}),
 }
 QUICK_DURATION = 30.0
 

@@ -50,6 +50,10 @@ __all__ = ["MaaccPI", "MaaccNN"]
 OK, KEPT_NOT_STABILIZABLE, KEPT_REFUSED, KEPT_NOT_CONVERGED, KEPT_NO_K0, NOT_RELEARNED = 0, 1, 2, 3, 4, 5
 
 
+#: ``consistent`` (SPEC §4.1, recommended), ``thesis`` (3.13–3.15), ``thesis_j0`` (the thesis
+#: model with J_ii = 0: A = sB, B = −2I — a diagnostic of what the thesis's tables behave like)
+ERROR_MODELS = ("consistent", "thesis", "thesis_j0")
+
 #: default plant excitation frequencies, rad/s (SPEC §4.2: 1–20 rad/s)
 PLANT_FREQUENCIES = (1.1, 1.9, 3.1, 4.3, 6.7, 9.1, 12.7, 16.3, 19.7)
 
@@ -101,8 +105,8 @@ class _Learned(BaseController):
         kp: float = 1.0,
     ):
         super().__init__(centroid=centroid, kp=kp)
-        if error_model not in ("consistent", "thesis"):
-            raise ValueError(f"error_model must be 'consistent' or 'thesis', got {error_model!r}")
+        if error_model not in ERROR_MODELS:
+            raise ValueError(f"error_model must be one of {ERROR_MODELS}, got {error_model!r}")
         if int(relearn_period) < 1:
             raise ValueError(f"relearn_period must be an integer ≥ 1 (control steps), got {relearn_period}")
         self.error_model = error_model
@@ -120,6 +124,8 @@ class _Learned(BaseController):
         if self.error_model == "consistent":
             return consistent_model(J_ii)
         s = self.kp + (dmdt / mass if mass > 0 else 0.0)
+        if self.error_model == "thesis_j0":  # diagnostic: the thesis model with J_ii = 0
+            return thesis_model(np.zeros((2, 2)), s)
         return thesis_model(J_ii, s)
 
     def _init_arrays(self, n: int) -> None:

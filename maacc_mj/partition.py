@@ -262,9 +262,34 @@ def compute_coverage(
     q, w, towner = triangle_quadrature(tri, h_tri, o_tri, sort=False)
     own = cell_of_tri[towner]  # each triangle's points contiguous
 
-    phi, dphi = density.phi_and_dphi(q)
-    d = q - p[own]
-    fw = sensing.f(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    # ---- shared Voronoi edges (each directed (i, j) once, from cell i's polygon)
+    cell_of_edge = np.repeat(np.arange(n), k)
+    e_local = np.arange(V.shape[0]) - np.repeat(offs, k)
+    nxt = np.repeat(offs, k) + (e_local + 1) % np.repeat(k, k)
+    sh = lab >= 0
+    ei_e, ej_e = cell_of_edge[sh], lab[sh]
+    E = ei_e.size
+    ea, eb = V[sh], V[nxt[sh]]
+    if h_max is None:
+        ectr = 0.5 * (ea + eb)
+        elen = np.linalg.norm(eb - ea, axis=1)
+        # one order for all edges (few points; fewer rule groups = less overhead)
+        h_edge = H_FACTOR * local_scale(ectr, 0.5 * elen, density, sensing)
+        o_edge = ORDER_TABLE[-1][1] if edge_order is None else edge_order
+    else:
+        h_edge, o_edge = float(h_max), (9 if edge_order is None else edge_order)
+    qe, we, eo = segment_quadrature(ea, eb, h_edge, o_edge)
+    ei, ej = ei_e[eo], ej_e[eo]
+
+    # ---- every density value (cells and edges) in one call
+    NP = q.shape[0]
+    Q = np.concatenate([q, qe])
+    D = Q - p[np.concatenate([own, ei])]
+    phi_all, dphi_all = density.phi_and_dphi(Q)
+    f_all = sensing.f(D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1])
+    phi, dphi, d, fw = phi_all[:NP], dphi_all[:NP], D[:NP], f_all[:NP]
+    phie, de_i, fe = phi_all[NP:], D[NP:], f_all[NP:]
+
     G = np.empty((7, q.shape[0]))
     G[0] = w
     np.multiply(w, phi, out=G[1])                      # w φ
@@ -288,29 +313,9 @@ def compute_coverage(
     dcdt = (gdM - gc * gdm[:, None]) / gm[:, None]
     plain_dcdt = (dM - c * dm[:, None]) / m[:, None]
 
-    # ---- shared Voronoi edges (each directed (i, j) once, from cell i's polygon)
-    cell_of_edge = np.repeat(np.arange(n), k)
-    e_local = np.arange(V.shape[0]) - np.repeat(offs, k)
-    nxt = np.repeat(offs, k) + (e_local + 1) % np.repeat(k, k)
-    sh = lab >= 0
-    ei_e, ej_e = cell_of_edge[sh], lab[sh]
-    E = ei_e.size
-    ea, eb = V[sh], V[nxt[sh]]
-    if h_max is None:
-        ectr = 0.5 * (ea + eb)
-        elen = np.linalg.norm(eb - ea, axis=1)
-        # one order for all edges (few points; fewer rule groups = less overhead)
-        h_edge = H_FACTOR * local_scale(ectr, 0.5 * elen, density, sensing)
-        o_edge = ORDER_TABLE[-1][1] if edge_order is None else edge_order
-    else:
-        h_edge, o_edge = float(h_max), (9 if edge_order is None else edge_order)
-    qe, we, eo = segment_quadrature(ea, eb, h_edge, o_edge)
-    ei, ej = ei_e[eo], ej_e[eo]
-    phie = density.phi(qe)
-    de_i = qe - p[ei]
     inv_d = (1.0 / np.linalg.norm(p[ej_e] - p[ei_e], axis=1))[eo]
     wpe = we * phie * inv_d
-    wge = lam2 * sensing.f(de_i[:, 0] ** 2 + de_i[:, 1] ** 2) * wpe
+    wge = lam2 * fe * wpe
     uj = p[ej] - qe                      # (p_j − q), 1/d_ij folded into the weights
     qex, qey = qe[:, 0], qe[:, 1]
     cols = []

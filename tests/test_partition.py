@@ -241,6 +241,18 @@ def test_lloyd_monotone_and_converges(converged_cvt):
     assert Hs[-1] > Hs[0] + 0.1
 
 
+def test_lloyd_partial_step_monotone():
+    """SPEC check 5 with step 0.5 and three static targets: H never decreases (tol 1e-12)."""
+    d = RiskDensity(0.05, (0.4, 0.5), DENSITY3.target_positions)
+    p = _random_agents(21, 9)
+    Hs = []
+    for _ in range(60):
+        s = compute_coverage(p, W, d)
+        Hs.append(s.H)
+        p = p + 0.5 * (s.gen_centroids - p)
+    assert np.all(np.diff(Hs) >= -1e-12) and Hs[-1] > Hs[0]
+
+
 def test_cvt_hessian(converged_cvt):
     s, _ = converged_cvt
     n = s.n

@@ -298,8 +298,8 @@ def _explanations(S, scenarios, th) -> list[str]:
         Ek = (u ** 2).sum(axis=(1, 2)) * dt
         N = len(Ek) - 1
         G = np.asarray(m["info_gain"])
-        # effective scalar gain per (step, agent): mean of the diagonal of −K
-        g_eff = -0.5 * (G[..., 0, 0] + G[..., 1, 1])
+        # size of the gain per (step, agent): its largest singular value (0.4142 for the ideal law)
+        g_eff = np.linalg.norm(G, 2, axis=(-2, -1))
         far = np.abs(g_eff - (np.sqrt(2) - 1)) > 0.05
         ref = T45["linear_1_target"]["maacc_rl_pi"]
         E = s["team_energy"]
@@ -309,7 +309,7 @@ def _explanations(S, scenarios, th) -> list[str]:
             f"is negative definite (SPEC §4.1). At the thesis's initial configuration some J_ii have eigenvalues "
             f"above 1, B_i is indefinite, and the CARE gain along that direction is large: "
             f"{int(far[:min(5, N)].sum())} of the {far.shape[1] * min(5, N)} (step, agent) gains in the first 5 s "
-            f"differ from 0.4142 by more than 0.05 (largest |−K| diagonal {np.abs(g_eff[:5]).max():.3f}), and the "
+            f"differ from 0.4142 by more than 0.05 (largest σ_max(K) {g_eff[:5].max():.3f}), and the "
             f"first 5 s carry {Ek[:5].sum():.4f} of the energy. Over the whole run {int(far[:N].sum())} of "
             f"{far[:N].size} gains are off 0.4142 by > 0.05. A plain proportional law u = 0.4142 e reproduces the "
             f"thesis's column (SPEC §6: 0.963 vs 0.9613), so the thesis's tables behave as if J_ii ≈ 0 (its "
@@ -330,6 +330,23 @@ def _explanations(S, scenarios, th) -> list[str]:
                    f"corrected ∂tφ (SPEC §1: the thesis squares the offsets) and the edge-integral Jacobians; "
                    f"SPEC §6 expects ≈ 2.9. The thesis's energies are dominated by the first ~10 s, so the "
                    f"initial gain k_p + ṁ/m decides them.")
+    nn_bits = []
+    for mk in ("nn_thesis", "nn_thesis_j0", "nn_consistent"):
+        key = (inv.get("linear_1_target"), mk)
+        if key in S:
+            s, m = S[key]
+            Gf = np.asarray(m["info_gain"])[-1]
+            gd = float(np.mean([0.5 * (g[0, 0] + g[1, 1]) for g in Gf]))
+            nn_bits.append(f"`{mk}` {s['team_energy']:.4f} (final mean L diagonal {gd:+.4f})")
+    if nn_bits:
+        ref = T45["linear_1_target"]["maacc_rl_nn"]
+        Lth = np.mean([0.5 * (r["L"][0][0] + r["L"][1][1]) for r in th["table_4_3_nn_linear_1_target"]])
+        out.append(f"- **NN, one linear target:** thesis {ref} with L ≈ {Lth:+.4f} (as printed); ours "
+                   f"{'; '.join(nn_bits)}. Our NN is the exact ZOH discretization of the model over the 1 s "
+                   f"control period and the DARE gain −(R + BᵀPB)⁻¹BᵀPA of it; neither error model gives a "
+                   f"|L| ≈ 0.43 law (SPEC §6: a plain proportional law of gain 0.4299 reproduces the NN "
+                   f"column, 1.0035 vs 1.003), so the thesis's NN numbers cannot be reproduced by a correct "
+                   f"DARE learner on its model. The NN column is therefore not matched.")
     for model in ("thesis", "consistent"):
         key = (inv.get("linear_1_target"), f"nn_{model}")
         if key in S:

@@ -232,6 +232,14 @@ class MaaccPI(_Learned):
     excitation_amplitude, excitation_frequencies (rad/s), excitation_seed (agent i uses
     seed + i); n_intervals (≥ 7, default 21), interval_length (s), dt (s, ≤ 0.01); tol, max_iter;
     Q, R (scalar or 2×2); centroid, kp.
+
+    ``data_source="plant"`` (default ``"model"``) learns from the simulated vehicles through
+    ``context.plant`` (docs/learning.md): ``learning`` ``"turns"`` | ``"simultaneous"``,
+    plant_window (s, 2.0), plant_intervals (20), plant_sample_dt (s, ≤ 0.01), plant_amplitude
+    (peak |ε| per axis, m/s, 0.05), plant_frequencies (rad/s, 1–20), plant_input
+    ``"displacement"`` (∫ e⊗Δp, default) | ``"command"``. The behaviour policy and the starting
+    gain is the current gain (K0 the first time); no model is used to pick it. A result that did
+    not converge or whose P is not ≻ 0 is refused and the last gain kept.
     """
 
     name = "maacc_pi"

@@ -165,3 +165,34 @@ def test_nn_thesis_ill_conditioned_model_does_not_raise():
     assert np.all(np.isfinite(u))
     assert info["status"][0] != 0
     np.testing.assert_allclose(info["gain"][0], 0.2 * I2)
+
+
+def test_thesis_j0_model_gives_0414_whatever_J():
+    ctrl = MaaccPI(error_model="thesis_j0")
+    ctrl.reset(_ctx(3))
+    ctrl.act(_obs(J_CVT))
+    info = ctrl.info()
+    assert np.all(info["status"] == 0)
+    for g in info["gain"]:
+        np.testing.assert_allclose(g, -(np.sqrt(2) - 1) * I2, atol=1e-6)
+
+
+def test_plant_mode_without_probe_refuses_and_keeps_K0():
+    ctrl = MaaccPI(data_source="plant", K0=-0.5)
+    ctrl.reset(_ctx(2))  # the fake context has no plant probe
+    u = ctrl.act(_obs(J_CVT[:2]))
+    info = ctrl.info()
+    assert np.all(info["status"] == 2) and "probe" in info["reason"][0]
+    np.testing.assert_allclose(info["gain"], np.broadcast_to(-0.5 * I2, (2, 2, 2)))
+    assert np.all(np.isfinite(u))
+
+
+def test_plant_options_validated():
+    with pytest.raises(ValueError):
+        MaaccPI(data_source="twin")
+    with pytest.raises(ValueError):
+        MaaccPI(learning="sometimes")
+    with pytest.raises(ValueError):
+        MaaccPI(plant_sample_dt=0.05)
+    with pytest.raises(ValueError):
+        MaaccPI(error_model="other")

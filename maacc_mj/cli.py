@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -37,6 +38,13 @@ def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
+    from .render.backend import VALID, RenderUnavailable
+
+    gl = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if gl and gl not in VALID:  # `import mujoco` itself would fail with an obscure message
+        print(f"maacc-mj: error: MUJOCO_GL={gl!r} is not a back-end MuJoCo knows; use one of "
+              f"{', '.join(VALID)} (egl or osmesa on a headless machine), or unset it", file=sys.stderr)
+        return 3
     try:
         return int(args._main(args) or 0)
     except (ScenarioError, ControllerError, ControllerNotFound) as exc:
@@ -45,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"maacc-mj: error: {exc}", file=sys.stderr)
         return 2
+    except RenderUnavailable as exc:
+        print(f"maacc-mj: error: {exc}", file=sys.stderr)
+        return 3
     except BrokenPipeError:  # e.g. `maacc-mj list | head`
         sys.stderr.close()
         return 0

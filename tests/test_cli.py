@@ -53,3 +53,12 @@ def test_module_class_controller(tmp_path):
             "--set", "sim.duration=3", "--out", str(tmp_path / "r"), "--no-figures")
     assert p.returncode == 0, p.stderr
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["controller"] == "lloyd"
+
+
+def test_unknown_gl_backend_is_one_clear_line(tmp_path):
+    env = dict(os.environ, CI="1", MUJOCO_GL="nonsense")
+    p = subprocess.run([sys.executable, "-m", "maacc_mj.cli", "run", "static_density", "--out",
+                        str(tmp_path / "r")], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 3
+    assert "MUJOCO_GL='nonsense'" in p.stderr and "egl" in p.stderr
+    assert "Traceback" not in p.stderr

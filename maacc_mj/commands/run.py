@@ -29,6 +29,10 @@ def main(args: argparse.Namespace) -> int:
     from ..runner import run
     from ..scenario import load_scenario
 
+    if args.video:  # fail before simulating, not after
+        from ..render.backend import ensure_backend
+
+        ensure_backend()
     overrides = parse_overrides(args.overrides)
     scenario = load_scenario(args.scenario, overrides)
     seed = scenario.sim.seed if args.seed is None else args.seed

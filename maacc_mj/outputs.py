@@ -1,8 +1,10 @@
-"""Result files of a run: ``summary.json``, ``metrics.npz``, ``agents.md``/``agents.csv``.
+"""Result files of a run: ``summary.json``, ``metrics.npz``, ``agents.md``/``agents.csv``
+(and ``learner_table.md``/``.csv`` when the controller learns a gain).
 
 Every file is written to a temporary name and moved into place with ``os.replace``, and
 ``summary.json`` — the marker of a complete run — is written last and removed first, so an
-interrupted run never leaves a folder that looks complete.
+interrupted run never leaves a folder that looks complete. Figures and video are
+derived from these files afterwards (``maacc-mj render`` can redo the video).
 """
 from __future__ import annotations
 
@@ -101,6 +103,9 @@ def write_run(result, out_dir: str | Path) -> Path:
             f"{settle}\n\n")
     atomic_write(out / "agents.md", lambda fh: fh.write(head + table_markdown(rows)))
     atomic_write(out / "agents.csv", lambda fh: fh.write(table_csv(rows)))
+    from .reports import write_learner_tables  # Tables 4.1–4.4 for a learner's run
+
+    write_learner_tables(out, summary=result.summary, metrics=result.metrics)
     write_json(marker, result.summary)
     return out
 

@@ -101,10 +101,16 @@ def _learner_markdown(summary: Mapping[str, Any], rows: list[dict[str, Any]]) ->
     return head + table_markdown(rows)
 
 
-def write_learner_tables(run_dir: str | Path, *, threshold: float | None = None) -> list[Path]:
-    """Write ``learner_table.md`` and ``.csv`` into a finished run folder (nothing without a learner)."""
+def write_learner_tables(run_dir: str | Path, *, threshold: float | None = None,
+                         summary: Mapping[str, Any] | None = None,
+                         metrics: Mapping[str, Any] | None = None) -> list[Path]:
+    """Write ``learner_table.md`` and ``.csv`` into a run folder (nothing without a learner).
+
+    Reads the finished run unless ``summary`` and ``metrics`` are given (as
+    :func:`maacc_mj.outputs.write_run` does, before it writes ``summary.json``)."""
     d = Path(run_dir)
-    summary, metrics = load_run(d)
+    if summary is None or metrics is None:
+        summary, metrics = load_run(d)
     rows = learner_rows(summary, metrics, threshold=threshold)
     if not rows:
         return []

@@ -224,7 +224,7 @@ def write_report(out_dir: str | Path, runs: Mapping[tuple[str, str], Path], *,
         L.append(f"\n## Table 4.5 — team energy, learners with the {title}\n")
         L.append("| scenario | PI (ours) | PI (thesis) | Δ | NN (ours) | NN (thesis) | Δ | CORTES (ours) | "
                  "CORTES (thesis) | Δ | NN vs PI ours / thesis | CORTES vs NN ours / thesis |")
-        L.append("|---|" + "---|" * 12)
+        L.append("|---|" + "---|" * 11)
         for sk, tk in scenarios.items():
             ref = T45.get(tk, {})
             ep, en, ec = energy(sk, pi_k), energy(sk, nn_k), energy(sk, "cortes")

@@ -6,7 +6,8 @@ command is not applied). Energies, costs and values use the N applied commands:
 - commanded energy E_i = Σ_{k<N} ‖u_i(k)‖² Δ (3.21 with a zero-order hold);
 - running cost c_i(k) = e_iᵀQe_i + u_iᵀRu_i, Q = R = I; cost J_i(k) = Σ_{κ≤k} c_i(κ) (4.14) and
   value V_i(k) = Σ_{κ≥k} c_i(κ) (4.13, the infinite sum truncated at the run's horizon);
-- physical actuator work ∫|F·v| dt and ∫‖F‖² dt, from MuJoCo.
+- physical actuator work ∫|F·v| dt and ∫‖F‖² dt, from MuJoCo (cumulative per row:
+  ``physical_work``, ``physical_force_sq``).
 """
 from __future__ import annotations
 
@@ -37,7 +38,10 @@ class Recorder:
             "commands": z(n, 2), "applied_commands": z(n, 2), "forces": z(n, 2),
             "masses": z(n), "gen_masses": z(n), "H": z(), "H_norm": z(),
             "targets": z(L, 2), "target_velocities": z(L, 2), "n_neighbors": z(n),
+            "physical_work": z(n), "physical_force_sq": z(n),
         }
+        self.rows["physical_work"][0] = 0.0
+        self.rows["physical_force_sq"][0] = 0.0
 
     def log(self, k: int, *, t: float, positions, velocities, coverage, centroid_kind: str,
             targets, target_velocities, commands, applied) -> None:
@@ -60,8 +64,12 @@ class Recorder:
         r["applied_commands"][k] = applied
         r["n_neighbors"][k] = [len(nb) for nb in coverage.neighbors]
 
-    def log_forces(self, k: int, mean_force: np.ndarray) -> None:
+    def log_forces(self, k: int, mean_force: np.ndarray, work: np.ndarray, force_sq: np.ndarray) -> None:
+        """After step k: the mean actuator force over the period, and the cumulative
+        physical energies at t_{k+1}."""
         self.rows["forces"][k] = mean_force
+        self.rows["physical_work"][k + 1] = work
+        self.rows["physical_force_sq"][k + 1] = force_sq
 
     def log_info(self, k: int, info: dict[str, Any]) -> None:
         for key, val in info.items():

@@ -165,7 +165,7 @@ def run(
                 on_step(k, obs, applied)
             if k < N:
                 log = world.advance(dt_c)
-                rec.log_forces(k, log.agent_forces.mean(axis=0))
+                rec.log_forces(k, log.agent_forces.mean(axis=0), world.energy.work, world.energy.force_sq)
                 for s_ in range(trace_every - 1, len(log.t), trace_every):
                     rec.log_trace(float(log.t[s_]), log.qpos[s_], log.targets[s_])
                 if bar is not None:

@@ -47,6 +47,13 @@ def test_energy_is_the_zero_order_hold_sum(result):
     np.testing.assert_allclose(m["energy_cumulative"][-1], s["agent_energy"])
 
 
+def test_physical_energy_is_recorded_cumulatively(result):
+    m, s = result.metrics, result.summary
+    np.testing.assert_allclose(m["physical_work"][-1], s["physical_work"])
+    np.testing.assert_allclose(m["physical_force_sq"][-1], s["physical_force_sq"])
+    assert np.all(np.diff(m["physical_work"], axis=0) >= 0) and np.all(m["physical_work"][0] == 0)
+
+
 def test_value_and_cost_are_tail_and_head_sums(result):
     m = result.metrics
     c = m["running_cost"]

@@ -38,12 +38,13 @@ def main(argv: list[str] | None = None) -> int:
     from .scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
-    from .render.backend import VALID, RenderUnavailable
+    from .render.backend import INSTALL_HINT, VALID, RenderUnavailable
 
     gl = os.environ.get("MUJOCO_GL", "").strip().lower()
     if gl and gl not in VALID:  # `import mujoco` itself would fail with an obscure message
         print(f"maacc-mj: error: MUJOCO_GL={gl!r} is not a back-end MuJoCo knows; use one of "
-              f"{', '.join(VALID)} (egl or osmesa on a headless machine), or unset it", file=sys.stderr)
+              f"{', '.join(VALID)} (egl or osmesa on a headless machine), or unset it; if none is "
+              f"available, {INSTALL_HINT}", file=sys.stderr)
         return 3
     try:
         return int(args._main(args) or 0)

@@ -1,4 +1,8 @@
-"""Where the bundled MJCF pieces and scenario files live."""
+"""Where the bundled MJCF pieces and scenario files live.
+
+They are kept at the top of the source tree (``models/xml/``, ``scenarios/``), where users
+read and copy them; the package is installed editable from that tree (``make install``).
+"""
 from __future__ import annotations
 
 from pathlib import Path

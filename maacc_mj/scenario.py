@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from types import MappingProxyType
 from typing import Any, Mapping
@@ -496,4 +496,4 @@ def resolve_scenario_path(path: str | FsPath) -> FsPath:
 
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_scenario", "parse_value",
-           "apply_overrides", "bundled_scenarios", "replace"]
+           "apply_overrides", "bundled_scenarios"]

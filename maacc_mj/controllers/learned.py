@@ -148,6 +148,17 @@ class _Learned(BaseController):
         self.log = []
         self._init_arrays(context.n_agents)
         self._gain = np.array([self._initial_gain() for _ in range(context.n_agents)])
+        if hasattr(self, "_exc_cache"):  # exploration signals depend on the run's seed
+            self._exc_cache.clear()
+
+    def _seed_base(self, explicit: int | None = None) -> int:
+        """The seed of agent 0's exploration: the option if given, else the run's seed (so a
+        run stays a pure function of its scenario and seed, and seeds vary the exploration)."""
+        if explicit is None:
+            explicit = getattr(self, "excitation_seed", None)
+        if explicit is not None:
+            return explicit
+        return self.context.seed if self.context is not None else 0
 
     def _initial_gain(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -230,7 +241,7 @@ class MaaccPI(_Learned):
     CVT and the thesis model whenever B ≺ 0); the initial gain is tried first, then the last
     learned one, then K0 = B⁻¹(A + I) (which places A − BK0 = −I) when B is invertible;
     excitation_amplitude, excitation_frequencies (rad/s), excitation_seed (agent i uses
-    seed + i); n_intervals (≥ 7, default 21), interval_length (s), dt (s, ≤ 0.01); tol, max_iter;
+    seed + i; default: the run's seed); n_intervals (≥ 7, default 21), interval_length (s), dt (s, ≤ 0.01); tol, max_iter;
     Q, R (scalar or 2×2); centroid, kp.
 
     ``data_source="plant"`` (default ``"model"``) learns from the simulated vehicles through
@@ -252,7 +263,7 @@ class MaaccPI(_Learned):
         K0: float | np.ndarray = -1.0,
         excitation_amplitude: float = 1.0,
         excitation_frequencies: Sequence[float] | None = None,
-        excitation_seed: int = 0,
+        excitation_seed: int | None = None,
         n_intervals: int = 21,
         interval_length: float = 0.05,
         dt: float = 0.002,
@@ -302,7 +313,7 @@ class MaaccPI(_Learned):
         self.excitation_amplitude = float(excitation_amplitude)
         self.excitation_frequencies = tuple(excitation_frequencies) if excitation_frequencies \
             else Excitation.__dataclass_fields__["frequencies"].default
-        self.excitation_seed = int(excitation_seed)
+        self.excitation_seed = None if excitation_seed is None else int(excitation_seed)
         self.n_intervals = int(n_intervals)
         self.interval_length = float(interval_length)
         self.dt = float(dt)
@@ -314,13 +325,13 @@ class MaaccPI(_Learned):
     def _excitation(self, i: int) -> "_CachedExcitation":
         if i not in self._exc_cache:
             self._exc_cache[i] = _CachedExcitation(Excitation(
-                self.excitation_amplitude, self.excitation_frequencies, m=2, seed=self.excitation_seed + i))
+                self.excitation_amplitude, self.excitation_frequencies, m=2, seed=self._seed_base() + i))
         return self._exc_cache[i]
 
     def _plant_excitation(self, i: int) -> Excitation:
         # per-sinusoid amplitude so that |ε_c(t)| ≤ plant_amplitude on each axis
         return Excitation(self.plant_amplitude / len(self.plant_frequencies), self.plant_frequencies,
-                          m=2, seed=self.excitation_seed + i)
+                          m=2, seed=self._seed_base() + i)
 
     # ------------------------------------------------------------ plant data (SPEC §4.2)
     def _learn_team(self, obs: Observation, E: np.ndarray, Jd: np.ndarray, cs: Any) -> bool:
@@ -453,7 +464,7 @@ class MaaccNN(_Learned):
         discretization: str = "zoh",
         n_samples: int = 40,
         spread: float = 1.0,
-        seed: int = 0,
+        seed: int | None = None,
         alpha: float = 1.0,
         tol: float = 1e-10,
         max_sweeps: int = 5000,
@@ -473,7 +484,7 @@ class MaaccNN(_Learned):
         self.discretization = discretization
         self.n_samples = int(n_samples)
         self.spread = float(spread)
-        self.seed = int(seed)
+        self.seed = None if seed is None else int(seed)
         self.alpha = float(alpha)
         self.max_sweeps = int(max_sweeps)
         self.L0 = _as_matrix(L0, "L0")
@@ -493,7 +504,7 @@ class MaaccNN(_Learned):
             return self._keep(i, obs.t, KEPT_NOT_STABILIZABLE, str(exc))
         self._P_ref[i], self._G_ref[i] = P_ref, L_ref
         res = hdp(Ad, Bd, self.Q, self.R, center=np.asarray(e, dtype=float),
-                  n_samples=self.n_samples, spread=self.spread, seed=self.seed + i,
+                  n_samples=self.n_samples, spread=self.spread, seed=self._seed_base(self.seed) + i,
                   alpha=self.alpha, tol=self.tol, max_sweeps=self.max_sweeps, keep_history=False)
         self._iters[i] = res.sweeps
         self._rank[i] = 0 if res.L is None else 5

@@ -101,3 +101,21 @@ def test_plant_simultaneous_what_can_be_promised(cvt_positions, capsys):
         print(f"\nsimultaneous plant learning near a CVT: status {st.tolist()}, "
               f"gain gap to CARE {np.round(gap, 3).tolist()} (not asserted: SPEC §4.2)")
     assert (st == 0).any(), "no agent converged at all"
+
+
+def test_exploration_follows_the_run_seed_unless_fixed():
+    """A run is a pure function of (scenario, seed): the learner's exploration signal is seeded
+    by the run unless the scenario fixes ``excitation_seed``."""
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    sc = load_scenario("thesis_one_target_linear", {"sim.duration": 4.0})
+    a = run(sc, "maacc_pi", seed=1, progress=False).metrics
+    b = run(sc, "maacc_pi", seed=1, progress=False).metrics
+    c = run(sc, "maacc_pi", seed=2, progress=False).metrics
+    np.testing.assert_array_equal(a["info_P"], b["info_P"])
+    # another seed, another excitation: the same P to the learner's accuracy, not to the bit
+    assert not np.array_equal(a["info_P"], c["info_P"])
+    np.testing.assert_allclose(a["info_P"], c["info_P"], rtol=1e-5)
+    d = run(sc, "maacc_pi", seed=2, params={"excitation_seed": 1}, progress=False).metrics
+    np.testing.assert_array_equal(a["info_P"], d["info_P"])

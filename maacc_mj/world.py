@@ -88,7 +88,7 @@ def build_spec(scenario) -> mujoco.MjSpec:
     agent_piece = mujoco.MjSpec.from_file(str(xml / "agent.xml"))
     for i in range(ag.n):
         frame = spec.worldbody.add_frame()
-        body = frame.attach_body(agent_piece.copy().body("agent"), f"agent{i}/", "")
+        frame.attach_body(agent_piece.copy().body("agent"), f"agent{i}/", "")
         hull = spec.geom(f"agent{i}/hull")
         hull.size = [ag.radius, 0.02, 0]
         hull.mass = ag.mass
@@ -108,7 +108,6 @@ def build_spec(scenario) -> mujoco.MjSpec:
             if ag.max_force is not None:
                 act.forcerange = [-ag.max_force, ag.max_force]
                 act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        del body
 
     target_piece = mujoco.MjSpec.from_file(str(xml / "target.xml"))
     for h in range(len(scenario.targets)):

@@ -13,12 +13,34 @@ straight lines q̄(t + dt) = q̄ + v dt (used by tests and by simple target mode
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Tuple
 
 import numpy as np
 
 __all__ = ["RiskDensity", "Sensing"]
+
+
+#: per-thread scratch buffers for the large temporaries of the hot paths (re-used across calls:
+#: fresh multi-100-kB arrays are mmap-backed and cost a page fault per page on every call)
+_TLS = threading.local()
+_SCRATCH_MAX = 1 << 20  # elements per slot; larger requests get a fresh array
+
+
+def _scratch(slot: str, shape: Tuple[int, ...], dtype=np.float64) -> np.ndarray:
+    """An uninitialized array of ``shape`` for temporaries; the same memory is handed out again
+    for ``slot`` on this thread's next call, so callers must not return (views of) it."""
+    size = math.prod(shape)
+    if size > _SCRATCH_MAX:
+        return np.empty(shape, dtype=dtype)
+    pool = _TLS.__dict__
+    key = (slot, np.dtype(dtype).char)
+    buf = pool.get(key)
+    if buf is None or buf.size < size:
+        buf = np.empty(max(size, 1024), dtype=dtype)
+        pool[key] = buf
+    return buf[:size].reshape(shape)
 
 
 def _finite_positive(name: str, value: float) -> float:
@@ -156,15 +178,32 @@ class RiskDensity:
         q = self._check_q(q)
         if self.n_targets == 0:
             return np.full(q.shape[:-1], self.phi0), np.zeros(q.shape[:-1])
-        dx, dy, g = self._gaussians(q)
+        P = q.reshape(-1, 2)
+        phi, dphi = self._phi_and_dphi_xy(np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]))
+        return phi.reshape(q.shape[:-1]), dphi.reshape(q.shape[:-1])
+
+    def _phi_and_dphi_xy(self, qx: np.ndarray, qy: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """:meth:`phi_and_dphi` on 1-D coordinate arrays (P,), (P,) (no copies)."""
+        if self.n_targets == 0:
+            return np.full(qx.shape, self.phi0), np.zeros(qx.shape)
         bx, by = self.beta
+        tp = self.target_positions
+        shape = (tp.shape[0], qx.shape[0])
+        dx = np.subtract(qx[None, :], tp[:, 0, None], out=_scratch("phi.dx", shape))
+        dy = np.subtract(qy[None, :], tp[:, 1, None], out=_scratch("phi.dy", shape))
+        e = np.multiply(dx, dx, out=_scratch("phi.e", shape))
+        e *= -0.5 / (bx * bx)
+        t = np.multiply(dy, dy, out=_scratch("phi.t", shape))
+        t *= -0.5 / (by * by)
+        e += t
+        g = np.exp(e, out=e)
         dx *= (self.target_velocities[:, 0] / (bx * bx))[:, None]
         dy *= (self.target_velocities[:, 1] / (by * by))[:, None]
         dx += dy
         dx *= g
         phi = self.phi0 + g.sum(axis=0)
         dphi = dx.sum(axis=0)
-        return phi.reshape(q.shape[:-1]), dphi.reshape(q.shape[:-1])
+        return phi, dphi
 
 
 @dataclass(frozen=True)

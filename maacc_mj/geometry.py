@@ -263,12 +263,30 @@ def _clip_py(pv: list, lv: list, ax: float, ay: float, b: float, label: int):
     return ov, ol
 
 
+def _all_pairs_py(pl: list) -> Tuple[List[int], List[int]]:
+    """:func:`delaunay_pairs` for all pairs, in pure Python (small n): same result."""
+    n = len(pl)
+    indptr = list(range(0, n * (n - 1) + 1, max(n - 1, 1))) if n > 1 else [0] * (n + 1)
+    indices: List[int] = []
+    for i, (xi, yi) in enumerate(pl):
+        row = []
+        for j, (xj, yj) in enumerate(pl):
+            if j != i:
+                dx, dy = xj - xi, yj - yi
+                row.append((dx * dx + dy * dy, j))
+        row.sort()  # by distance, ties by index (as the stable lexsort)
+        indices.extend(j for _, j in row)
+    return indptr, indices
+
+
 def delaunay_pairs(positions: np.ndarray) -> Tuple[List[int], List[int]]:
     """Candidate neighbours in CSR form ``(indptr, indices)`` as Python lists, each row sorted
     by distance (nearest first): the Delaunay neighbours, or all other generators for n ≤ 8 or
     when Qhull fails (e.g. all generators collinear)."""
     p = np.asarray(positions, dtype=np.float64)
     n = p.shape[0]
+    if n <= _ALL_PAIRS_MAX:
+        return _all_pairs_py(p.tolist())
     indptr = indices = None
     if n > _ALL_PAIRS_MAX:
         from scipy.spatial import Delaunay, QhullError
@@ -304,11 +322,23 @@ def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float
     n = p.shape[0]
     if n == 0:
         raise ValueError("need at least one generator")
-    if not np.all(np.isfinite(p)):
+    if not np.isfinite(p).all():
         raise ValueError("positions must be finite")
     scale = workspace.diameter_scale
     eps = 1e-12 * scale
-    if 1 < n <= 64:
+    pl = p.tolist()
+    if 1 < n <= _ALL_PAIRS_MAX:
+        best, bi, bj = math.inf, 0, 0
+        for i in range(n):
+            xi, yi = pl[i]
+            for j in range(i + 1, n):
+                dx, dy = pl[j][0] - xi, pl[j][1] - yi
+                d2 = dx * dx + dy * dy
+                if d2 < best:
+                    best, bi, bj = d2, i, j
+        if best <= eps * eps:
+            raise ValueError(f"coincident generators {bi} and {bj} at {pl[bi]}")
+    elif 1 < n <= 64:
         d2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1)
         d2[np.diag_indices(n)] = np.inf
         if d2.min() <= eps * eps:
@@ -322,9 +352,8 @@ def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float
             i, j = pairs[0]
             raise ValueError(f"coincident generators {int(i)} and {int(j)} at {p[i].tolist()}")
     indptr, cand = delaunay_pairs(p)
-    base_v = [tuple(map(float, q)) for q in workspace.vertices]
+    base_v = [tuple(q) for q in workspace.vertices.tolist()]
     base_l = [BOUNDARY] * len(base_v)
-    pl = p.tolist()
     tol2 = (rel_tol * scale) ** 2
     cells: List[VoronoiCell] = []
     for i in range(n):

@@ -23,7 +23,7 @@ from typing import List, Literal, NamedTuple, Optional
 
 import numpy as np
 
-from .density import RiskDensity, Sensing
+from .density import RiskDensity, Sensing, _scratch
 from .geometry import Workspace, voronoi_cells
 from .quadrature import segment_quadrature, triangle_quadrature
 
@@ -46,8 +46,9 @@ class CentroidSet(NamedTuple):
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a)
-    a.setflags(write=False)
+    if not a.flags.c_contiguous:
+        a = np.ascontiguousarray(a)
+    a.flags.writeable = False
     return a
 
 
@@ -177,18 +178,26 @@ ORDER_TABLE = ((0.25, 4), (0.6, 5), (1.0, 6), (1.5, 7), (2.2, 8), (3.0, 9))
 H_FACTOR = 3.0
 #: a triangle farther than NEAR_SIGMAS × max(β) from every target sees < e^{-24} of its Gaussian
 NEAR_SIGMAS = 7.0
+_LIMS = np.array([lim for lim, _ in ORDER_TABLE])
+_ORDERS = np.array([o for _, o in ORDER_TABLE], dtype=np.intp)
 
 
 def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing) -> np.ndarray:
     """Local Gaussian width per element: min(β) if a target is within NEAR_SIGMAS·max(β) of the
     element's bounding disc (``centers``, ``radii``), else the sensing width 1/√(2λ)."""
     far = 1.0 / np.sqrt(2.0 * sensing.lam)
-    sc = np.full(centers.shape[0], far)
+    sc = np.empty(centers.shape[0])
+    sc.fill(far)
     if density.n_targets:
         near = min(far, density.length_scale)
         reach = NEAR_SIGMAS * max(density.beta) + radii
         tp = density.target_positions
-        d2 = np.min(np.sum((centers[:, None, :] - tp[None, :, :]) ** 2, axis=-1), axis=1)
+        ddx = centers[:, 0, None] - tp[None, :, 0]
+        ddy = centers[:, 1, None] - tp[None, :, 1]
+        ddx *= ddx
+        ddy *= ddy
+        ddx += ddy
+        d2 = ddx.min(axis=1)
         sc[d2 <= reach * reach] = near
     return sc
 
@@ -197,9 +206,8 @@ def local_rule(size: np.ndarray, scale: np.ndarray, max_order: Optional[int] = N
     """(h_max, order) per element from r = size/scale and :data:`ORDER_TABLE` (see above)."""
     m = np.maximum(np.ceil(size / (H_FACTOR * scale)), 1.0)
     r = size / (scale * m)
-    order = np.full(r.shape, ORDER_TABLE[-1][1], dtype=np.intp)
-    for lim, o in reversed(ORDER_TABLE):
-        order[r <= lim] = o
+    # first row with r <= lim (the last row beyond the table)
+    order = _ORDERS[np.minimum(np.searchsorted(_LIMS, r, side="left"), _ORDERS.size - 1)]
     if max_order is not None:
         order = np.minimum(order, max_order)
     return H_FACTOR * scale, order
@@ -236,74 +244,106 @@ def compute_coverage(
         raise ValueError(f"positions must have shape (n, 2), got {p.shape}")
     n = p.shape[0]
     cells = voronoi_cells(p, workspace)
-    k = np.fromiter((len(c.vertices) for c in cells), dtype=np.intp, count=n)
-    if np.any(k < 3):
-        bad = int(np.flatnonzero(k < 3)[0])
+    kl = [len(c.labels) for c in cells]
+    if min(kl) < 3:
+        bad = next(i for i, x in enumerate(kl) if x < 3)
         raise ValueError(f"agent {bad} at {p[bad].tolist()} has an empty Voronoi cell (outside the workspace?)")
+    k = np.array(kl, dtype=np.intp)
     V = np.concatenate([c.vertices for c in cells], axis=0)
     lab = np.concatenate([c.labels for c in cells])
-    offs = np.concatenate([[0], np.cumsum(k)[:-1]])
+    ck = np.cumsum(k)
+    offs = ck - k
     lam2 = 2.0 * sensing.lam
+    px = np.ascontiguousarray(p[:, 0])
+    py = np.ascontiguousarray(p[:, 1])
 
     # ---- fan triangulation of every cell from its first vertex (triangles grouped by cell)
     ntri = k - 2
     cell_of_tri = np.repeat(np.arange(n), ntri)
-    tri_start = np.concatenate([[0], np.cumsum(ntri)[:-1]])
-    local = np.arange(cell_of_tri.size) - np.repeat(tri_start, ntri) + 1
-    i0 = offs[cell_of_tri]
-    tri = np.stack([V[i0], V[i0 + local], V[i0 + local + 1]], axis=1)
+    T = cell_of_tri.size
+    tri_start = np.cumsum(ntri) - ntri
+    i1 = np.arange(T) + (offs - tri_start + 1)[cell_of_tri]  # offs[c] + local, local = 1..k-2
+    tri = np.empty((T, 3, 2))
+    tri[:, 0] = V[offs[cell_of_tri]]
+    tri[:, 1] = V[i1]
+    tri[:, 2] = V[i1 + 1]
     if h_max is None:
-        ctr = tri.mean(axis=1)
-        rad = np.sqrt(np.max(np.sum((tri - ctr[:, None, :]) ** 2, axis=-1), axis=1))
-        longest = np.sqrt(np.max(np.sum((tri - np.roll(tri, 1, axis=1)) ** 2, axis=-1), axis=1))
+        ctr = np.add.reduce(tri, axis=1)
+        ctr /= 3.0                                      # = tri.mean(axis=1)
+        dc = tri - ctr[:, None, :]
+        dc *= dc
+        rad = np.sqrt(np.maximum.reduce(np.add.reduce(dc, axis=-1), axis=1))
+        dl = tri - tri[:, (2, 0, 1)]                     # edges (v0 − v2, v1 − v0, v2 − v1)
+        dl *= dl
+        longest = np.sqrt(np.maximum.reduce(np.add.reduce(dl, axis=-1), axis=1))
         h_tri, o_tri = local_rule(longest, local_scale(ctr, rad, density, sensing), order)
     else:
         h_tri, o_tri = float(h_max), (8 if order is None else order)
-    q, w, towner = triangle_quadrature(tri, h_tri, o_tri, sort=False)
-    own = cell_of_tri[towner]  # each triangle's points contiguous
+    q, w, towner, tgroups, tord = triangle_quadrature(tri, h_tri, o_tri, sort=False, _grouped=True)
+    NP = w.size
 
     # ---- shared Voronoi edges (each directed (i, j) once, from cell i's polygon)
-    cell_of_edge = np.repeat(np.arange(n), k)
-    e_local = np.arange(V.shape[0]) - np.repeat(offs, k)
-    nxt = np.repeat(offs, k) + (e_local + 1) % np.repeat(k, k)
     sh = lab >= 0
-    ei_e, ej_e = cell_of_edge[sh], lab[sh]
+    eidx = np.flatnonzero(sh)
+    cell_of_edge = np.repeat(np.arange(n), k)
+    ei_e, ej_e = cell_of_edge[eidx], lab[eidx]
     E = ei_e.size
-    ea, eb = V[sh], V[nxt[sh]]
+    nxt = eidx + 1
+    wrap = nxt == ck[ei_e]
+    nxt[wrap] = offs[ei_e[wrap]]
+    ea, eb = V[eidx], V[nxt]
     if h_max is None:
-        ectr = 0.5 * (ea + eb)
-        elen = np.linalg.norm(eb - ea, axis=1)
+        ectr = ea + eb
+        ectr *= 0.5
+        ed = eb - ea
+        ed *= ed
+        elen = np.sqrt(np.add.reduce(ed, axis=1))     # = ‖eb − ea‖
         # one order for all edges (few points; fewer rule groups = less overhead)
         h_edge = H_FACTOR * local_scale(ectr, 0.5 * elen, density, sensing)
         o_edge = ORDER_TABLE[-1][1] if edge_order is None else edge_order
     else:
         h_edge, o_edge = float(h_max), (9 if edge_order is None else edge_order)
-    qe, we, eo = segment_quadrature(ea, eb, h_edge, o_edge)
-    ei, ej = ei_e[eo], ej_e[eo]
+    qe, we, eo = segment_quadrature(ea, eb, h_edge, o_edge, _xy_rows=True, _sort=False)
+    NE = we.size
 
-    # ---- every density value (cells and edges) in one call
-    NP = q.shape[0]
-    Q = np.concatenate([q, qe])
-    D = Q - p[np.concatenate([own, ei])]
-    phi_all, dphi_all = density.phi_and_dphi(Q)
-    f_all = sensing.f(D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1])
-    phi, dphi, d, fw = phi_all[:NP], dphi_all[:NP], D[:NP], f_all[:NP]
-    phie, de_i, fe = phi_all[NP:], D[NP:], f_all[NP:]
+    # ---- every density value (cells and edges) in one call; coordinates as rows
+    XY = _scratch("cov.XY", (3, NP + NE))     # rows 1, q_x, q_y (area points, then edge points)
+    XY[0, :NP] = 1.0
+    XY[1:, :NP] = q.T
+    XY[1:, NP:] = qe.T
+    Qx, Qy = XY[1], XY[2]
+    ei = ei_e[eo]
+    own = np.concatenate([cell_of_tri[towner], ei])
+    dx = Qx - px[own]
+    dy = Qy - py[own]
+    phi_all, dphi_all = density._phi_and_dphi_xy(Qx, Qy)
+    f_all = sensing.f(dx * dx + dy * dy)
+    phi, dphi, fw = phi_all[:NP], dphi_all[:NP], f_all[:NP]
+    phie, fe = phi_all[NP:], f_all[NP:]
 
-    G = np.empty((7, q.shape[0]))
-    G[0] = w
-    np.multiply(w, phi, out=G[1])                      # w φ
-    np.multiply(w, dphi, out=G[3])                     # w ∂tφ
+    G0 = _scratch("cov.G", (7, NP))
+    G0[0] = w
+    np.multiply(w, phi, out=G0[1])                     # w φ
+    np.multiply(w, dphi, out=G0[3])                    # w ∂tφ
     lf = lam2 * fw
-    np.multiply(lf, G[1], out=G[2])                    # w φ̃
-    np.multiply(lf, G[3], out=G[4])                    # w ∂tφ̃
-    np.multiply(lam2 * G[2], d[:, 0], out=G[5])        # w 2λ φ̃ (q − p_i)_x  (area term)
-    np.multiply(lam2 * G[2], d[:, 1], out=G[6])
-    B = np.empty((3, q.shape[0]))
-    B[0] = 1.0
-    B[1:] = q.T
-    S_tri = _segment_sums((G[:, None, :] * B[None, :, :]).reshape(21, -1), towner, tri.shape[0])
-    S = _segment_sums(S_tri, cell_of_tri, n).reshape(7, 3, n)
+    np.multiply(lf, G0[1], out=G0[2])                  # w φ̃
+    np.multiply(lf, G0[3], out=G0[4])                  # w ∂tφ̃
+    lg = lam2 * G0[2]
+    np.multiply(lg, dx[:NP], out=G0[5])                # w 2λ φ̃ (q − p_i)_x  (area term)
+    np.multiply(lg, dy[:NP], out=G0[6])
+    # per-triangle moments Σ G_k (1, q_x, q_y)_b: one batched matmul per rule group (each group's
+    # triangles have K points each, contiguous), then triangles -> cells
+    S_grp = np.empty((T, 7, 3))
+    for p0, p1, t0, t1, K in tgroups:
+        nt = t1 - t0
+        np.matmul(G0[:, p0:p1].reshape(7, nt, K).transpose(1, 0, 2),
+                  XY[:, p0:p1].reshape(3, nt, K).transpose(1, 2, 0), out=S_grp[t0:t1])
+    if len(tgroups) > 1:
+        S_tri = np.empty_like(S_grp)
+        S_tri[tord] = S_grp
+    else:
+        S_tri = S_grp
+    S = np.add.reduceat(S_tri, tri_start, axis=0).transpose(1, 2, 0)   # (7, 3, n)
     areas, m, gm, dm, gdm = S[0, 0], S[1, 0], S[2, 0], S[3, 0], S[4, 0]
     M, gM, dM, gdM = S[1, 1:].T, S[2, 1:].T, S[3, 1:].T, S[4, 1:].T
     area_dm = S[5:7, 0].T                              # ∫ 2λ (q − p_i)ᵀ φ̃_i
@@ -313,40 +353,55 @@ def compute_coverage(
     dcdt = (gdM - gc * gdm[:, None]) / gm[:, None]
     plain_dcdt = (dM - c * dm[:, None]) / m[:, None]
 
-    inv_d = (1.0 / np.linalg.norm(p[ej_e] - p[ei_e], axis=1))[eo]
+    ddx, ddy = px[ej_e] - px[ei_e], py[ej_e] - py[ei_e]
+    inv_d = (1.0 / np.sqrt(ddx * ddx + ddy * ddy))[eo]
     wpe = we * phie * inv_d
     wge = lam2 * fe * wpe
-    uj = p[ej] - qe                      # (p_j − q), 1/d_ij folded into the weights
-    qex, qey = qe[:, 0], qe[:, 1]
-    cols = []
-    for psi in (wpe, wge):
-        a0, a1 = psi * uj[:, 0], psi * uj[:, 1]
-        b0, b1 = psi * de_i[:, 0], psi * de_i[:, 1]
-        cols += [a0, a1, a0 * qex, a1 * qex, a0 * qey, a1 * qey,
-                 b0, b1, b0 * qex, b1 * qex, b0 * qey, b1 * qey]
-    Fe = np.stack(cols)
-    Se = _segment_sums(Fe, eo, E)                          # per directed edge
-    Sd = _segment_sums(Se[[6, 7, 8, 9, 10, 11, 18, 19, 20, 21, 22, 23]], ei_e, n)  # per cell
+    ej = ej_e[eo]
+    # Fe[s, r, u]: s = ψ ∈ (φ, φ̃); r = (1, q_x, q_y); u = ((p_j − q)_x, (p_j − q)_y, (q − p_i)_x, (q − p_i)_y)
+    # (1/d_ij folded into the weights)
+    Fe = np.empty((2, 3, 4, NE))
+    U = np.empty((4, NE))
+    np.subtract(px[ej], Qx[NP:], out=U[0])
+    np.subtract(py[ej], Qy[NP:], out=U[1])
+    U[2] = dx[NP:]
+    U[3] = dy[NP:]
+    np.multiply(wpe, U, out=Fe[0, 0])
+    np.multiply(wge, U, out=Fe[1, 0])
+    np.multiply(Fe[:, 0], Qx[NP:], out=Fe[:, 1])
+    np.multiply(Fe[:, 0], Qy[NP:], out=Fe[:, 2])
+    Se = _segment_sums(Fe.reshape(24, NE), eo, E).reshape(2, 3, 4, E)   # per directed edge
+    Sd = _segment_sums(Se[:, :, 2:].reshape(12, E), ei_e, n).reshape(2, 3, 2, n)  # per cell
 
     # pair ordering: diagonal + directed edges, sorted by (i, j)
-    pi = np.concatenate([np.arange(n), ei_e])
-    pj = np.concatenate([np.arange(n), ej_e])
+    ar_n = np.arange(n)
+    pi = np.concatenate([ar_n, ei_e])
+    pj = np.concatenate([ar_n, ej_e])
     order_idx = np.lexsort((pj, pi))
-    pairs = np.stack([pi, pj], axis=1)[order_idx]
+    pairs = np.empty((n + E, 2), dtype=pi.dtype)
+    pairs[:, 0] = pi[order_idx]
+    pairs[:, 1] = pj[order_idx]
     rows = pairs[:, 0]
 
-    def blocks(mass, cen, off, dia, extra_dm=None, extra_dM=None):
-        off_dm, off_dM = off[0:2].T, off[2:6].T.reshape(-1, 2, 2)
-        dia_dm, dia_dM = dia[0:2].T, dia[2:6].T.reshape(-1, 2, 2)
-        if extra_dm is not None:
-            dia_dm = dia_dm + extra_dm
-            dia_dM = dia_dM + extra_dM
-        all_dm = np.concatenate([dia_dm, off_dm], axis=0)[order_idx]
-        all_dM = np.concatenate([dia_dM, off_dM], axis=0)[order_idx]
-        return (all_dM - cen[rows, :, None] * all_dm[:, None, :]) / mass[rows, None, None]
-
-    plain_blocks = blocks(m, c, Se[0:6], Sd[0:6])
-    gen_blocks = blocks(gm, gc, Se[12:18], Sd[6:12], area_dm, area_dM)
+    # ∂m, ∂M per pair for both kinds s = (plain, generalized): dm [s, pair, b], dM [s, pair, a, b]
+    # (Se/Sd rows: r = 0 -> ∂m, r = 1 + a -> ∂M_a; the diagonal gets the area term for φ̃)
+    all_dm = np.empty((2, n + E, 2))
+    all_dM = np.empty((2, n + E, 2, 2))
+    all_dm[:, :n] = Sd[:, 0].transpose(0, 2, 1)
+    all_dm[:, n:] = Se[:, 0, 0:2].transpose(0, 2, 1)
+    all_dM[:, :n] = Sd[:, 1:].transpose(0, 3, 1, 2)
+    all_dM[:, n:] = Se[:, 1:, 0:2].transpose(0, 3, 1, 2)
+    all_dm[1, :n] += area_dm
+    all_dM[1, :n] += area_dM
+    all_dm = all_dm[:, order_idx]
+    all_dM = all_dM[:, order_idx]
+    cen2 = np.empty((2, n, 2))
+    cen2[0], cen2[1] = c, gc
+    mass2 = np.empty((2, n))
+    mass2[0], mass2[1] = m, gm
+    all_dM -= cen2[:, rows, :, None] * all_dm[:, :, None, :]
+    all_dM /= mass2[:, rows, None, None]
+    plain_blocks, gen_blocks = all_dM[0], all_dM[1]
 
     neighbors = [np.array(sorted({x for x in cl.labels.tolist() if x >= 0}), dtype=np.intp) for cl in cells]
     total = float(m.sum())

@@ -95,16 +95,48 @@ def _sub_rule(m: int, order: int) -> Tuple[np.ndarray, np.ndarray]:
     return pts, ww
 
 
+@lru_cache(maxsize=None)
+def _sub_rule_rows(m: int, order: int) -> Tuple[np.ndarray, np.ndarray]:
+    """:func:`_sub_rule` with the points as (2, K) rows (for ``Emat^T @ st^T``)."""
+    pts, ww = _sub_rule(m, order)
+    st = np.ascontiguousarray(pts.T)
+    st.setflags(write=False)
+    return st, ww
+
+
+@lru_cache(maxsize=None)
+def _segment_rule(m: int, order: int) -> Tuple[np.ndarray, np.ndarray]:
+    """Composite Gauss–Legendre rule on [0, 1] split into m pieces: (s (m·order,), w (m·order,))."""
+    x, w = gauss_legendre_01(order)
+    s = ((np.arange(m)[:, None] + x[None, :]) / m).reshape(-1)
+    ws = np.tile(w, m) / m
+    s.setflags(write=False)
+    ws.setflags(write=False)
+    return s, ws
+
+
 def _levels(length: np.ndarray, h_max, order) -> np.ndarray:
-    m = np.clip(np.ceil(length / h_max), 1, _MAX_SPLIT).astype(np.intp)
-    o = np.broadcast_to(np.asarray(order, dtype=np.intp), m.shape)
-    if np.any(o < 1):
+    m = np.ceil(length / h_max)
+    np.maximum(m, 1, out=m)
+    np.minimum(m, _MAX_SPLIT, out=m)
+    m = m.astype(np.intp)
+    m *= 1024
+    if isinstance(order, (int, np.integer)):
+        if order < 1:
+            raise ValueError(f"order must be >= 1, got {order}")
+        m += int(order)
+        return m
+    o = np.asarray(order, dtype=np.intp)
+    if o.shape != m.shape:
+        o = np.broadcast_to(o, m.shape)
+    if (o < 1).any():
         raise ValueError(f"order must be >= 1, got {order}")
-    return m * 1024 + o
+    m += o
+    return m
 
 
 def triangle_quadrature(
-    triangles: np.ndarray, h_max, order=5, sort: bool = True
+    triangles: np.ndarray, h_max, order=5, sort: bool = True, *, _grouped: bool = False
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quadrature points for many triangles at once.
 
@@ -128,41 +160,63 @@ def triangle_quadrature(
     if tri.shape[0] == 0:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.intp)
     h_max = np.asarray(h_max, dtype=np.float64)
-    if not np.all(h_max > 0):
+    if not (h_max > 0).all():
         raise ValueError(f"h_max must be > 0, got {h_max}")
+    T = tri.shape[0]
     a = tri[:, 0, :]
     e1 = tri[:, 1, :] - a
     e2 = tri[:, 2, :] - a
     area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-    longest = np.sqrt(np.max(
-        [np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2),
-         np.einsum("ij,ij->i", e2 - e1, e2 - e1)], axis=0))
+    e3 = e2 - e1
+    longest = np.sqrt(np.maximum(np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2)),
+                                 np.einsum("ij,ij->i", e3, e3)))
     key = _levels(longest, h_max, order)
-    levels = np.unique(key)
-    Emat = np.stack([e1, e2], axis=1)  # (T, 2, 2): rows e1, e2
-    P, W, O = [], [], []
-    for lv in levels.tolist():
-        st, w = _sub_rule(lv // 1024, lv % 1024)
-        if levels.size == 1:
-            idx = np.arange(tri.shape[0])
-            pts = a[:, None, :] + st[None] @ Emat
-        else:
-            idx = np.flatnonzero(key == lv)
-            pts = a[idx, None, :] + st[None] @ Emat[idx]
-        P.append(pts.reshape(-1, 2))
-        W.append((area[idx, None] * w[None, :]).reshape(-1))
-        O.append(np.repeat(idx, w.size))
-    if len(P) == 1:
-        return P[0], W[0], O[0]
-    pts, ww, own = np.concatenate(P), np.concatenate(W), np.concatenate(O)
-    if not sort:
-        return pts, ww, own
-    perm = np.argsort(own, kind="stable")  # keep points grouped by triangle, in order
-    return pts[perm], ww[perm], own[perm]
+    # (T, 2, 2) with EmatT[t] = [[e1x, e2x], [e1y, e2y]]; pts (2, K) = a + EmatT @ st^T
+    EmatT = np.empty((T, 2, 2))
+    EmatT[:, :, 0] = e1
+    EmatT[:, :, 1] = e2
+    if T == 1 or (key == key[0]).all():
+        levels = [int(key[0])]
+        bounds = [0, T]
+        tord = np.arange(T)
+    else:
+        # triangles grouped by rule (stable: input order within a group)
+        tord = np.argsort(key, kind="stable")
+        ks = key[tord]
+        cut = np.flatnonzero(ks[1:] != ks[:-1]) + 1
+        levels = ks[np.concatenate(([0], cut))].tolist()
+        bounds = [0] + cut.tolist() + [T]
+        EmatT, a, area = EmatT[tord], a[tord], area[tord]
+    rules = [_sub_rule_rows(lv // 1024, lv % 1024) for lv in levels]
+    total = sum((bounds[g + 1] - bounds[g]) * r[1].size for g, r in enumerate(rules))
+    XY = np.empty((2, total))
+    ww = np.empty(total)
+    own = np.empty(total, dtype=np.intp)
+    pos = 0
+    groups = []
+    for g, (stT, w) in enumerate(rules):
+        K = w.size
+        t0, t1 = bounds[g], bounds[g + 1]
+        nt = t1 - t0
+        end = pos + nt * K
+        pts = EmatT[t0:t1] @ stT               # (nt, 2, K)
+        pts += a[t0:t1, :, None]
+        XY[:, pos:end].reshape(2, nt, K)[...] = pts.transpose(1, 0, 2)
+        np.multiply(area[t0:t1, None], w[None, :], out=ww[pos:end].reshape(nt, K))
+        own[pos:end].reshape(nt, K)[...] = tord[t0:t1, None]
+        groups.append((pos, end, t0, t1, K))
+        pos = end
+    if _grouped:
+        # private (for maacc_mj.partition): points in rule-group order: group (p0, p1, t0, t1, K) holds triangles tord[t0:t1], K each
+        return XY.T, ww, own, groups, tord
+    if sort and len(levels) > 1:
+        perm = np.argsort(own, kind="stable")  # keep points grouped by triangle, in order
+        XY, ww, own = XY[:, perm], ww[perm], own[perm]
+    return np.ascontiguousarray(XY.T), ww, own
 
 
 def segment_quadrature(
-    a: np.ndarray, b: np.ndarray, h_max, order=6
+    a: np.ndarray, b: np.ndarray, h_max, order=6, *, _xy_rows: bool = False, _sort: bool = True
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gauss–Legendre points on many segments [a_k, b_k] at once.
 
@@ -179,25 +233,43 @@ def segment_quadrature(
     if a.shape[0] == 0:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.intp)
     h_max = np.asarray(h_max, dtype=np.float64)
-    if not np.all(h_max > 0):
+    if not (h_max > 0).all():
         raise ValueError(f"h_max must be > 0, got {h_max}")
     d = b - a
     length = np.hypot(d[:, 0], d[:, 1])
     key = _levels(length, h_max, order)
-    levels = np.unique(key)
-    P, W, O = [], [], []
-    for lv in levels.tolist():
-        m, o = lv // 1024, lv % 1024
-        x, w = gauss_legendre_01(o)
-        idx = np.flatnonzero(key == lv) if levels.size > 1 else np.arange(a.shape[0])
-        s = ((np.arange(m)[:, None] + x[None, :]) / m).reshape(-1)
-        ws = np.tile(w, m) / m
-        pts = a[idx, None, :] + s[None, :, None] * d[idx, None, :]
-        P.append(pts.reshape(-1, 2))
-        W.append((length[idx, None] * ws[None, :]).reshape(-1))
-        O.append(np.repeat(idx, s.size))
-    if len(P) == 1:
-        return P[0], W[0], O[0]
-    pts, ww, own = np.concatenate(P), np.concatenate(W), np.concatenate(O)
-    perm = np.argsort(own, kind="stable")
-    return pts[perm], ww[perm], own[perm]
+    S = a.shape[0]
+    if S == 1 or (key == key[0]).all():
+        levels = [int(key[0])]
+        bounds = [0, S]
+        sord = np.arange(S)
+    else:
+        sord = np.argsort(key, kind="stable")  # segments grouped by rule, input order within
+        ks = key[sord]
+        cut = np.flatnonzero(ks[1:] != ks[:-1]) + 1
+        levels = ks[np.concatenate(([0], cut))].tolist()
+        bounds = [0] + cut.tolist() + [S]
+        a, d, length = a[sord], d[sord], length[sord]
+    rules = [_segment_rule(lv // 1024, lv % 1024) for lv in levels]
+    total = sum((bounds[g + 1] - bounds[g]) * r[0].size for g, r in enumerate(rules))
+    XY = np.empty((2, total))
+    ww = np.empty(total)
+    own = np.empty(total, dtype=np.intp)
+    pos = 0
+    for g, (s, ws) in enumerate(rules):
+        K = s.size
+        t0, t1 = bounds[g], bounds[g + 1]
+        nt = t1 - t0
+        end = pos + nt * K
+        pts = XY[:, pos:end].reshape(2, nt, K)
+        np.multiply(d[t0:t1].T[:, :, None], s, out=pts)
+        pts += a[t0:t1].T[:, :, None]
+        np.multiply(length[t0:t1, None], ws[None, :], out=ww[pos:end].reshape(nt, K))
+        own[pos:end].reshape(nt, K)[...] = sord[t0:t1, None]
+        pos = end
+    if _sort and len(levels) > 1:
+        perm = np.argsort(own, kind="stable")
+        XY, ww, own = XY[:, perm], ww[perm], own[perm]
+    if _xy_rows:
+        return XY.T, ww, own
+    return np.ascontiguousarray(XY.T), ww, own

@@ -318,3 +318,21 @@ def test_deterministic():
     np.testing.assert_array_equal(a.jac_blocks, b.jac_blocks)
     np.testing.assert_array_equal(a.dcdt, b.dcdt)
     assert a.H == b.H
+
+
+@pytest.mark.parametrize("n", [5, 300])
+def test_results_do_not_share_scratch_buffers(n):
+    """compute_coverage reuses per-thread work buffers: a later call must not change an
+    earlier result."""
+    ws = Workspace(np.array(HARBOUR))
+    rho = RiskDensity(0.05, (0.4, 0.5), [[2.0, 2.0], [1.0, 1.0]], [[0.01, 0.0], [0.0, -0.01]])
+    rng = np.random.default_rng(7)
+    pts = rng.uniform([0.1, 0.1], [2.9, 2.9], size=(4 * n, 2))
+    p = pts[ws.contains(pts)][:n]
+    first = compute_coverage(p, ws, rho, Sensing())
+    fields = ("masses", "centroids", "gen_masses", "gen_centroids", "jac_blocks", "plain_jac_blocks",
+              "dcdt", "dmdt", "plain_dcdt", "plain_dmdt")
+    saved = {f: np.array(getattr(first, f)) for f in fields}
+    compute_coverage(p[::-1] * 0.99 + 0.01, ws, rho, Sensing())
+    for f in fields:
+        np.testing.assert_array_equal(getattr(first, f), saved[f], err_msg=f)

@@ -23,8 +23,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..controllers.base import Observation
-from ..density import RiskDensity, Sensing
-from ..partition import compute_coverage
+from ..density import Sensing
 from ..scenario import Scenario, load_scenario
 from ..world import World, agent_color
 from .rewards import RewardConfig, RewardTerms, as_reward_fn, step_reward
@@ -117,6 +116,35 @@ class CoverageSim:
             return p0.copy()
         p = p0 + rng.normal(0.0, noise, size=p0.shape)
         return self.scenario.workspace.project_inside(p, margin=self.scenario.agents.radius)
+
+
+class RenderingMixin:
+    """``render`` / ``render_backend`` / ``close`` shared by the Gymnasium and PettingZoo envs
+    (they keep a :class:`CoverageSim` in ``self.sim`` and an optional ``self._renderer``)."""
+
+    render_mode: str | None
+    sim: "CoverageSim"
+    _renderer: Any
+
+    def render(self):
+        if self.render_mode is None:
+            self._warn_no_render_mode()
+            return None
+        if self.sim.obs is None:
+            raise RuntimeError("call reset() before render()")
+        return self._renderer.frame(self.sim.obs)
+
+    def _warn_no_render_mode(self) -> None:
+        pass
+
+    @property
+    def render_backend(self) -> str | None:
+        """``"mujoco"`` or ``"raster"`` once a frame was rendered (None before)."""
+        return None if self._renderer is None else self._renderer.backend
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
 
 
 # --------------------------------------------------------------------------- rendering

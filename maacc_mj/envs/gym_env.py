@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from . import CoverageSim, Renderer, resolve_scenario
+from . import CoverageSim, Renderer, RenderingMixin, resolve_scenario
 from .rewards import as_reward_fn
 
 __all__ = ["CoverageEnv", "ENV_ID"]
@@ -44,7 +44,7 @@ def _box(shape, low=-np.inf, high=np.inf):
     return spaces.Box(low=low, high=high, shape=shape, dtype=np.float32)
 
 
-class CoverageEnv(gym.Env):
+class CoverageEnv(RenderingMixin, gym.Env):
     """Centralized coverage control with MuJoCo in the loop (module docstring)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -132,22 +132,8 @@ class CoverageEnv(gym.Env):
             self._renderer.record(res.obs, self._energy)
         return self._encode(res.obs), reward, terminated, truncated, info
 
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() without render_mode; use CoverageEnv(..., render_mode='rgb_array')")
-            return None
-        if self.sim.obs is None:
-            raise RuntimeError("call reset() before render()")
-        return self._renderer.frame(self.sim.obs)
-
-    @property
-    def render_backend(self) -> str | None:
-        """``"mujoco"`` or ``"raster"`` once a frame was rendered (None before)."""
-        return None if self._renderer is None else self._renderer.backend
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
+    def _warn_no_render_mode(self) -> None:
+        gym.logger.warn("render() without render_mode; use CoverageEnv(..., render_mode='rgb_array')")
 
 
 if ENV_ID not in gym.registry:

@@ -49,14 +49,14 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from . import CoverageSim, Renderer, resolve_scenario
+from . import CoverageSim, Renderer, RenderingMixin, resolve_scenario
 from .gym_env import DEFAULT_U_MAX
 from .rewards import as_reward_fn
 
 __all__ = ["CoverageParallelEnv", "parallel_env"]
 
 
-class CoverageParallelEnv(ParallelEnv):
+class CoverageParallelEnv(RenderingMixin, ParallelEnv):
     """Distributed coverage control as a multi-agent environment (module docstring)."""
 
     metadata = {"name": "maacc_coverage_v0", "render_modes": ["rgb_array"], "render_fps": 4,
@@ -204,21 +204,6 @@ class CoverageParallelEnv(ParallelEnv):
         if failed or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
-
-    def render(self):
-        if self.render_mode is None:
-            return None
-        if self.sim.obs is None:
-            raise RuntimeError("call reset() before render()")
-        return self._renderer.frame(self.sim.obs)
-
-    @property
-    def render_backend(self) -> str | None:
-        return None if self._renderer is None else self._renderer.backend
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
 
 
 def parallel_env(scenario: str | Path | Any = "static_density", **kwargs) -> CoverageParallelEnv:

@@ -135,6 +135,20 @@ def _levels(length: np.ndarray, h_max, order) -> np.ndarray:
     return m
 
 
+def _group_by_rule(key: np.ndarray) -> tuple[np.ndarray, list[int], list[int]]:
+    """Elements grouped by their rule key (stable: input order within a group).
+
+    Returns the permutation, each group's key, and the group boundaries in the permuted order.
+    """
+    N = key.shape[0]
+    if N == 1 or (key == key[0]).all():
+        return np.arange(N), [int(key[0])], [0, N]
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    cut = np.flatnonzero(ks[1:] != ks[:-1]) + 1
+    return order, ks[np.concatenate(([0], cut))].tolist(), [0] + cut.tolist() + [N]
+
+
 def triangle_quadrature(
     triangles: np.ndarray, h_max, order=5, sort: bool = True, *, _grouped: bool = False
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -175,17 +189,8 @@ def triangle_quadrature(
     EmatT = np.empty((T, 2, 2))
     EmatT[:, :, 0] = e1
     EmatT[:, :, 1] = e2
-    if T == 1 or (key == key[0]).all():
-        levels = [int(key[0])]
-        bounds = [0, T]
-        tord = np.arange(T)
-    else:
-        # triangles grouped by rule (stable: input order within a group)
-        tord = np.argsort(key, kind="stable")
-        ks = key[tord]
-        cut = np.flatnonzero(ks[1:] != ks[:-1]) + 1
-        levels = ks[np.concatenate(([0], cut))].tolist()
-        bounds = [0] + cut.tolist() + [T]
+    tord, levels, bounds = _group_by_rule(key)
+    if len(levels) > 1:
         EmatT, a, area = EmatT[tord], a[tord], area[tord]
     rules = [_sub_rule_rows(lv // 1024, lv % 1024) for lv in levels]
     total = sum((bounds[g + 1] - bounds[g]) * r[1].size for g, r in enumerate(rules))
@@ -239,16 +244,8 @@ def segment_quadrature(
     length = np.hypot(d[:, 0], d[:, 1])
     key = _levels(length, h_max, order)
     S = a.shape[0]
-    if S == 1 or (key == key[0]).all():
-        levels = [int(key[0])]
-        bounds = [0, S]
-        sord = np.arange(S)
-    else:
-        sord = np.argsort(key, kind="stable")  # segments grouped by rule, input order within
-        ks = key[sord]
-        cut = np.flatnonzero(ks[1:] != ks[:-1]) + 1
-        levels = ks[np.concatenate(([0], cut))].tolist()
-        bounds = [0] + cut.tolist() + [S]
+    sord, levels, bounds = _group_by_rule(key)
+    if len(levels) > 1:
         a, d, length = a[sord], d[sord], length[sord]
     rules = [_segment_rule(lv // 1024, lv % 1024) for lv in levels]
     total = sum((bounds[g + 1] - bounds[g]) * r[0].size for g, r in enumerate(rules))

@@ -21,12 +21,13 @@ from __future__ import annotations
 import os
 import queue
 import threading
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterator
 
 import numpy as np
 
+from ..scenario import RenderSpec
 from .backend import RenderUnavailable, ensure_backend
 
 __all__ = ["RenderOptions", "Recording", "FrameRenderer", "render_run", "iter_frames",
@@ -35,18 +36,23 @@ __all__ = ["RenderOptions", "Recording", "FrameRenderer", "render_run", "iter_fr
 CAMERAS = ("top", "oblique")
 
 
+_SPEC = RenderSpec()
+
+
 @dataclass(frozen=True)
 class RenderOptions:
     """What to render; defaults come from the scenario's ``[render]`` table."""
 
-    width: int = 640
-    height: int = 480
-    fps: int = 30
-    frames_per_sim_second: float = 2.0
-    camera: str = "top"
-    gif: bool = False
+    # the scenario's [render] keys, with its defaults (one place: scenario.RenderSpec)
+    width: int = _SPEC.width
+    height: int = _SPEC.height
+    fps: int = _SPEC.fps
+    frames_per_sim_second: float = _SPEC.frames_per_sim_second
+    camera: str = _SPEC.camera
+    gif: bool = _SPEC.gif
+    trail_seconds: float = _SPEC.trail_seconds
+    # renderer-only options
     mp4: bool = True
-    trail_seconds: float = 30.0
     trail_step: float = 1.0  # seconds between trail vertices (geoms cost render time)
     texture_size: int = 256
     heatmap: bool = True
@@ -59,11 +65,7 @@ class RenderOptions:
 
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> "RenderOptions":
-        r = scenario.render
-        base = cls(width=r.width, height=r.height, fps=r.fps,
-                   frames_per_sim_second=r.frames_per_sim_second, camera=r.camera, gif=r.gif,
-                   trail_seconds=r.trail_seconds)
-        return base.with_(**overrides)
+        return cls(**asdict(scenario.render)).with_(**overrides)
 
     def with_(self, **overrides) -> "RenderOptions":
         o = replace(self, **{k: v for k, v in overrides.items() if v is not None})

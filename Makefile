@@ -27,6 +27,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VPY) benchmarks/bench_partition.py
 	$(VPY) benchmarks/bench_runs.py
+	$(VPY) benchmarks/bench_learners.py
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VPY) benchmarks/bench_render.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

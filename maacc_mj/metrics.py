@@ -87,10 +87,9 @@ class Recorder:
         dt = self.control_period
         N = self.n_steps
         e, u = out["errors"], out["applied_commands"]
-        cost = (e ** 2).sum(-1) + (u ** 2).sum(-1)  # Q = R = I
-        cost[N:] = 0.0  # the last row's command is not applied
         ee = (e ** 2).sum(-1)
-        cost[N] = ee[N]  # terminal state cost only
+        cost = ee + (u ** 2).sum(-1)  # Q = R = I
+        cost[N] = ee[N]  # the last row's command is not applied: state cost only
         out["running_cost"] = cost
         out["cost_J"] = np.cumsum(cost, axis=0)
         out["value_V"] = np.cumsum(cost[::-1], axis=0)[::-1]

@@ -187,21 +187,28 @@ def resolve_controller(name: str) -> type:
         raise ControllerNotFound(f"controller {name!r} ({eps[name].value}) failed to load: {exc}") from exc
 
 
+def _keyword_names(cls: type) -> set[str] | None:
+    """Constructor keyword names, or None when any keyword is accepted (``**kwargs``) or the
+    signature cannot be read."""
+    try:
+        sig = inspect.signature(cls)
+    except (TypeError, ValueError):
+        return None
+    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
+        return None
+    return {p for p in sig.parameters if p != "self"}
+
+
 def make_controller(name: str, params: Mapping[str, Any] | None = None):
     """Instantiate a controller with scenario parameters, naming bad parameters clearly."""
     cls = resolve_controller(name)
     params = dict(params or {})
-    try:
-        sig = inspect.signature(cls)
-        accepts_kwargs = any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
-        if not accepts_kwargs:
-            unknown = [k for k in params if k not in sig.parameters]
-            if unknown:
-                raise ValueError(f"unknown parameter(s) {', '.join(unknown)}; accepted: "
-                                 f"{', '.join(p for p in sig.parameters if p != 'self')}")
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, ValueError):
-            raise ValueError(f"controller {name!r}: {exc}") from None
+    accepted = _keyword_names(cls)
+    if accepted is not None:
+        unknown = [k for k in params if k not in accepted]
+        if unknown:
+            raise ValueError(f"controller {name!r}: unknown parameter(s) {', '.join(unknown)}; "
+                             f"accepted: {', '.join(sorted(accepted))}")
     try:
         ctrl = cls(**params)
     except (TypeError, ValueError) as exc:
@@ -214,10 +221,8 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None):
 
 def accepted_params(name: str, params: Mapping[str, Any]) -> dict[str, Any]:
     """The subset of ``params`` that controller ``name``'s constructor accepts."""
-    sig = inspect.signature(resolve_controller(name))
-    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-        return dict(params)
-    return {k: v for k, v in params.items() if k in sig.parameters}
+    accepted = _keyword_names(resolve_controller(name))
+    return dict(params) if accepted is None else {k: v for k, v in params.items() if k in accepted}
 
 
 def controller_name(ctrl: Any, fallback: str) -> str:

@@ -105,8 +105,8 @@ def quadrature_points(positions: np.ndarray, workspace: Any, density: Any, sensi
     :func:`~maacc_mj.partition.compute_coverage` would place for this configuration —
     counted, nothing allocated per point."""
     from . import quadrature
-    from .geometry import voronoi_cells
     from .partition import ORDER_TABLE, local_rule, local_scale
+    from .voronoi import voronoi_cells
 
     max_split = getattr(quadrature, "_MAX_SPLIT", 256)
     ctr, rad, longest, emid, elen = _fan_elements(voronoi_cells(np.asarray(positions, float), workspace))

@@ -3,10 +3,12 @@
 * :class:`Workspace` — a strictly convex polygon Ω, stored counter-clockwise.
   Consecutive collinear vertices (and exact repeats) are **removed** (documented choice): the
   polygon is the same set, so the integrals are unchanged.
-* :func:`voronoi_cells` — V_i = Ω ∩ ⋂_j {q : (p_j − p_i)·q ≤ (‖p_j‖² − ‖p_i‖²)/2} by
-  Sutherland–Hodgman clipping of Ω with the bisectors of the Delaunay neighbours only
-  (SPEC §2); all pairs are used for n ≤ 8 or when Qhull fails (collinear generators).
-  Each cell edge carries a label: the neighbour index j, or −1 for ∂Ω.
+* :func:`voronoi_cells_clipped` — the reference bounded Voronoi partition,
+  V_i = Ω ∩ ⋂_j {q : (p_j − p_i)·q ≤ (‖p_j‖² − ‖p_i‖²)/2}, by Sutherland–Hodgman
+  clipping of Ω with the bisectors of the Delaunay neighbours only (SPEC §2); all pairs
+  are used for n ≤ 8 or when Qhull fails (collinear generators).
+  Each cell edge carries a label: the neighbour index j, or −1 for ∂Ω. The package builds
+  the same cells vectorized in :mod:`maacc_mj.voronoi`.
 """
 from __future__ import annotations
 
@@ -16,7 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Workspace", "VoronoiCell", "voronoi_cells", "clip_halfplane", "delaunay_pairs", "BOUNDARY_REL_TOL"]
+__all__ = ["Workspace", "VoronoiCell", "voronoi_cells_clipped", "check_generators", "clip_halfplane", "delaunay_pairs",
+           "BOUNDARY", "BOUNDARY_REL_TOL"]
 
 BOUNDARY = -1
 _ALL_PAIRS_MAX = 8  # use all pairs (no Delaunay) up to this many generators
@@ -350,15 +353,9 @@ def delaunay_pairs(positions: np.ndarray) -> tuple[list[int], list[int]]:
     return indptr.tolist(), indices[order].tolist()
 
 
-def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float = 1e-10) -> list[VoronoiCell]:
-    """Bounded Voronoi partition of Ω by generators ``positions`` (n, 2) (SPEC §2).
-
-    Each cell is Ω clipped by the bisector half-planes of its Delaunay neighbours, nearest
-    first. Edges shorter than ``rel_tol`` × (workspace size) are merged away, so a label j ≥ 0
-    appears iff the shared edge has positive length (j ∈ N_i). Raises ValueError for
-    coincident generators or non-finite positions. A generator far outside Ω may get an empty
-    cell (vertices of shape (0, 2)).
-    """
+def check_generators(positions: np.ndarray, workspace: Workspace) -> np.ndarray:
+    """``positions`` as a float64 (n, 2) array, n ≥ 1, finite, no two closer than 1e-12 ×
+    the workspace size (ValueError naming the first coincident pair otherwise)."""
     p = np.asarray(positions, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise ValueError(f"positions must have shape (n, 2), got {p.shape}")
@@ -367,10 +364,9 @@ def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float
         raise ValueError("need at least one generator")
     if not np.isfinite(p).all():
         raise ValueError("positions must be finite")
-    scale = workspace.diameter_scale
-    eps = 1e-12 * scale
-    pl = p.tolist()
+    eps = 1e-12 * workspace.diameter_scale
     if 1 < n <= _ALL_PAIRS_MAX:
+        pl = p.tolist()
         best, bi, bj = math.inf, 0, 0
         for i in range(n):
             xi, yi = pl[i]
@@ -394,6 +390,25 @@ def voronoi_cells(positions: np.ndarray, workspace: Workspace, *, rel_tol: float
         if len(pairs):
             i, j = pairs[0]
             raise ValueError(f"coincident generators {int(i)} and {int(j)} at {p[i].tolist()}")
+    return p
+
+
+def voronoi_cells_clipped(positions: np.ndarray, workspace: Workspace, *, rel_tol: float = 1e-10) -> list[VoronoiCell]:
+    """Bounded Voronoi partition of Ω by generators ``positions`` (n, 2) (SPEC §2) — the
+    reference implementation: Ω clipped in Python once per candidate neighbour. The package
+    uses :func:`maacc_mj.voronoi.voronoi_cells` (same cells, vectorized); this one is kept as
+    the plain statement of the algorithm the tests compare it with.
+
+    Each cell is Ω clipped by the bisector half-planes of its Delaunay neighbours, nearest
+    first. Edges shorter than ``rel_tol`` × (workspace size) are merged away, so a label j ≥ 0
+    appears iff the shared edge has positive length (j ∈ N_i). Raises ValueError for
+    coincident generators or non-finite positions. A generator far outside Ω may get an empty
+    cell (vertices of shape (0, 2)).
+    """
+    p = check_generators(positions, workspace)
+    n = p.shape[0]
+    scale = workspace.diameter_scale
+    pl = p.tolist()
     indptr, cand = delaunay_pairs(p)
     base_v = [tuple(q) for q in workspace.vertices.tolist()]
     base_l = [BOUNDARY] * len(base_v)

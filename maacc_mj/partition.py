@@ -29,8 +29,9 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from .density import RiskDensity, Sensing, _scratch
-from .geometry import VoronoiCell, Workspace, voronoi_cells
+from .geometry import VoronoiCell, Workspace
 from .quadrature import GroupedTriangleQuadrature, segment_quadrature_rows, triangle_quadrature_grouped
+from .voronoi import bounded_voronoi
 
 __all__ = [
     "compute_coverage", "CoverageState", "CentroidSet",
@@ -56,6 +57,19 @@ class CentroidSet(NamedTuple):
     jac_diag: np.ndarray        # (n, 2, 2) J_ii
     dcdt: np.ndarray            # (n, 2)
     dmdt: np.ndarray            # (n,)
+
+
+def _cut(a: np.ndarray, start: np.ndarray) -> list[np.ndarray]:
+    """Views of ``a`` cut at ``start[1:]`` (slicing: np.split costs ~20× more per piece)."""
+    b = start.tolist()
+    e = b[1:] + [len(a)]
+    return [a[i:j] for i, j in zip(b, e)]
+
+
+def _ro_split(a: np.ndarray, start: np.ndarray) -> list[np.ndarray]:
+    """Read-only views of ``a`` cut at ``start[1:]`` (``a`` itself becomes read-only)."""
+    a.flags.writeable = False
+    return _cut(a, start)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -263,36 +277,40 @@ def _segment_sums(F: np.ndarray, owner: np.ndarray, nseg: int) -> np.ndarray:
 class Cells(NamedTuple):
     """Bounded Voronoi cells, vertices concatenated cell after cell (see :func:`partition_cells`)."""
 
-    polygons: list[VoronoiCell]
     size: np.ndarray      # (n,) vertices (= edges) per cell, ≥ MIN_CELL_VERTICES
     start: np.ndarray     # (n,) index of each cell's first vertex in ``vertices``
     end: np.ndarray       # (n,) one past its last
     vertices: np.ndarray  # (K, 2) counter-clockwise within each cell
     labels: np.ndarray    # (K,) edge from vertex k to the next: neighbour j, or < 0 on ∂Ω
 
+    @property
+    def polygons(self) -> list[VoronoiCell]:
+        """One :class:`~maacc_mj.geometry.VoronoiCell` per cell (views of the flat arrays)."""
+        return [VoronoiCell(v, lab) for v, lab in zip(_cut(self.vertices, self.start), _cut(self.labels, self.start))]
+
 
 def partition_cells(p: np.ndarray, workspace: Workspace) -> Cells:
     """Voronoi cells V_i of generators ``p`` (n, 2) bounded by Ω, each edge labelled with its
-    neighbour j or "boundary" (SPEC §2).
+    neighbour j or "boundary" (SPEC §2; :func:`maacc_mj.voronoi.bounded_voronoi`).
 
     Raises ValueError for coincident generators or an empty cell (a generator far outside Ω).
     """
-    polygons = voronoi_cells(p, workspace)
-    sizes = [len(c.labels) for c in polygons]
-    if min(sizes) < MIN_CELL_VERTICES:
-        bad = next(i for i, x in enumerate(sizes) if x < MIN_CELL_VERTICES)
+    fc = bounded_voronoi(p, workspace)
+    if fc.size.min() < MIN_CELL_VERTICES:
+        bad = int(np.argmax(fc.size < MIN_CELL_VERTICES))
         raise ValueError(f"agent {bad} at {p[bad].tolist()} has an empty Voronoi cell (outside the workspace?)")
-    size = np.array(sizes, dtype=np.intp)
-    end = np.cumsum(size)
-    return Cells(polygons, size, end - size, end,
-                 np.concatenate([c.vertices for c in polygons], axis=0),
-                 np.concatenate([c.labels for c in polygons]))
+    return Cells(fc.size, fc.start, fc.start + fc.size, fc.vertices, fc.labels)
 
 
 def neighbour_lists(cells: Cells) -> list[np.ndarray]:
     """N_i for every cell: the sorted neighbour labels j ≥ 0 of its edges (SPEC §2; a label
-    exists iff the shared edge has positive length)."""
-    return [np.array(sorted({x for x in c.labels.tolist() if x >= 0}), dtype=np.intp) for c in cells.polygons]
+    exists iff the shared edge has positive length, and a neighbour shares one edge)."""
+    own = np.repeat(np.arange(cells.size.size), cells.size)
+    shared = cells.labels >= 0
+    o, j = own[shared], cells.labels[shared]
+    key = o * (int(j.max(initial=0)) + 1) + j
+    counts = np.bincount(o, minlength=cells.size.size)
+    return _cut(j[np.argsort(key)], np.cumsum(counts) - counts)
 
 
 class FanTriangles(NamedTuple):
@@ -635,8 +653,8 @@ def compute_coverage(
     return CoverageState(
         t=float(t),
         positions=_ro(p),
-        cells=[_ro(cl.vertices) for cl in cells.polygons],
-        edge_labels=[_ro(cl.labels) for cl in cells.polygons],
+        cells=_ro_split(cells.vertices, cells.start),
+        edge_labels=_ro_split(cells.labels, cells.start),
         neighbors=[_ro(x) for x in neighbour_lists(cells)],
         masses=_ro(cint.masses), centroids=_ro(c), gen_masses=_ro(cint.gen_masses), gen_centroids=_ro(gc),
         jac_pairs=_ro(pairs), jac_blocks=_ro(gen_blocks), plain_jac_blocks=_ro(plain_blocks),

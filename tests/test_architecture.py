@@ -166,7 +166,7 @@ def test_geometry_learners_and_cvt_controllers_never_import_mujoco() -> None:
     import subprocess
     import sys
 
-    mods = ["maacc_mj", "maacc_mj.partition", "maacc_mj.geometry", "maacc_mj.density",
+    mods = ["maacc_mj", "maacc_mj.partition", "maacc_mj.geometry", "maacc_mj.voronoi", "maacc_mj.density",
             "maacc_mj.learning", "maacc_mj.learning.pi", "maacc_mj.learning.hdp",
             "maacc_mj.controllers.lloyd", "maacc_mj.controllers.cortes", "maacc_mj.controllers.tvd",
             "maacc_mj.controllers.learned", "maacc_mj.scenario", "maacc_mj.palette"]

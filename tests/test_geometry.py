@@ -1,4 +1,7 @@
-"""Workspace validation and bounded Voronoi partition (SPEC §1–2, §7 check 2)."""
+"""Workspace validation and bounded Voronoi partition (SPEC §1–2, §7 check 2).
+
+The partition tests run on the reference (:func:`voronoi_cells_clipped`) and on the
+vectorized :func:`maacc_mj.voronoi.voronoi_cells` alike."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,9 +9,11 @@ import pytest
 import shapely
 from shapely.geometry import Point, Polygon
 
-from maacc_mj.geometry import VoronoiCell, Workspace, clip_halfplane, voronoi_cells
+from maacc_mj.geometry import VoronoiCell, Workspace, clip_halfplane, voronoi_cells_clipped
+from maacc_mj.voronoi import voronoi_cells
 
 HARBOUR = [(1.0, 0.05), (2.2, 0.05), (3.0, 0.5), (3.0, 2.4), (2.5, 3.0), (1.2, 3.0), (0.05, 2.4), (0.05, 0.4)]
+IMPLS = [voronoi_cells_clipped, voronoi_cells]
 AGENTS = np.array([(0.20, 2.20), (0.80, 1.78), (0.70, 1.35), (0.50, 0.93), (0.30, 0.50)])
 
 
@@ -136,13 +141,14 @@ def _brute_neighbours(points, w, rel=1e-10):
 
 
 @pytest.mark.parametrize("seed, n", [(0, 2), (1, 3), (2, 5), (3, 9), (4, 20), (5, 40)])
-def test_voronoi_matches_shapely_and_brute_force(seed, n):
+@pytest.mark.parametrize("impl", IMPLS, ids=["reference", "vectorized"])
+def test_voronoi_matches_shapely_and_brute_force(seed, n, impl):
     w = Workspace(HARBOUR)
     rng = np.random.default_rng(seed)
     pts = rng.uniform(0.0, 3.0, size=(4 * n, 2))
     pts = pts[w.contains(pts)][:n]
     assert len(pts) == n
-    cells = voronoi_cells(pts, w)
+    cells = impl(pts, w)
     ref = _shapely_cells(pts, Polygon(HARBOUR))
     total = 0.0
     for i, (cell, rc) in enumerate(zip(cells, ref)):
@@ -170,22 +176,24 @@ def test_voronoi_matches_shapely_and_brute_force(seed, n):
             assert i in mine_nb[j]
 
 
-def test_n1_and_n2():
+@pytest.mark.parametrize("impl", IMPLS, ids=["reference", "vectorized"])
+def test_n1_and_n2(impl):
     w = Workspace(HARBOUR)
-    (c,) = voronoi_cells(np.array([[1.0, 1.0]]), w)
+    (c,) = impl(np.array([[1.0, 1.0]]), w)
     assert np.all(c.labels == -1)
     assert Polygon(c.vertices).area == pytest.approx(w.area, abs=1e-14)
     sq = Workspace([(0, 0), (1, 0), (1, 1), (0, 1)])
-    c0, c1 = voronoi_cells(np.array([[0.25, 0.5], [0.75, 0.5]]), sq)
+    c0, c1 = impl(np.array([[0.25, 0.5], [0.75, 0.5]]), sq)
     assert Polygon(c0.vertices).area == pytest.approx(0.5, abs=1e-15)
     assert list(c0.labels).count(1) == 1 and list(c1.labels).count(0) == 1
     assert np.all(c0.vertices[:, 0] <= 0.5 + 1e-15)
 
 
-def test_collinear_generators_fall_back():
+@pytest.mark.parametrize("impl", IMPLS, ids=["reference", "vectorized"])
+def test_collinear_generators_fall_back(impl):
     w = Workspace(HARBOUR)
     pts = np.stack([np.linspace(0.4, 2.6, 12), np.full(12, 1.5)], axis=1)
-    cells = voronoi_cells(pts, w)
+    cells = impl(pts, w)
     ref = _shapely_cells(pts, Polygon(HARBOUR))
     for cell, rc in zip(cells, ref):
         assert Polygon(cell.vertices).symmetric_difference(rc).area < 1e-12
@@ -193,29 +201,31 @@ def test_collinear_generators_fall_back():
     assert nb[0] == [1] and nb[5] == [4, 6] and nb[11] == [10]
 
 
-def test_corner_touching_neighbours_excluded():
+@pytest.mark.parametrize("impl", IMPLS, ids=["reference", "vectorized"])
+def test_corner_touching_neighbours_excluded(impl):
     """Four generators symmetric about a point: diagonal cells meet at one point only."""
     sq = Workspace([(0, 0), (1, 0), (1, 1), (0, 1)])
     pts = np.array([[0.25, 0.25], [0.75, 0.25], [0.75, 0.75], [0.25, 0.75]])
-    nb = [sorted({int(l) for l in c.labels if l >= 0}) for c in voronoi_cells(pts, sq)]
+    nb = [sorted({int(l) for l in c.labels if l >= 0}) for c in impl(pts, sq)]
     assert nb == [[1, 3], [0, 2], [1, 3], [0, 2]]
     # same with Delaunay (n > 8): a regular grid
     g = np.stack(np.meshgrid(np.linspace(0.1, 0.9, 4), np.linspace(0.1, 0.9, 4)), -1).reshape(-1, 2)
-    cells = voronoi_cells(g, sq)
+    cells = impl(g, sq)
     for i, c in enumerate(cells):
         for j in c.labels[c.labels >= 0]:
             assert np.isclose(np.linalg.norm(g[i] - g[j]), 0.8 / 3)
 
 
-def test_coincident_and_bad_generators():
+@pytest.mark.parametrize("impl", IMPLS, ids=["reference", "vectorized"])
+def test_coincident_and_bad_generators(impl):
     w = Workspace(HARBOUR)
     with pytest.raises(ValueError, match="coincident"):
-        voronoi_cells(np.array([[1.0, 1.0], [2.0, 2.0], [1.0, 1.0]]), w)
+        impl(np.array([[1.0, 1.0], [2.0, 2.0], [1.0, 1.0]]), w)
     many = np.random.default_rng(0).uniform(0.5, 2.5, (100, 2))
     many[57] = many[3]
     with pytest.raises(ValueError, match="coincident"):
-        voronoi_cells(many, w)
+        impl(many, w)
     with pytest.raises(ValueError, match="finite"):
-        voronoi_cells(np.array([[np.nan, 1.0]]), w)
+        impl(np.array([[np.nan, 1.0]]), w)
     with pytest.raises(ValueError, match="shape"):
-        voronoi_cells(np.zeros((3, 3)), w)
+        impl(np.zeros((3, 3)), w)

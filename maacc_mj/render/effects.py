@@ -66,7 +66,7 @@ def _cov_ellipse(ax, center, P2, color, nsig: float = 2.0) -> None:
 def _believed_cells(metrics, k: int, scenario) -> list:
     """Agent i's own cell at row k from the generators it used (belief_positions), or from
     the measured positions of the live agents in centralized execution."""
-    from ..geometry import voronoi_cells
+    from ..voronoi import voronoi_cells
 
     alive = np.asarray(metrics["alive"][k], bool)
     n = len(alive)
@@ -96,7 +96,7 @@ def make_effects_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nda
     from matplotlib.figure import Figure
     from matplotlib.patches import Polygon
 
-    from ..geometry import voronoi_cells
+    from ..voronoi import voronoi_cells
 
     sc = _scenario_from(summary, scenario)
     m = metrics
@@ -252,7 +252,7 @@ def add_video_overlays(batch, rec, t: float, colors, px: float, believed: bool =
     """Video overlays of a run with effects (:class:`~maacc_mj.render.video.FrameRenderer`):
     each agent's believed cell in its colour (``believed``), and the target estimates (navy)
     with their 2σ covariance ellipse. Lost agents are greyed out by the renderer itself."""
-    from ..geometry import voronoi_cells
+    from ..voronoi import voronoi_cells
 
     k = rec.row_at(t)
     ex = rec.extras

@@ -84,7 +84,7 @@ def ellipse_points(center, beta, n: int = 48) -> np.ndarray:
 
 def voronoi_edges(positions: np.ndarray, workspace) -> np.ndarray:
     """Interior Voronoi edges (m, 2, 2), each shared edge once (labels j > i)."""
-    from ..geometry import voronoi_cells
+    from ..voronoi import voronoi_cells
 
     out = []
     for i, cell in enumerate(voronoi_cells(np.asarray(positions, float), workspace)):

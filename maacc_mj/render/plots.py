@@ -113,7 +113,7 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
     targets with their (β_x, β_y) ellipse, and each agent's path so far."""
     from matplotlib.patches import Ellipse, Polygon
 
-    from ..geometry import voronoi_cells
+    from ..voronoi import voronoi_cells
 
     sc = _scenario_from(summary, scenario)
     t, P, C, T = metrics["t"], metrics["positions"], metrics["centroids"], metrics["targets"]

@@ -124,13 +124,20 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
     boundary tolerance (``Workspace.boundary_tol``, the one rule of ``Workspace.inside``)."""
     q = np.asarray(positions, dtype=float)
     A, b = workspace.halfplanes()
-    beyond = np.dot(q.reshape(-1, 2), A.T)  # (steps·n, edges): > 0 beyond an edge's line
-    beyond -= b + float(getattr(workspace, "boundary_tol", 0.0))
-    if beyond.max() <= 0.0:  # the common case, one reduction (NaN positions are not inside either)
+    tol = float(getattr(workspace, "boundary_tol", 0.0))
+    qx, qy = q[..., 0], q[..., 1]
+    s = np.empty(qx.shape)
+    for (ax, ay), be in zip(A.tolist(), (b + tol).tolist()):  # the common case: every point inside
+        np.multiply(qx, ax, out=s)
+        s += qy * ay
+        if not s.max() <= be:  # (NaN positions are not inside either)
+            break
+    else:
         return
-    beyond += float(getattr(workspace, "boundary_tol", 0.0))
+    beyond = q.reshape(-1, 2) @ A.T  # (steps·n, edges): > 0 beyond an edge's line
+    beyond -= b
     worst = beyond.max(axis=1)
-    first = int(np.argmax(~(worst <= 0.0)))
+    first = int(np.argmax(~(worst <= tol)))  # the first point beyond the tolerance
     s, i = divmod(first, q.shape[1])
     p = q[s, i]
     outside = float(worst[first])

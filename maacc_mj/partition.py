@@ -23,6 +23,7 @@ H = Σ_i ∫_{V_i} f φ (thesis 2.13) = Σ_i m̃_i/(2λ), since φ̃_i = 2λ f �
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -66,10 +67,10 @@ def _cut(a: np.ndarray, start: np.ndarray) -> list[np.ndarray]:
     return [a[i:j] for i, j in zip(b, e)]
 
 
-def _ro_split(a: np.ndarray, start: np.ndarray) -> list[np.ndarray]:
+def _ro_split(a: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, ...]:
     """Read-only views of ``a`` cut at ``start[1:]`` (``a`` itself becomes read-only)."""
     a.flags.writeable = False
-    return _cut(a, start)
+    return tuple(_cut(a, start))
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -89,9 +90,9 @@ class CoverageState:
 
     t: float
     positions: np.ndarray
-    cells: list[np.ndarray]
-    edge_labels: list[np.ndarray]
-    neighbors: list[np.ndarray]
+    cells: Sequence[np.ndarray]        # a tuple from compute_coverage (read-only views)
+    edge_labels: Sequence[np.ndarray]
+    neighbors: Sequence[np.ndarray]
     masses: np.ndarray
     centroids: np.ndarray
     gen_masses: np.ndarray
@@ -655,7 +656,7 @@ def compute_coverage(
         positions=_ro(p),
         cells=_ro_split(cells.vertices, cells.start),
         edge_labels=_ro_split(cells.labels, cells.start),
-        neighbors=[_ro(x) for x in neighbour_lists(cells)],
+        neighbors=tuple(_ro(x) for x in neighbour_lists(cells)),
         masses=_ro(cint.masses), centroids=_ro(c), gen_masses=_ro(cint.gen_masses), gen_centroids=_ro(gc),
         jac_pairs=_ro(pairs), jac_blocks=_ro(gen_blocks), plain_jac_blocks=_ro(plain_blocks),
         dcdt=_ro(gen_dcdt), dmdt=_ro(cint.gen_dmdt), plain_dcdt=_ro(plain_dcdt), plain_dmdt=_ro(cint.dmdt),

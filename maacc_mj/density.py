@@ -143,30 +143,10 @@ class RiskDensity:
             raise ValueError(f"q must have shape (..., 2), got {q.shape}")
         return q
 
-    def _gaussians(self, q: np.ndarray):
-        """Offsets and Gaussians in target-major layout (L, P) (fast row-wise NumPy ops)."""
-        P = q.reshape(-1, 2)
-        qx = np.ascontiguousarray(P[:, 0])
-        qy = np.ascontiguousarray(P[:, 1])
-        bx, by = self.beta
-        dx = qx[None, :] - self.target_positions[:, 0, None]
-        dy = qy[None, :] - self.target_positions[:, 1, None]
-        e = dx * dx
-        e *= -0.5 / (bx * bx)
-        t = dy * dy
-        t *= -0.5 / (by * by)
-        e += t
-        g = np.exp(e, out=e)
-        return dx, dy, g
-
     # ------------------------------------------------------------------ values
     def phi(self, q: np.ndarray) -> np.ndarray:
         """φ(q) (thesis 2.10–2.12), vectorized over q of shape (..., 2)."""
-        q = self._check_q(q)
-        if self.n_targets == 0:
-            return np.full(q.shape[:-1], self.phi0)
-        _, _, g = self._gaussians(q)
-        return (self.phi0 + g.sum(axis=0)).reshape(q.shape[:-1])
+        return self.phi_and_dphi(q)[0]
 
     def dphi_dt(self, q: np.ndarray) -> np.ndarray:
         """∂_tφ(q) — the corrected formula of SPEC §1 (not the thesis's)."""
@@ -182,28 +162,101 @@ class RiskDensity:
         phi, dphi = self._phi_and_dphi_xy(np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]))
         return phi.reshape(q.shape[:-1]), dphi.reshape(q.shape[:-1])
 
-    def _phi_and_dphi_xy(self, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`phi_and_dphi` on 1-D coordinate arrays (P,), (P,) (no copies)."""
-        if self.n_targets == 0:
-            return np.full(qx.shape, self.phi0), np.zeros(qx.shape)
+    def _add_target(self, h: int, qx: np.ndarray, qy: np.ndarray, phi: np.ndarray, dphi: np.ndarray) -> None:
+        """phi += g_h, dphi += ∂_t g_h at the points (qx, qy) (P,), with (P,) work buffers."""
         bx, by = self.beta
-        tp = self.target_positions
-        shape = (tp.shape[0], qx.shape[0])
-        dx = np.subtract(qx[None, :], tp[:, 0, None], out=_scratch("phi.dx", shape))
-        dy = np.subtract(qy[None, :], tp[:, 1, None], out=_scratch("phi.dy", shape))
+        tx, ty = self.target_positions[h]
+        tv = cast(np.ndarray, self.target_velocities)
+        shape = qx.shape
+        dx = np.subtract(qx, tx, out=_scratch("phi.dx", shape))
+        dy = np.subtract(qy, ty, out=_scratch("phi.dy", shape))
         e = np.multiply(dx, dx, out=_scratch("phi.e", shape))
         e *= -0.5 / (bx * bx)
         t = np.multiply(dy, dy, out=_scratch("phi.t", shape))
         t *= -0.5 / (by * by)
         e += t
         g = np.exp(e, out=e)
-        tv = cast(np.ndarray, self.target_velocities)  # always an array after __post_init__
-        dx *= (tv[:, 0] / (bx * bx))[:, None]
-        dy *= (tv[:, 1] / (by * by))[:, None]
+        phi += g
+        dx *= tv[h, 0] / (bx * bx)
+        dy *= tv[h, 1] / (by * by)
         dx += dy
         dx *= g
-        phi = self.phi0 + g.sum(axis=0)
-        dphi = dx.sum(axis=0)
+        dphi += dx
+
+    def _phi_and_dphi_xy(self, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`phi_and_dphi` on 1-D coordinate arrays (P,), (P,): one target at a time, so
+        the work memory is (P,), never (targets × P)."""
+        phi = np.full(qx.shape, self.phi0)
+        dphi = np.zeros(qx.shape)
+        for h in range(self.n_targets):
+            self._add_target(h, qx, qy, phi, dphi)
+        return phi, dphi
+
+    def skip_bound(self, dist: np.ndarray) -> np.ndarray:
+        """Upper bound of a target's term in φ (and, in units of |q̄̇|/min(β), in ∂_tφ) at
+        every point at least ``dist`` from it: e^{−d²/(2 max(β)²)} · max(1, d / min(β))."""
+        d = np.maximum(dist, 0.0)
+        out = d / max(self.beta)
+        out *= out
+        out *= -0.5
+        np.exp(out, out=out)
+        out *= np.maximum(1.0, d / min(self.beta))
+        return out
+
+    def _phi_and_dphi_runs(self, qx: np.ndarray, qy: np.ndarray, start: np.ndarray, count: np.ndarray,
+                           centers: np.ndarray, radii: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+        """(φ, ∂_tφ) at points (qx, qy) (P,) that come in runs ``[start[e], start[e] + count[e])``,
+        one per element e with bounding disc (``centers`` (E, 2), ``radii`` (E,)), the runs
+        covering every point once. Target h is left out of element e when its
+        :meth:`skip_bound` at the disc is below ``cutoff`` (so each left-out term is below
+        ``cutoff`` in φ; 0 leaves nothing out). A target near every element is added over all
+        points at once; the others over the points of their near elements only (gathered
+        runs, summed with ``bincount``): no (targets × points) temporaries."""
+        P = qx.shape[0]
+        phi = np.full(P, self.phi0)
+        dphi = np.zeros(P)
+        L = self.n_targets
+        if L == 0 or P == 0:
+            return phi, dphi
+        tp = self.target_positions
+        ddx = centers[None, :, 0] - tp[:, 0, None]           # (L, E): targets × elements
+        ddy = centers[None, :, 1] - tp[:, 1, None]
+        ddx *= ddx
+        ddy *= ddy
+        ddx += ddy
+        dist = np.sqrt(ddx, out=ddx)
+        dist -= radii[None, :]
+        near = self.skip_bound(dist) >= cutoff
+        whole = near.all(axis=1)
+        for h in np.flatnonzero(whole):
+            self._add_target(int(h), qx, qy, phi, dphi)
+        hh, ee = np.nonzero(near & ~whole[:, None])          # target-major pairs
+        if hh.size == 0:
+            return phi, dphi
+        cnt = count[ee]
+        W = int(cnt.sum())
+        offs = np.cumsum(cnt)
+        offs -= cnt
+        pidx = np.repeat(start[ee] - offs, cnt)
+        pidx += np.arange(W)
+        bx, by = self.beta
+        tv = cast(np.ndarray, self.target_velocities)
+        dx = qx[pidx]
+        dx -= np.repeat(tp[hh, 0], cnt)
+        dy = qy[pidx]
+        dy -= np.repeat(tp[hh, 1], cnt)
+        e = dx * dx
+        e *= -0.5 / (bx * bx)
+        t = dy * dy
+        t *= -0.5 / (by * by)
+        e += t
+        g = np.exp(e, out=e)
+        phi += np.bincount(pidx, g, P)
+        dx *= np.repeat(tv[hh, 0] / (bx * bx), cnt)
+        dy *= np.repeat(tv[hh, 1] / (by * by), cnt)
+        dx += dy
+        dx *= g
+        dphi += np.bincount(pidx, dx, P)
         return phi, dphi
 
 

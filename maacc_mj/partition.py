@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cache
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -39,7 +40,8 @@ __all__ = [
     "area_quadrature", "shared_edges", "SharedEdges", "edge_rules", "edge_quadrature", "EdgePoints",
     "evaluate_density", "PointValues", "area_integrals", "CellIntegrals", "centroids", "centroid_rates",
     "edge_integrals", "EdgeIntegrals", "jacobian_pairs", "centroid_jacobians", "coverage_metric",
-    "local_scale", "local_rule",
+    "local_scale", "local_rule", "near_sigmas", "density_cutoff", "check_rtol",
+    "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE",
 ]
 
 Kind = Literal["generalized", "plain"]
@@ -169,27 +171,62 @@ class CoverageState:
 
 
 # ====================================================================== quadrature rules
-#: Quadrature defaults (from a convergence study on Gaussians; see
-#: tests/test_partition.py::test_quadrature_converged). Each element (fan triangle or edge) is
-#: measured against the local Gaussian width s — min(β) near a target, 1/√(2λ) elsewhere —
-#: by r = (longest edge) / s. It is split into m = ceil(r / H_FACTOR) pieces per side and each
-#: piece gets the Gauss–Legendre order ORDER_TABLE[k][1] of the first row with r/m ≤
-#: ORDER_TABLE[k][0]. (High order on large pieces needs the fewest points.) Per-element
-#: relative error ≲ 1e-9; measured against a converged reference: ≲ 1e-9 in Jacobian
-#: blocks, ≲ 1e-11 in centroids and ∂t c.
-ORDER_TABLE = ((0.25, 4), (0.6, 5), (1.0, 6), (1.5, 7), (2.2, 8), (3.0, 9))
-H_FACTOR = 3.0
-#: a triangle farther than NEAR_SIGMAS × max(β) from every target sees < e^{-24} of its Gaussian
+#: The accuracy setting ``rtol`` of :func:`compute_coverage`: the relative error allowed in
+#: masses, centroids, Jacobian blocks and ∂t c (each against its natural scale, see
+#: docs/benchmarks.md "Partition accuracy" for the definitions and the measured errors).
+#: DEFAULT_RTOL serves the controllers (runs: ``[sim] partition_rtol``); TIGHT_RTOL is what
+#: the finite-difference tests use (a centroid error ε shows up as ε / h in a difference
+#: quotient of step h).
+DEFAULT_RTOL = 1e-6
+TIGHT_RTOL = 1e-10
+#: rtol outside this range is refused (the tables below end at 1e-13; 1e-2 is already coarse)
+RTOL_RANGE = (1e-12, 1e-2)
+#: each element (fan triangle, shared edge) is integrated to ELEMENT_SAFETY · rtol in the
+#: units of the measured tables (error / (element size · Gaussian peak)): the errors of many
+#: elements add up, and the cell quantities divide by masses smaller than the peak × area.
+ELEMENT_SAFETY = 0.1
+#: The measured reach of the rules (benchmarks/quadrature_tables.py, 240 random elements per
+#: entry, worst case): an element of size ℓ (triangle: longest edge; segment: length) at
+#: Gaussian width s, split into m pieces per side with Gauss–Legendre order k, has error
+#: ≤ tol · size · peak on Gaussian × (1, ξ, ξη) integrands if ℓ / (m s) ≤ REACH[tol][k].
+TABLE_TOLS = tuple(10.0 ** -k for k in range(2, 14))
+TABLE_ORDERS = tuple(range(2, 13))
+TRIANGLE_REACH = (  # rows: tolerance 1e-2 … 1e-13; columns: order 2 … 12
+    (2.0871, 3.739, 5.9611, 7.5268, 12, 12, 12, 12, 12, 12, 12),  # 1e-02
+    (0.515, 2.3452, 4.2014, 6.6983, 7.5268, 8.4577, 12, 12, 12, 12, 12),  # 1e-03
+    (0.0562, 1.3091, 2.9612, 3.739, 5.305, 6.6983, 7.5268, 9.5038, 10.6792, 12, 12),  # 1e-04
+    (0, 0.8211, 1.8574, 2.9612, 4.7211, 5.305, 7.5268, 7.5268, 8.4577, 10.6792, 10.6792),  # 1e-05
+    (0, 0.2558, 1.165, 2.0871, 3.739, 4.2014, 4.7211, 5.9611, 6.6983, 8.4577, 9.5038),  # 1e-06
+    (0, 0.1605, 0.7307, 1.471, 2.3452, 3.739, 4.2014, 4.7211, 5.9611, 7.5268, 8.4577),  # 1e-07
+    (0, 0.0709, 0.515, 1.165, 2.0871, 2.9612, 3.739, 4.2014, 5.305, 5.9611, 6.6983),  # 1e-08
+    (0, 0, 0.323, 0.7307, 1.471, 2.3452, 2.9612, 4.2014, 4.7211, 5.9611, 6.6983),  # 1e-09
+    (0, 0, 0.1803, 0.5787, 1.165, 1.8574, 2.6353, 3.3274, 4.2014, 4.7211, 5.305),  # 1e-10
+    (0, 0, 0.1271, 0.4079, 0.9227, 1.6529, 2.0871, 2.9612, 3.739, 4.2014, 4.7211),  # 1e-11
+    (0, 0, 0.0709, 0.2875, 0.7307, 1.165, 1.8574, 2.6353, 2.9612, 3.3274, 4.2014),  # 1e-12
+    (0, 0, 0.0562, 0.2277, 0.5787, 1.0368, 1.6529, 2.0871, 2.6353, 2.9612, 3.739),  # 1e-13
+)
+SEGMENT_REACH = (  # rows: tolerance 1e-2 … 1e-13; columns: order 2 … 12
+    (2.0871, 3.739, 5.305, 6.6983, 8.4577, 10.6792, 12, 12, 12, 12, 12),  # 1e-02
+    (0.9227, 2.3452, 3.739, 4.7211, 6.6983, 7.5268, 8.4577, 10.6792, 12, 12, 12),  # 1e-03
+    (0.2558, 1.471, 2.6353, 3.739, 4.7211, 5.9611, 6.6983, 7.5268, 8.4577, 10.6792, 10.6792),  # 1e-04
+    (0.1131, 0.8211, 1.8574, 2.6353, 3.739, 4.7211, 5.305, 6.6983, 7.5268, 8.4577, 9.5038),  # 1e-05
+    (0, 0.515, 1.3091, 2.0871, 2.9612, 3.739, 4.7211, 5.305, 6.6983, 7.5268, 8.4577),  # 1e-06
+    (0, 0.2875, 0.9227, 1.6529, 2.3452, 3.3274, 3.739, 4.7211, 5.9611, 6.6983, 6.6983),  # 1e-07
+    (0, 0.1605, 0.6503, 1.165, 1.8574, 2.6353, 3.3274, 4.2014, 4.7211, 5.305, 5.9611),  # 1e-08
+    (0, 0.0797, 0.4079, 0.9227, 1.471, 2.3452, 2.9612, 3.3274, 4.2014, 4.7211, 5.305),  # 1e-09
+    (0, 0.05, 0.2558, 0.6503, 1.165, 1.8574, 2.3452, 2.9612, 3.739, 4.2014, 4.7211),  # 1e-10
+    (0, 0, 0.2026, 0.515, 1.0368, 1.6529, 2.0871, 2.6353, 3.3274, 3.739, 4.2014),  # 1e-11
+    (0, 0, 0.1271, 0.363, 0.7307, 1.165, 1.8574, 2.3452, 2.9612, 3.3274, 4.2014),  # 1e-12
+    (0, 0, 0.0797, 0.323, 0.5787, 1.0368, 1.471, 2.0871, 2.6353, 2.9612, 3.739),  # 1e-13
+)
+#: the Gaussian tail beyond this many widths of a target is below the element tolerance:
+#: there the element is integrated at the sensing width (visibility check of scenario.py:
+#: the tightest setting's reach, rounded up)
 NEAR_SIGMAS = 7.0
-#: adaptive edge rule: one order, the table's highest, for every edge (edges have few points;
-#: fewer rule groups mean less per-group overhead)
-EDGE_ORDER = ORDER_TABLE[-1][1]
 #: Gauss–Legendre orders of the triangle and segment rules with a fixed ``h_max`` when
 #: ``order`` / ``edge_order`` are not given
 FIXED_TRIANGLE_ORDER = 8
 FIXED_EDGE_ORDER = 9
-_LIMS = np.array([lim for lim, _ in ORDER_TABLE])
-_ORDERS = np.array([o for _, o in ORDER_TABLE], dtype=np.intp)
 
 #: a cell (convex polygon) with fewer vertices is empty: its generator lies far outside Ω
 MIN_CELL_VERTICES = 3
@@ -201,15 +238,49 @@ AREA_INTEGRANDS = ("w", "w φ", "w φ̃", "w ∂tφ", "w ∂tφ̃",
 Rule = tuple[float | np.ndarray, int | np.ndarray]
 
 
-def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing) -> np.ndarray:
-    """Local Gaussian width per element: min(β) if a target is within NEAR_SIGMAS·max(β) of the
-    element's bounding disc (``centers``, ``radii``), else the sensing width 1/√(2λ)."""
-    far = 1.0 / np.sqrt(2.0 * sensing.lam)
+def check_rtol(rtol: float) -> float:
+    """``rtol`` as a float; ValueError unless RTOL_RANGE[0] ≤ rtol ≤ RTOL_RANGE[1]."""
+    try:
+        r = float(rtol)
+    except (TypeError, ValueError):
+        raise ValueError(f"rtol must be a number, got {rtol!r}") from None
+    if not (RTOL_RANGE[0] <= r <= RTOL_RANGE[1]):
+        raise ValueError(f"rtol must be in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g}], got {rtol!r}")
+    return r
+
+
+@cache
+def _reach_row(rtol: float, segment: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(orders, reaches) of the table row for ELEMENT_SAFETY · rtol (the first tabulated
+    tolerance at or below it), orders with reach 0 left out."""
+    tol = ELEMENT_SAFETY * rtol
+    k = next((i for i, t in enumerate(TABLE_TOLS) if t <= tol * (1 + 1e-9)), len(TABLE_TOLS) - 1)
+    row = np.array((SEGMENT_REACH if segment else TRIANGLE_REACH)[k])
+    ok = row > 0
+    orders, reach = np.array(TABLE_ORDERS, dtype=np.intp)[ok], row[ok]
+    orders.setflags(write=False)
+    reach.setflags(write=False)
+    return orders, reach
+
+
+def near_sigmas(rtol: float) -> float:
+    """Widths beyond which a target's Gaussian is below ELEMENT_SAFETY · rtol of its peak:
+    √(2 ln(1 / (ELEMENT_SAFETY · rtol)))."""
+    return math.sqrt(2.0 * math.log(1.0 / (ELEMENT_SAFETY * rtol)))
+
+
+def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing,
+                rtol: float = DEFAULT_RTOL) -> np.ndarray:
+    """Local Gaussian width per element: near a target (within :func:`near_sigmas` · max(β) of
+    the element's bounding disc ``centers``, ``radii``) the width of the generalized density's
+    Gaussians, 1/√(1/min(β)² + 2λ) (the product of a target's and f's); elsewhere the sensing
+    width 1/√(2λ)."""
+    far = 1.0 / math.sqrt(2.0 * sensing.lam)
     sc = np.empty(centers.shape[0])
     sc.fill(far)
     if density.n_targets:
-        near = min(far, density.length_scale)
-        reach = NEAR_SIGMAS * max(density.beta) + radii
+        near = 1.0 / math.sqrt(1.0 / density.length_scale ** 2 + 2.0 * sensing.lam)
+        reach = near_sigmas(rtol) * max(density.beta) + radii
         tp = density.target_positions
         ddx = centers[:, 0, None] - tp[None, :, 0]
         ddy = centers[:, 1, None] - tp[None, :, 1]
@@ -221,15 +292,26 @@ def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, se
     return sc
 
 
-def local_rule(size: np.ndarray, scale: np.ndarray, max_order: int | None = None) -> Rule:
-    """(h_max, order) per element from r = size/scale and :data:`ORDER_TABLE` (see above)."""
-    m = np.maximum(np.ceil(size / (H_FACTOR * scale)), 1.0)
-    r = size / (scale * m)
-    # first row with r <= lim (the last row beyond the table)
-    order = _ORDERS[np.minimum(np.searchsorted(_LIMS, r, side="left"), _ORDERS.size - 1)]
+def local_rule(size: np.ndarray, scale: np.ndarray, rtol: float = DEFAULT_RTOL, max_order: int | None = None,
+               segment: bool = False) -> Rule:
+    """(h_max, order) per element of ``size`` at Gaussian width ``scale``: of the measured
+    (order k, reach R_k) pairs for ``rtol`` (TRIANGLE_REACH / SEGMENT_REACH), the one with the
+    fewest points, m^d k^d with m = ⌈size / (R_k s)⌉ pieces per side (d = 2 triangles, 1
+    segments); h_max = R_k s. ``max_order`` caps k."""
+    orders, reach = _reach_row(rtol, segment)
     if max_order is not None:
-        order = np.minimum(order, max_order)
-    return H_FACTOR * scale, order
+        keep = orders <= max_order
+        if not keep.any():
+            keep = orders == orders[0]
+        orders, reach = orders[keep], reach[keep]
+    h = scale[:, None] * reach[None, :]                 # (N, K) h_max per candidate order
+    m = np.ceil(size[:, None] / h)
+    np.maximum(m, 1.0, out=m)
+    cost = m * orders[None, :]
+    if not segment:
+        cost *= cost
+    best = np.argmin(cost, axis=1)
+    return h[np.arange(size.size), best], orders[best]
 
 
 # ====================================================================== stages
@@ -320,11 +402,11 @@ def fan_triangles(cells: Cells) -> FanTriangles:
 
 
 def triangle_rules(tri: np.ndarray, density: RiskDensity, sensing: Sensing,
-                   h_max: float | None = None, order: int | None = None) -> Rule:
+                   h_max: float | None = None, order: int | None = None, rtol: float = DEFAULT_RTOL) -> Rule:
     """Quadrature rule for triangles ``tri`` (T, 3, 2) (SPEC §2, numerics: subdivided where a
     cell is large against β). With ``h_max``: that size and ``order`` (default
     FIXED_TRIANGLE_ORDER) everywhere; without: per triangle from its bounding disc and longest
-    edge by :func:`local_scale` / :func:`local_rule`, ``order`` capping the order."""
+    edge by :func:`local_scale` / :func:`local_rule` for ``rtol``, ``order`` capping the order."""
     if h_max is not None:
         return float(h_max), (FIXED_TRIANGLE_ORDER if order is None else order)
     ctr = np.add.reduce(tri, axis=1)
@@ -335,14 +417,16 @@ def triangle_rules(tri: np.ndarray, density: RiskDensity, sensing: Sensing,
     dl = tri - tri[:, (2, 0, 1)]                     # edges (v0 − v2, v1 − v0, v2 − v1)
     dl *= dl
     longest = np.sqrt(np.maximum.reduce(np.add.reduce(dl, axis=-1), axis=1))
-    return local_rule(longest, local_scale(ctr, rad, density, sensing), order)
+    return local_rule(longest, local_scale(ctr, rad, density, sensing, rtol), rtol, order)
 
 
 def area_quadrature(tris: FanTriangles, density: RiskDensity, sensing: Sensing,
-                    h_max: float | None = None, order: int | None = None) -> GroupedTriangleQuadrature:
+                    h_max: float | None = None, order: int | None = None,
+                    rtol: float = DEFAULT_RTOL) -> GroupedTriangleQuadrature:
     """Collapsed Gauss points of every fan triangle, grouped by rule (SPEC §2, numerics; the
     rule from :func:`triangle_rules`)."""
-    return triangle_quadrature_grouped(tris.vertices, *triangle_rules(tris.vertices, density, sensing, h_max, order))
+    return triangle_quadrature_grouped(tris.vertices,
+                                       *triangle_rules(tris.vertices, density, sensing, h_max, order, rtol))
 
 
 class SharedEdges(NamedTuple):
@@ -367,10 +451,11 @@ def shared_edges(cells: Cells) -> SharedEdges:
 
 
 def edge_rules(edges: SharedEdges, density: RiskDensity, sensing: Sensing,
-               h_max: float | None = None, edge_order: int | None = None) -> Rule:
+               h_max: float | None = None, edge_order: int | None = None, rtol: float = DEFAULT_RTOL) -> Rule:
     """Gauss–Legendre rule for the shared edges (SPEC §2, numerics). With ``h_max``: that
-    size and ``edge_order`` (default FIXED_EDGE_ORDER); without: H_FACTOR × the local width
-    of each edge's bounding disc and one order for all, ``edge_order`` or EDGE_ORDER."""
+    size and ``edge_order`` (default FIXED_EDGE_ORDER); without: per edge from its length and
+    the local width of its bounding disc by :func:`local_scale` / :func:`local_rule` for
+    ``rtol`` (SEGMENT_REACH), ``edge_order`` capping the order."""
     if h_max is not None:
         return float(h_max), (FIXED_EDGE_ORDER if edge_order is None else edge_order)
     ectr = edges.a + edges.b
@@ -378,8 +463,7 @@ def edge_rules(edges: SharedEdges, density: RiskDensity, sensing: Sensing,
     ed = edges.b - edges.a
     ed *= ed
     elen = np.sqrt(np.add.reduce(ed, axis=1))     # = ‖b − a‖
-    return (H_FACTOR * local_scale(ectr, 0.5 * elen, density, sensing),
-            EDGE_ORDER if edge_order is None else edge_order)
+    return local_rule(elen, local_scale(ectr, 0.5 * elen, density, sensing, rtol), rtol, edge_order, segment=True)
 
 
 class EdgePoints(NamedTuple):
@@ -391,43 +475,91 @@ class EdgePoints(NamedTuple):
 
 
 def edge_quadrature(edges: SharedEdges, density: RiskDensity, sensing: Sensing,
-                    h_max: float | None = None, edge_order: int | None = None) -> EdgePoints:
+                    h_max: float | None = None, edge_order: int | None = None,
+                    rtol: float = DEFAULT_RTOL) -> EdgePoints:
     """Gauss–Legendre points on every shared edge (SPEC §2–3, numerics; the rule from
     :func:`edge_rules`), each edge's points contiguous, edges grouped by rule."""
     return EdgePoints(*segment_quadrature_rows(edges.a, edges.b, *edge_rules(edges, density, sensing, h_max,
-                                                                             edge_order), sort=False))
+                                                                             edge_order, rtol), sort=False))
 
 
 class PointValues(NamedTuple):
     """Density and sensing at every quadrature point (see :func:`evaluate_density`): area
     points ``[0, n_area)``, then edge points."""
 
-    xy: np.ndarray     # (3, P) rows (1, q_x, q_y); the row of ones is set on area points only
+    xy: np.ndarray     # (3, P) rows (1, (q − p_i)_x, (q − p_i)_y), i the cell owning the point
     n_area: int        # number of area points (the first columns)
-    dx: np.ndarray     # (P,) (q − p_i)_x, i the cell owning the point
-    dy: np.ndarray     # (P,) (q − p_i)_y
+    dx: np.ndarray     # (P,) (q − p_i)_x (a view of xy[1])
+    dy: np.ndarray     # (P,) (q − p_i)_y (a view of xy[2])
     phi: np.ndarray    # (P,) φ(q)
     dphi: np.ndarray   # (P,) ∂_tφ(q)
     f: np.ndarray      # (P,) f(‖q − p_i‖²)
 
 
+def density_cutoff(density: RiskDensity, rtol: float = DEFAULT_RTOL) -> float:
+    """Terms of φ left out per point (see :func:`evaluate_density`): with φ0 > 0, up to
+    ELEMENT_SAFETY · rtol · φ0 over all targets together (so φ, ≥ φ0, changes by less than
+    ELEMENT_SAFETY · rtol relatively); with φ0 = 0 nothing can be bounded relatively, and only
+    terms below the smallest normal double are left out (exact)."""
+    if density.phi0 > 0.0:
+        return ELEMENT_SAFETY * rtol * density.phi0 / max(density.n_targets, 1)
+    return float(np.finfo(np.float64).tiny)
+
+
+def _point_runs(tris: FanTriangles, area_q: GroupedTriangleQuadrature, edges: SharedEdges,
+                edge_q: EdgePoints) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every element's run of points (start, count) and bounding disc (centre, radius):
+    the fan triangles in grouped order, then the shared edges (offset by the area points)."""
+    T = area_q.perm.size
+    start = np.empty(T, dtype=np.intp)
+    count = np.empty(T, dtype=np.intp)
+    for p0, _, t0, t1, K in area_q.groups:
+        start[t0:t1] = np.arange(p0, p0 + (t1 - t0) * K, K)
+        count[t0:t1] = K
+    tri = tris.vertices[area_q.perm] if len(area_q.groups) > 1 else tris.vertices
+    ctr = np.add.reduce(tri, axis=1)
+    ctr /= 3.0
+    dc = tri - ctr[:, None, :]
+    dc *= dc
+    rad = np.sqrt(np.maximum.reduce(np.add.reduce(dc, axis=-1), axis=1))
+    eo = edge_q.owner
+    if eo.size:
+        es = np.flatnonzero(np.concatenate(([True], eo[1:] != eo[:-1])))
+        ec = np.diff(np.append(es, eo.size))
+        k = eo[es]
+        a, b = edges.a[k], edges.b[k]
+        ectr = a + b
+        ectr *= 0.5
+        d = b - a
+        erad = 0.5 * np.hypot(d[:, 0], d[:, 1])
+        start = np.concatenate([start, es + area_q.weights.size])
+        count = np.concatenate([count, ec])
+        ctr = np.concatenate([ctr, ectr])
+        rad = np.concatenate([rad, erad])
+    return start, count, ctr, rad
+
+
 def evaluate_density(p: np.ndarray, tris: FanTriangles, area_q: GroupedTriangleQuadrature,
                      edges: SharedEdges, edge_q: EdgePoints, density: RiskDensity, sensing: Sensing,
-                     out: np.ndarray | None = None) -> PointValues:
-    """φ, ∂_tφ (SPEC §1, the corrected ∂_tφ) and f(‖q − p_i‖²) at every area and edge point in
-    one vectorized call; i is the cell owning the point (cell i for an edge point of E_ij).
+                     out: np.ndarray | None = None, rtol: float = DEFAULT_RTOL) -> PointValues:
+    """φ, ∂_tφ (SPEC §1, the corrected ∂_tφ) and f(‖q − p_i‖²) at every area and edge point;
+    i is the cell owning the point (cell i for an edge point of E_ij). A target is left out
+    of an element whose bounding disc is so far from it that its term is below
+    :func:`density_cutoff` (``rtol``) everywhere in the element (:meth:`RiskDensity.skip_bound`).
     ``out``: optional (3, P) buffer for :attr:`PointValues.xy`."""
     NP = area_q.weights.size
     XY = np.empty((3, NP + edge_q.weights.size)) if out is None else out
-    XY[0, :NP] = 1.0
-    XY[1:, :NP] = area_q.xy
-    XY[1:, NP:] = edge_q.xy
-    Qx, Qy = XY[1], XY[2]
+    XY[0] = 1.0
     own = np.concatenate([tris.cell[area_q.owner], edges.i[edge_q.owner]])
-    dx = Qx - np.ascontiguousarray(p[:, 0])[own]
-    dy = Qy - np.ascontiguousarray(p[:, 1])[own]
-    phi, dphi = density._phi_and_dphi_xy(Qx, Qy)
-    return PointValues(XY, NP, dx, dy, phi, dphi, sensing.f(dx * dx + dy * dy))
+    Qx = np.concatenate([area_q.xy[0], edge_q.xy[0]])
+    Qy = np.concatenate([area_q.xy[1], edge_q.xy[1]])
+    dx = np.subtract(Qx, np.ascontiguousarray(p[:, 0])[own], out=XY[1])
+    dy = np.subtract(Qy, np.ascontiguousarray(p[:, 1])[own], out=XY[2])
+    phi, dphi = density._phi_and_dphi_runs(Qx, Qy, *_point_runs(tris, area_q, edges, edge_q),
+                                           density_cutoff(density, rtol))
+    r2 = dx * dx
+    r2 += dy * dy
+    return PointValues(XY, NP, dx, dy, phi, dphi, sensing.f(r2))
 
 
 class CellIntegrals(NamedTuple):
@@ -438,12 +570,12 @@ class CellIntegrals(NamedTuple):
     gen_masses: np.ndarray   # (n,) m̃ = ∫ φ̃_i
     dmdt: np.ndarray         # (n,) ∂_t m = ∫ ∂_tφ
     gen_dmdt: np.ndarray     # (n,) ∂_t m̃ = ∫ ∂_tφ̃_i
-    moments: np.ndarray      # (n, 2) M = ∫ q φ
-    gen_moments: np.ndarray  # (n, 2) M̃ = ∫ q φ̃_i
-    dMdt: np.ndarray         # (n, 2) ∫ q ∂_tφ
-    gen_dMdt: np.ndarray     # (n, 2) ∫ q ∂_tφ̃_i
+    moments: np.ndarray      # (n, 2) M' = ∫ (q − p_i) φ  (moments about the generator)
+    gen_moments: np.ndarray  # (n, 2) M̃' = ∫ (q − p_i) φ̃_i
+    dMdt: np.ndarray         # (n, 2) ∫ (q − p_i) ∂_tφ
+    gen_dMdt: np.ndarray     # (n, 2) ∫ (q − p_i) ∂_tφ̃_i
     area_dm: np.ndarray      # (n, 2) ∫ ∂φ̃_i/∂p_i = ∫ 2λ (q − p_i)ᵀ φ̃_i
-    area_dM: np.ndarray      # (n, 2, 2) [i, a, b] = ∫ q_a 2λ (q − p_i)_b φ̃_i
+    area_dM: np.ndarray      # (n, 2, 2) [i, a, b] = ∫ (q − p_i)_a 2λ (q − p_i)_b φ̃_i
 
 
 def _cell_sums(G: np.ndarray, XY: np.ndarray, q: GroupedTriangleQuadrature, first: np.ndarray) -> np.ndarray:
@@ -465,10 +597,12 @@ def _cell_sums(G: np.ndarray, XY: np.ndarray, q: GroupedTriangleQuadrature, firs
 
 def area_integrals(tris: FanTriangles, area_q: GroupedTriangleQuadrature, vals: PointValues,
                    sensing: Sensing, out: np.ndarray | None = None) -> CellIntegrals:
-    """m_i = ∫ψ, M_i = ∫qψ for ψ ∈ {φ, φ̃_i} (SPEC §2), the time derivatives ∂_t m_i = ∫∂_tψ
-    and ∫q ∂_tψ (SPEC §3; ∂_tφ̃_i = 2λ f ∂_tφ), and the area terms ∫ ∂φ̃_i/∂p_i, ∫ q ∂φ̃_i/∂p_i
-    of ∂m̃_i/∂p_i, ∂M̃_i/∂p_i (SPEC §3: ∂φ̃_i/∂p_i = 2λ (q − p_i)ᵀ φ̃_i). ``out``: optional
-    (len(AREA_INTEGRANDS), n_area) work buffer."""
+    """m_i = ∫ψ, M'_i = ∫(q − p_i)ψ for ψ ∈ {φ, φ̃_i} (SPEC §2; moments about the generator,
+    so that c_i − p_i = M'_i/m_i and the differences below lose no digits to |q| ≫ |q − p_i|),
+    the time derivatives ∂_t m_i = ∫∂_tψ and ∫(q − p_i) ∂_tψ (SPEC §3; ∂_tφ̃_i = 2λ f ∂_tφ),
+    and the area terms ∫ ∂φ̃_i/∂p_i, ∫ (q − p_i) ∂φ̃_i/∂p_i of ∂m̃_i/∂p_i, ∂M̃'_i/∂p_i (SPEC
+    §3: ∂φ̃_i/∂p_i = 2λ (q − p_i)ᵀ φ̃_i). ``out``: optional (len(AREA_INTEGRANDS), n_area)
+    work buffer."""
     NP = vals.n_area
     w = area_q.weights
     lam2 = 2.0 * sensing.lam
@@ -482,7 +616,7 @@ def area_integrals(tris: FanTriangles, area_q: GroupedTriangleQuadrature, vals: 
     lg = lam2 * G[2]
     np.multiply(lg, vals.dx[:NP], out=G[5])            # w 2λ φ̃ (q − p_i)_x  (area term)
     np.multiply(lg, vals.dy[:NP], out=G[6])
-    S = _cell_sums(G, vals.xy, area_q, tris.first)     # (7, 3, n): rows (1, q_x, q_y)
+    S = _cell_sums(G, vals.xy, area_q, tris.first)     # (7, 3, n): rows (1, (q − p_i)_x, (q − p_i)_y)
     return CellIntegrals(
         areas=S[0, 0], masses=S[1, 0], gen_masses=S[2, 0], dmdt=S[3, 0], gen_dmdt=S[4, 0],
         moments=S[1, 1:].T, gen_moments=S[2, 1:].T, dMdt=S[3, 1:].T, gen_dMdt=S[4, 1:].T,
@@ -490,13 +624,15 @@ def area_integrals(tris: FanTriangles, area_q: GroupedTriangleQuadrature, vals: 
 
 
 def centroids(masses: np.ndarray, moments: np.ndarray) -> np.ndarray:
-    """c_i = M_i / m_i (SPEC §2), (n, 2)."""
+    """c_i − p_i = M'_i / m_i (SPEC §2; M' the moments about the generators, as
+    :func:`area_integrals` gives them), (n, 2)."""
     return moments / masses[:, None]
 
 
-def centroid_rates(masses: np.ndarray, centroid: np.ndarray, dmdt: np.ndarray, dMdt: np.ndarray) -> np.ndarray:
-    """∂_t c_i = (∫ q ∂_tψ − c_i ∂_t m_i) / m_i (SPEC §3; thesis 3.16–3.17), (n, 2)."""
-    return (dMdt - centroid * dmdt[:, None]) / masses[:, None]
+def centroid_rates(masses: np.ndarray, offset: np.ndarray, dmdt: np.ndarray, dMdt: np.ndarray) -> np.ndarray:
+    """∂_t c_i = (∫ (q − p_i) ∂_tψ − (c_i − p_i) ∂_t m_i) / m_i (SPEC §3; thesis 3.16–3.17 about
+    p_i, the same quantity), ``offset`` = c − p, (n, 2)."""
+    return (dMdt - offset * dmdt[:, None]) / masses[:, None]
 
 
 class EdgeIntegrals(NamedTuple):
@@ -512,7 +648,8 @@ class EdgeIntegrals(NamedTuple):
 def edge_integrals(p: np.ndarray, edges: SharedEdges, edge_q: EdgePoints, vals: PointValues,
                    sensing: Sensing) -> EdgeIntegrals:
     """∫_{E_ij} ψ r (p_j − q)ᵀ/d_ij ds per directed edge and Σ_j ∫_{E_ij} ψ r (q − p_i)ᵀ/d_ij ds
-    per cell, r ∈ (1, q), ψ ∈ {φ, φ̃_i}: the edge terms of ∂m_i/∂p_j, ∂M_i/∂p_j (SPEC §3)."""
+    per cell, r ∈ (1, q − p_i), ψ ∈ {φ, φ̃_i}: the edge terms of ∂m_i/∂p_j, ∂M'_i/∂p_j (SPEC §3;
+    moments about p_i as in :func:`area_integrals`)."""
     n, NP = p.shape[0], vals.n_area
     we, eo = edge_q.weights, edge_q.owner
     NE, E = we.size, edges.i.size
@@ -521,18 +658,16 @@ def edge_integrals(p: np.ndarray, edges: SharedEdges, edge_q: EdgePoints, vals: 
     inv_d = (1.0 / np.sqrt(ddx * ddx + ddy * ddy))[eo]
     wpe = we * vals.phi[NP:] * inv_d                   # w φ / d_ij
     wge = (2.0 * sensing.lam) * vals.f[NP:] * wpe      # w φ̃ / d_ij
-    ej = edges.j[eo]
-    Qx, Qy = vals.xy[1, NP:], vals.xy[2, NP:]
     Fe = np.empty((2, 3, 4, NE))                       # [s, r, u, point]
     U = np.empty((4, NE))
-    np.subtract(px[ej], Qx, out=U[0])
-    np.subtract(py[ej], Qy, out=U[1])
     U[2] = vals.dx[NP:]
     U[3] = vals.dy[NP:]
+    np.subtract(ddx[eo], U[2], out=U[0])               # p_j − q = (p_j − p_i) − (q − p_i)
+    np.subtract(ddy[eo], U[3], out=U[1])
     np.multiply(wpe, U, out=Fe[0, 0])
     np.multiply(wge, U, out=Fe[1, 0])
-    np.multiply(Fe[:, 0], Qx, out=Fe[:, 1])
-    np.multiply(Fe[:, 0], Qy, out=Fe[:, 2])
+    np.multiply(Fe[:, 0], U[2], out=Fe[:, 1])
+    np.multiply(Fe[:, 0], U[3], out=Fe[:, 2])
     Se = _segment_sums(_leading_rows(Fe), eo, E).reshape(2, 3, 4, E)
     Sd = _segment_sums(_leading_rows(Se[:, :, 2:]), edges.i, n).reshape(2, 3, 2, n)
     return EdgeIntegrals(Se, Sd)
@@ -556,7 +691,10 @@ def centroid_jacobians(cint: CellIntegrals, eint: EdgeIntegrals, plain_c: np.nda
                        pairs: np.ndarray, perm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Blocks ∂c_i/∂p_k = (∂M_i/∂p_k − c_i ∂m_i/∂p_k) / m_i at ``pairs`` (SPEC §3), for ψ = φ
     and ψ = φ̃_i: ``(plain (n + E, 2, 2), generalized (n + E, 2, 2))``. Off the diagonal ∂m, ∂M
-    are the edge terms; on it the edge terms summed over N_i, plus the area term for φ̃_i."""
+    are the edge terms; on it the edge terms summed over N_i, plus the area term for φ̃_i.
+    Computed about p_i (a fixed translation, not differentiated: ∂M − c ∂m is invariant):
+    ``plain_c``, ``gen_c`` are the offsets c_i − p_i and the moments those of
+    :func:`area_integrals` / :func:`edge_integrals`."""
     Se, Sd = eint
     n, E = Sd.shape[-1], Se.shape[-1]
     # ∂m [s, pair, b], ∂M [s, pair, a, b] for s = (plain, generalized), diagonal first
@@ -599,6 +737,7 @@ def compute_coverage(
     h_max: float | None = None,
     order: int | None = None,
     edge_order: int | None = None,
+    rtol: float = DEFAULT_RTOL,
 ) -> CoverageState:
     """Partition, integrals, Jacobians and time derivatives at one instant (SPEC §2–3).
 
@@ -612,26 +751,33 @@ def compute_coverage(
         :func:`local_scale`/:func:`local_rule`.
     order, edge_order: with ``h_max``, the Gauss–Legendre orders of the triangle and segment rules;
         without it, caps on the adaptive orders.
+    rtol: the accuracy setting (:data:`RTOL_RANGE`; DEFAULT_RTOL for controllers, TIGHT_RTOL for
+        finite differences): the adaptive rules (:func:`local_rule`) and the targets left out of
+        far elements (:func:`density_cutoff`) follow it. Measured errors: docs/benchmarks.md,
+        "Partition accuracy". With ``h_max`` it only sets the density cut-off.
 
-    Raises ValueError for bad shapes, coincident generators or an empty cell (a generator far
-    outside Ω).
+    Raises ValueError for bad shapes, a bad ``rtol``, coincident generators or an empty cell (a
+    generator far outside Ω).
     """
+    rtol = check_rtol(rtol)
     p = _as_positions(positions)
     cells = partition_cells(p, workspace)
     tris, edges = fan_triangles(cells), shared_edges(cells)
-    area_q = area_quadrature(tris, density, sensing, h_max, order)
-    edge_q = edge_quadrature(edges, density, sensing, h_max, edge_order)
+    area_q = area_quadrature(tris, density, sensing, h_max, order, rtol)
+    edge_q = edge_quadrature(edges, density, sensing, h_max, edge_order, rtol)
     n_area = area_q.weights.size
     vals = evaluate_density(p, tris, area_q, edges, edge_q, density, sensing,
-                            out=_scratch("cov.XY", (3, n_area + edge_q.weights.size)))
+                            out=_scratch("cov.XY", (3, n_area + edge_q.weights.size)), rtol=rtol)
     cint = area_integrals(tris, area_q, vals, sensing, out=_scratch("cov.G", (len(AREA_INTEGRANDS), n_area)))
-    c, gc = centroids(cint.masses, cint.moments), centroids(cint.gen_masses, cint.gen_moments)
-    plain_dcdt = centroid_rates(cint.masses, c, cint.dmdt, cint.dMdt)
-    gen_dcdt = centroid_rates(cint.gen_masses, gc, cint.gen_dmdt, cint.gen_dMdt)
+    # offsets c − p from the moments about the generators (see area_integrals)
+    dc, gdc = centroids(cint.masses, cint.moments), centroids(cint.gen_masses, cint.gen_moments)
+    plain_dcdt = centroid_rates(cint.masses, dc, cint.dmdt, cint.dMdt)
+    gen_dcdt = centroid_rates(cint.gen_masses, gdc, cint.gen_dmdt, cint.gen_dMdt)
     eint = edge_integrals(p, edges, edge_q, vals, sensing)
     pairs, perm = jacobian_pairs(p.shape[0], edges)
-    plain_blocks, gen_blocks = centroid_jacobians(cint, eint, c, gc, pairs, perm)
+    plain_blocks, gen_blocks = centroid_jacobians(cint, eint, dc, gdc, pairs, perm)
     H, H_norm, total = coverage_metric(cint, sensing)
+    c, gc = p + dc, p + gdc
     return CoverageState(
         t=float(t),
         positions=_ro(p),

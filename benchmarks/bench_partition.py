@@ -1,35 +1,44 @@
-"""Benchmark one :func:`maacc_mj.partition.compute_coverage` call (SPEC §2–3).
+"""Benchmark one :func:`maacc_mj.partition.compute_coverage` call (SPEC §2–3) at each
+accuracy setting, with the cell construction (:func:`~maacc_mj.partition.partition_cells`)
+timed apart so that the quadrature / density / integral stages show on their own.
 
-n = 5, 32, 128, 1024 agents uniform in the thesis harbour (fixed seed), 3 moving targets,
-thesis sensing (μ = 1, λ = 0.5). Prints a Markdown table and the machine.
+* harbour: n = 5, 32, 128, 1024 agents uniform in the thesis harbour (fixed seed), 3 moving
+  targets, thesis sensing (μ = 1, λ = 0.5);
+* square: a 1000 m square, n = 32, 128 agents, 32 moving targets β = 50 m, φ0 = 0.05,
+  λ = 1e-6 (benchmarks/partition_accuracy.py's configuration).
 
-    python3 benchmarks/bench_partition.py [--repeats R]
+Prints Markdown tables (best of R and median; "stages" = compute_coverage − partition_cells,
+both best-of) and the machine.
+
+    python3 benchmarks/bench_partition.py [--repeats R] [--rtols 1e-6,1e-10]
 """
 from __future__ import annotations
 
 import argparse
-import os
-import platform
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from maacc_mj.density import RiskDensity, Sensing
-from maacc_mj.geometry import Workspace
-from maacc_mj.partition import area_quadrature, compute_coverage, fan_triangles, partition_cells
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine  # noqa: E402
+from partition_accuracy import SQUARE, square_case  # noqa: E402
+
+from maacc_mj.density import RiskDensity, Sensing  # noqa: E402
+from maacc_mj.geometry import Workspace  # noqa: E402
+from maacc_mj.partition import (  # noqa: E402
+    DEFAULT_RTOL,
+    TIGHT_RTOL,
+    area_quadrature,
+    compute_coverage,
+    edge_quadrature,
+    fan_triangles,
+    partition_cells,
+    shared_edges,
+)
 
 HARBOUR = [(1.0, 0.05), (2.2, 0.05), (3.0, 0.5), (3.0, 2.4), (2.5, 3.0), (1.2, 3.0), (0.05, 2.4), (0.05, 0.4)]
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def agents(n: int, ws: Workspace, seed: int = 2016) -> np.ndarray:
@@ -45,37 +54,54 @@ def fmt(sec: float) -> str:
     return f"{sec * 1e6:.0f} µs" if sec < 1e-3 else f"{sec * 1e3:.2f} ms"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--repeats", type=int, default=0, help="repeats per n (default: adaptive)")
-    args = ap.parse_args()
+def times(fn, reps: int) -> np.ndarray:
+    fn()  # warm caches
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return np.array(ts)
+
+
+def cases():
     ws = Workspace(HARBOUR)
     dens = RiskDensity(0.05, (0.4, 0.5), [(1.1, 0.1), (0.2, 2.4), (2.2, 3.0)],
                        np.array([(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)]) / np.sqrt(2) * 0.01)
     sens = Sensing(1.0, 0.5)
-    print(f"Machine: {cpu_model()}, {os.cpu_count()} logical cores; Python {platform.python_version()}, "
-          f"NumPy {np.__version__}")
+    for n in (5, 32, 128, 1024):
+        yield "harbour", n, agents(n, ws), ws, dens, sens
+    for n in (32, 128):
+        p, _, d, s, _ = square_case(0, n)
+        yield "square", n, p, SQUARE, d, s
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=0, help="repeats per case (default: adaptive)")
+    ap.add_argument("--rtols", default=f"{DEFAULT_RTOL:g},{TIGHT_RTOL:g}")
+    args = ap.parse_args()
+    rtols = [float(x) for x in args.rtols.split(",")]
+    print(f"Machine: {machine()}")
     try:
         with open("/proc/loadavg") as fh:
             print(f"Load average at start: {' '.join(fh.read().split()[:3])}")
     except OSError:
         pass
     print()
-    print("| n agents | median | min | repeats | area quadrature points |")
-    print("|---:|---:|---:|---:|---:|")
-    for n in (5, 32, 128, 1024):
-        p = agents(n, ws)
-        compute_coverage(p, ws, dens, sens)  # warm caches
+    print("| workspace | n | rtol | best | median | cells (best) | stages (best) | area points | edge points |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for name, n, p, ws, dens, sens in cases():
         reps = args.repeats or (200 if n <= 32 else 50 if n <= 128 else 15)
-        ts = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            compute_coverage(p, ws, dens, sens)
-            ts.append(time.perf_counter() - t0)
-        ts = np.array(ts)
-        # count points once, for the record
-        npts = area_quadrature(fan_triangles(partition_cells(p, ws)), dens, sens).weights.size
-        print(f"| {n} | {fmt(float(np.median(ts)))} | {fmt(float(ts.min()))} | {reps} | {npts} |")
+        t_cells = times(lambda p=p, ws=ws: partition_cells(p, ws), reps).min()
+        for rt in rtols:
+            ts = times(lambda p=p, ws=ws, dens=dens, sens=sens, rt=rt: compute_coverage(p, ws, dens, sens, rtol=rt),
+                       reps)
+            cells = partition_cells(p, ws)
+            na = area_quadrature(fan_triangles(cells), dens, sens, rtol=rt).weights.size
+            ne = edge_quadrature(shared_edges(cells), dens, sens, rtol=rt).weights.size
+            print(f"| {name} | {n} | {rt:g} | {fmt(float(ts.min()))} | {fmt(float(np.median(ts)))} | "
+                  f"{fmt(float(t_cells))} | {fmt(float(ts.min() - t_cells))} | {na} | {ne} |")
 
 
 if __name__ == "__main__":

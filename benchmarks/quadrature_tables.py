@@ -3,11 +3,12 @@ Gaussians and print the tables :mod:`maacc_mj.partition` holds (TRIANGLE_REACH, 
 
 Error of one element, in the Gaussian's units (width s = 1, peak 1):
 
-    e = max over integrands g·(1, ξ, ξη) of |Q − I| / (element size),
+    e = max over integrands g·(1, ξ, ξη, x, xξ) of |Q − I| / (element size),
 
 element size = area (triangles) or length (segments), ξ, η the element-centred coordinates
 over its longest edge (so the moment and Jacobian integrands of SPEC §2–3 are covered), I
-from a much finer rule (sub-elements ≤ 0.5 s, order 16 for triangles, 24 for segments).
+from a much finer rule (sub-elements ≤ 0.5 s, order 16 for triangles, 24 for segments), x
+the offset from the Gaussian's centre (∂_tφ's factor, SPEC §1).
 Elements: random triangles (any shape, skinny ones included) of longest edge r, and
 segments of length r; the Gaussian's centre uniform within 4 s of the element (farther
 away it is below e^{-8}·peak and the element is integrated at the other scale anyway).
@@ -35,7 +36,8 @@ def _integrands(q: np.ndarray, ctr: np.ndarray, g0: np.ndarray, ell: np.ndarray,
     eta = (q[:, 1] - ctr[own, 1]) / ell[own]
     d = q - g0[own]
     g = np.exp(-0.5 * (d * d).sum(1))
-    return np.stack([g, g * xi, g * xi * eta])
+    gx = g * d[:, 0]
+    return np.stack([g, g * xi, g * xi * eta, gx, gx * xi])
 
 
 def triangle_errors(r: float, k: int, rng: np.random.Generator, n: int) -> float:

@@ -5,12 +5,13 @@ The estimate has four parts, each tied to the scenario keys that drive it:
 
 * **coverage** — one :func:`~maacc_mj.partition.compute_coverage` evaluation holds every
   quadrature point's values at once. The points are counted *exactly* as the adaptive rule
-  places them (:func:`~maacc_mj.partition.local_scale` / :func:`~maacc_mj.partition.local_rule`
-  on the fan triangles and shared edges of the bounded Voronoi cells): a triangle of longest
-  edge ℓ at local Gaussian width s is split into m = ⌈ℓ / (3 s)⌉ pieces per side (at most
-  ``quadrature._MAX_SPLIT``), m² sub-triangles of order² points each; s is min(β) near a
-  target and 1/√(2λ) elsewhere. So small ``density.beta`` or large ``sensing.lambda`` (against
-  the size of Ω) cost quadratically. Counted at the agents' start positions with the targets
+  places them at the scenario's ``sim.partition_rtol`` (the partition's own
+  :func:`~maacc_mj.partition.triangle_rules` / :func:`~maacc_mj.partition.edge_rules` on the
+  fan triangles and shared edges of the bounded Voronoi cells): a triangle of longest edge ℓ
+  at local Gaussian width s is split into m pieces per side (at most
+  ``quadrature._MAX_SPLIT``), m² sub-triangles of order² points each, m and the order from
+  the measured tables for rtol; s is ≈ min(β) near a target and 1/√(2λ) elsewhere. So small
+  ``density.beta`` or large ``sensing.lambda`` (against the size of Ω) cost quadratically. Counted at the agents' start positions with the targets
   where their paths put them at a few instants of the run; the largest count is used.
 * **recorder** — (N + 1) rows of per-agent series, N = ``sim.duration`` / ``sim.control_period``.
 * **trace** — the MuJoCo state recorded at ``sim.trace_rate`` for re-rendering.
@@ -76,50 +77,27 @@ class Estimate:
                 "trace": self.trace_bytes, "physics": self.physics_bytes}
 
 
-def _fan_elements(cells) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(centres, radii, longest edges) of every cell's fan triangles (as compute_coverage
-    builds them) and (midpoints, lengths) of the shared edges."""
-    tris, emid, elen = [], [], []
-    for c in cells:
-        V, lab = np.asarray(c.vertices), np.asarray(c.labels)
-        k = len(V)
-        if k < 3:
-            continue
-        i = np.arange(1, k - 1)
-        tris.append(np.stack([np.broadcast_to(V[0], (k - 2, 2)), V[i], V[i + 1]], axis=1))
-        sh = np.flatnonzero(lab >= 0)
-        a, b = V[sh], V[(sh + 1) % k]
-        emid.append(0.5 * (a + b))
-        elen.append(np.hypot(*(b - a).T))
-    T = np.concatenate(tris) if tris else np.zeros((0, 3, 2))
-    ctr = T.mean(axis=1)
-    rad = np.sqrt(((T - ctr[:, None]) ** 2).sum(-1)).max(axis=1) if len(T) else np.zeros(0)
-    longest = np.sqrt(((T - T[:, (2, 0, 1)]) ** 2).sum(-1)).max(axis=1) if len(T) else np.zeros(0)
-    emid_a = np.concatenate(emid) if emid else np.zeros((0, 2))
-    elen_a = np.concatenate(elen) if elen else np.zeros(0)
-    return ctr, rad, longest, emid_a, elen_a
-
-
-def quadrature_points(positions: np.ndarray, workspace: Any, density: Any, sensing: Any) -> tuple[int, int, int]:
+def quadrature_points(positions: np.ndarray, workspace: Any, density: Any, sensing: Any,
+                      rtol: float | None = None) -> tuple[int, int, int]:
     """(area points, edge points, area points at the targets' scale) that
-    :func:`~maacc_mj.partition.compute_coverage` would place for this configuration —
-    counted, nothing allocated per point."""
-    from . import quadrature
-    from .geometry import voronoi_cells
-    from .partition import ORDER_TABLE, local_rule, local_scale
+    :func:`~maacc_mj.partition.compute_coverage` would place for this configuration at
+    accuracy ``rtol`` (default DEFAULT_RTOL) — counted through the partition's own stages and
+    rule functions, nothing allocated per point."""
+    from . import partition as pt
+    from .quadrature import segment_point_count, triangle_point_count
 
-    max_split = getattr(quadrature, "_MAX_SPLIT", 256)
-    ctr, rad, longest, emid, elen = _fan_elements(voronoi_cells(np.asarray(positions, float), workspace))
-    scale = local_scale(ctr, rad, density, sensing)
-    h, order = local_rule(longest, scale)
-    m = np.clip(np.ceil(longest / h), 1, max_split)
-    pts = m * m * np.asarray(order, float) ** 2
+    rtol = pt.DEFAULT_RTOL if rtol is None else rtol
+    cells = pt.partition_cells(np.asarray(positions, float), workspace)
+    tri = pt.fan_triangles(cells).vertices
+    edges = pt.shared_edges(cells)
+    pts = triangle_point_count(tri, *pt.triangle_rules(tri, density, sensing, rtol=rtol))
+    epts = segment_point_count(edges.a, edges.b, *pt.edge_rules(edges, density, sensing, rtol=rtol))
+    ctr, rad, _ = pt.triangle_discs(tri)
+    scale = pt.local_scale(ctr, rad, density, sensing, rtol)
     far = 1.0 / math.sqrt(2.0 * sensing.lam)
-    near = float(pts[scale < far].sum()) if density.n_targets and min(density.beta) < far else 0.0
-    he = 3.0 * local_scale(emid, 0.5 * elen, density, sensing)
-    me = np.clip(np.ceil(elen / he), 1, max_split)
-    epts = me * ORDER_TABLE[-1][1]
-    return int(pts.sum()), int(epts.sum()), int(near)
+    # points the targets (not f) make fine: near a target whose width is below f's
+    near = int(pts[scale < far].sum()) if density.n_targets and density.length_scale < far else 0
+    return int(pts.sum()), int(epts.sum()), near
 
 
 def _target_positions(scenario, t: float) -> np.ndarray:
@@ -148,7 +126,7 @@ def estimate(scenario) -> Estimate:
         if not np.isfinite(tp).all():
             continue
         dens = RiskDensity(scenario.density.phi0, scenario.density.beta, tp)
-        a, e, nr = quadrature_points(p0, scenario.workspace, dens, sensing)
+        a, e, nr = quadrature_points(p0, scenario.workspace, dens, sensing, sim.partition_rtol)
         if a + e > area + edge:
             area, edge, near = a, e, nr
     N = sim.n_control_steps

@@ -34,7 +34,6 @@ from .controllers.base import Observation
 from .distributed import Belief, PartitionCache, believed_coverage
 from .estimation import TargetTracker, monte_carlo_nees, nees
 from .faults import FaultState
-from .partition import compute_coverage
 from .resilience import RECOVERY_TOL, coverage_loss, cvt_optimum, recovery_time, stays_below
 
 __all__ = ["Effects", "effect_hooks", "effect_rng", "has_effects", "strip_effects", "EFFECT_SECTIONS"]
@@ -162,7 +161,7 @@ class Effects:
             density = loop.density(tp, tv)
             obs_tp, obs_tv = tp, tv
 
-        cache = PartitionCache(lambda g: compute_coverage(g, ws, density, sensing=loop.sensing, t=t))
+        cache = PartitionCache(lambda g: loop.partition(g, density, t))
         everyone = np.arange(n)
         if self.tracker is None:   # the loop's partition is the one of the true positions
             cache._memo[everyone.tobytes() + b"|" + np.ascontiguousarray(p_true).tobytes()] = obs.coverage
@@ -194,7 +193,7 @@ class Effects:
         if alive.all():
             true_cov = obs.coverage
         else:
-            true_cov = compute_coverage(p_true[alive], ws, loop.density(tp, tv), sensing=loop.sensing, t=t)
+            true_cov = loop.partition(p_true[alive], loop.density(tp, tv), t)
         # team-level numbers of the observation are the truth (what the team achieves; the
         # environments' rewards use them); what the agents' own cells add up to is H_believed
         H_bel, Hn_bel = cov.H, cov.H_norm
@@ -301,7 +300,6 @@ class Effects:
         starts = sorted({tt for _, tt in self.faults.activated})
         kk = [int(np.argmin(np.abs(t - s))) for s in starts]
         optimum = np.full(len(t), np.nan)
-        ws = sc.workspace
         for seg, k0 in enumerate(kk):
             k1 = kk[seg + 1] - 1 if seg + 1 < len(kk) else len(t) - 1
             live = r["alive"][k0]
@@ -310,7 +308,7 @@ class Effects:
             p = r["true_positions"][k1][live]
             for k in range(k1, k0 - 1, -1):
                 dens = loop.density(tp[k], tv[k])
-                cov = lambda q, dens=dens, k=k: compute_coverage(q, ws, dens, sensing=loop.sensing, t=float(t[k]))
+                cov = lambda q, dens=dens, k=k: loop.partition(q, dens, float(t[k]))
                 p, cs, _ = cvt_optimum(p, cov, tol=1e-9 if k == k1 else 1e-7,
                                        max_iter=2000 if k == k1 else 200)
                 optimum[k] = cs.H_norm

@@ -177,10 +177,16 @@ class ClosedLoop:
         sc = self.scenario.density
         return RiskDensity(sc.phi0, sc.beta, target_positions, target_velocities)
 
+    def partition(self, positions: np.ndarray, density: RiskDensity, t: float) -> CoverageState:
+        """The coverage quantities of SPEC §2–3 for ``positions`` and ``density`` at ``t`` in
+        this run's workspace, sensing and accuracy (``[sim] partition_rtol``): every partition
+        of a run goes through here."""
+        return compute_coverage(positions, self.scenario.workspace, density, sensing=self.sensing, t=t,
+                                rtol=self.scenario.sim.partition_rtol)
+
     def coverage(self, positions: np.ndarray, t: float) -> CoverageState:
         """The coverage quantities of SPEC §2–3 for ``positions`` and the true density at ``t``."""
-        return compute_coverage(positions, self.scenario.workspace, self.density(*self.world.targets(t)),
-                                sensing=self.sensing, t=t)
+        return self.partition(positions, self.density(*self.world.targets(t)), t)
 
     # ------------------------------------------------------------------ verbs
     def reset(self, positions: np.ndarray | None = None) -> Observation:
@@ -204,7 +210,7 @@ class ClosedLoop:
         tp, tv = self.world.targets(t)
         for a in (p, v, tp, tv):  # fresh arrays the loop owns: read-only at no cost
             a.flags.writeable = False
-        cov = compute_coverage(p, self.scenario.workspace, self.density(tp, tv), sensing=self.sensing, t=t)
+        cov = self.partition(p, self.density(tp, tv), t)
         w = self.world
         obs = Observation(t=t, positions=p, velocities=v, target_positions=tp,
                           target_velocities=tv, coverage=cov, control_period=self.dt,

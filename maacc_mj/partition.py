@@ -31,7 +31,15 @@ import numpy as np
 
 from .density import RiskDensity, Sensing, _scratch
 from .geometry import VoronoiCell, Workspace, voronoi_cells
-from .quadrature import GroupedTriangleQuadrature, segment_quadrature_rows, triangle_quadrature_grouped
+from .quadrature import (
+    DEFAULT_RTOL,
+    RTOL_RANGE,
+    TIGHT_RTOL,
+    GroupedTriangleQuadrature,
+    check_rtol,
+    segment_quadrature_rows,
+    triangle_quadrature_grouped,
+)
 
 __all__ = [
     "compute_coverage", "CoverageState", "CentroidSet",
@@ -40,7 +48,7 @@ __all__ = [
     "area_quadrature", "shared_edges", "SharedEdges", "edge_rules", "edge_quadrature", "EdgePoints",
     "evaluate_density", "PointValues", "area_integrals", "CellIntegrals", "centroids", "centroid_rates",
     "edge_integrals", "EdgeIntegrals", "jacobian_pairs", "centroid_jacobians", "coverage_metric",
-    "local_scale", "local_rule", "near_sigmas", "density_cutoff", "check_rtol",
+    "local_scale", "local_rule", "triangle_discs", "near_sigmas", "density_cutoff", "check_rtol",
     "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE",
 ]
 
@@ -171,20 +179,13 @@ class CoverageState:
 
 
 # ====================================================================== quadrature rules
-#: The accuracy setting ``rtol`` of :func:`compute_coverage`: the relative error allowed in
-#: masses, centroids, Jacobian blocks and ∂t c (each against its natural scale, see
-#: docs/benchmarks.md "Partition accuracy" for the definitions and the measured errors).
-#: DEFAULT_RTOL serves the controllers (runs: ``[sim] partition_rtol``); TIGHT_RTOL is what
-#: the finite-difference tests use (a centroid error ε shows up as ε / h in a difference
-#: quotient of step h).
-DEFAULT_RTOL = 1e-6
-TIGHT_RTOL = 1e-10
-#: rtol outside this range is refused (the tables below end at 1e-13; 1e-2 is already coarse)
-RTOL_RANGE = (1e-12, 1e-2)
+#: The accuracy setting: DEFAULT_RTOL, TIGHT_RTOL, RTOL_RANGE and check_rtol live in
+#: :mod:`maacc_mj.quadrature` (importable without SciPy, for the scenario schema).
 #: each element (fan triangle, shared edge) is integrated to ELEMENT_SAFETY · rtol in the
 #: units of the measured tables (error / (element size · Gaussian peak)): the errors of many
 #: elements add up, and the cell quantities divide by masses smaller than the peak × area.
 ELEMENT_SAFETY = 0.1
+EDGE_SAFETY = 0.01
 #: The measured reach of the rules (benchmarks/quadrature_tables.py, 240 random elements per
 #: entry, worst case): an element of size ℓ (triangle: longest edge; segment: length) at
 #: Gaussian width s, split into m pieces per side with Gauss–Legendre order k, has error
@@ -238,22 +239,11 @@ AREA_INTEGRANDS = ("w", "w φ", "w φ̃", "w ∂tφ", "w ∂tφ̃",
 Rule = tuple[float | np.ndarray, int | np.ndarray]
 
 
-def check_rtol(rtol: float) -> float:
-    """``rtol`` as a float; ValueError unless RTOL_RANGE[0] ≤ rtol ≤ RTOL_RANGE[1]."""
-    try:
-        r = float(rtol)
-    except (TypeError, ValueError):
-        raise ValueError(f"rtol must be a number, got {rtol!r}") from None
-    if not (RTOL_RANGE[0] <= r <= RTOL_RANGE[1]):
-        raise ValueError(f"rtol must be in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g}], got {rtol!r}")
-    return r
-
-
 @cache
 def _reach_row(rtol: float, segment: bool) -> tuple[np.ndarray, np.ndarray]:
     """(orders, reaches) of the table row for ELEMENT_SAFETY · rtol (the first tabulated
     tolerance at or below it), orders with reach 0 left out."""
-    tol = ELEMENT_SAFETY * rtol
+    tol = (EDGE_SAFETY if segment else ELEMENT_SAFETY) * rtol
     k = next((i for i, t in enumerate(TABLE_TOLS) if t <= tol * (1 + 1e-9)), len(TABLE_TOLS) - 1)
     row = np.array((SEGMENT_REACH if segment else TRIANGLE_REACH)[k])
     ok = row > 0
@@ -401,14 +391,9 @@ def fan_triangles(cells: Cells) -> FanTriangles:
     return FanTriangles(tri, cell, first)
 
 
-def triangle_rules(tri: np.ndarray, density: RiskDensity, sensing: Sensing,
-                   h_max: float | None = None, order: int | None = None, rtol: float = DEFAULT_RTOL) -> Rule:
-    """Quadrature rule for triangles ``tri`` (T, 3, 2) (SPEC §2, numerics: subdivided where a
-    cell is large against β). With ``h_max``: that size and ``order`` (default
-    FIXED_TRIANGLE_ORDER) everywhere; without: per triangle from its bounding disc and longest
-    edge by :func:`local_scale` / :func:`local_rule` for ``rtol``, ``order`` capping the order."""
-    if h_max is not None:
-        return float(h_max), (FIXED_TRIANGLE_ORDER if order is None else order)
+def triangle_discs(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centres (T, 2), radii (T,), longest edges (T,)) of triangles ``tri`` (T, 3, 2): the
+    bounding disc about the vertex mean, and the size the rules are chosen by."""
     ctr = np.add.reduce(tri, axis=1)
     ctr /= 3.0                                      # = tri.mean(axis=1)
     dc = tri - ctr[:, None, :]
@@ -417,6 +402,18 @@ def triangle_rules(tri: np.ndarray, density: RiskDensity, sensing: Sensing,
     dl = tri - tri[:, (2, 0, 1)]                     # edges (v0 − v2, v1 − v0, v2 − v1)
     dl *= dl
     longest = np.sqrt(np.maximum.reduce(np.add.reduce(dl, axis=-1), axis=1))
+    return ctr, rad, longest
+
+
+def triangle_rules(tri: np.ndarray, density: RiskDensity, sensing: Sensing,
+                   h_max: float | None = None, order: int | None = None, rtol: float = DEFAULT_RTOL) -> Rule:
+    """Quadrature rule for triangles ``tri`` (T, 3, 2) (SPEC §2, numerics: subdivided where a
+    cell is large against β). With ``h_max``: that size and ``order`` (default
+    FIXED_TRIANGLE_ORDER) everywhere; without: per triangle from its bounding disc and longest
+    edge by :func:`local_scale` / :func:`local_rule` for ``rtol``, ``order`` capping the order."""
+    if h_max is not None:
+        return float(h_max), (FIXED_TRIANGLE_ORDER if order is None else order)
+    ctr, rad, longest = triangle_discs(tri)
     return local_rule(longest, local_scale(ctr, rad, density, sensing, rtol), rtol, order)
 
 
@@ -516,12 +513,7 @@ def _point_runs(tris: FanTriangles, area_q: GroupedTriangleQuadrature, edges: Sh
     for p0, _, t0, t1, K in area_q.groups:
         start[t0:t1] = np.arange(p0, p0 + (t1 - t0) * K, K)
         count[t0:t1] = K
-    tri = tris.vertices[area_q.perm] if len(area_q.groups) > 1 else tris.vertices
-    ctr = np.add.reduce(tri, axis=1)
-    ctr /= 3.0
-    dc = tri - ctr[:, None, :]
-    dc *= dc
-    rad = np.sqrt(np.maximum.reduce(np.add.reduce(dc, axis=-1), axis=1))
+    ctr, rad, _ = triangle_discs(tris.vertices[area_q.perm] if len(area_q.groups) > 1 else tris.vertices)
     eo = edge_q.owner
     if eo.size:
         es = np.flatnonzero(np.concatenate(([True], eo[1:] != eo[:-1])))

@@ -18,6 +18,12 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
+    "DEFAULT_RTOL",
+    "TIGHT_RTOL",
+    "RTOL_RANGE",
+    "check_rtol",
+    "triangle_point_count",
+    "segment_point_count",
     "gauss_legendre_01",
     "triangle_rule",
     "subdivision_template",
@@ -30,6 +36,29 @@ __all__ = [
 ]
 
 _MAX_SPLIT = 256
+
+#: The accuracy setting ``rtol`` of :func:`maacc_mj.partition.compute_coverage`: the relative error allowed in
+#: masses, centroids, Jacobian blocks and ∂t c (each against its natural scale, see
+#: docs/benchmarks.md "Partition accuracy" for the definitions and the measured errors).
+#: DEFAULT_RTOL serves the controllers (runs: ``[sim] partition_rtol``); TIGHT_RTOL is what
+#: the finite-difference tests use (a centroid error ε shows up as ε / h in a difference
+#: quotient of step h).
+DEFAULT_RTOL = 1e-6
+TIGHT_RTOL = 1e-10
+#: rtol outside this range is refused (the measured rule tables of :mod:`maacc_mj.partition`
+#: end at 1e-13; 1e-2 is already coarse)
+RTOL_RANGE = (1e-12, 1e-2)
+
+
+def check_rtol(rtol: float) -> float:
+    """``rtol`` as a float; ValueError unless RTOL_RANGE[0] ≤ rtol ≤ RTOL_RANGE[1]."""
+    try:
+        r = float(rtol)
+    except (TypeError, ValueError):
+        raise ValueError(f"rtol must be a number, got {rtol!r}") from None
+    if not (RTOL_RANGE[0] <= r <= RTOL_RANGE[1]):
+        raise ValueError(f"rtol must be in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g}], got {rtol!r}")
+    return r
 
 
 @cache
@@ -139,6 +168,30 @@ def _levels(length: np.ndarray, h_max, order) -> np.ndarray:
     return m
 
 
+def _longest_edge(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """Longest edge of triangles with edge vectors e1 = v1 − v0, e2 = v2 − v0 (T, 2)."""
+    e3 = e2 - e1
+    return np.sqrt(np.maximum(np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2)),
+                              np.einsum("ij,ij->i", e3, e3)))
+
+
+def triangle_point_count(triangles: np.ndarray, h_max, order=5) -> np.ndarray:
+    """Points per triangle that :func:`triangle_quadrature_grouped` places (the same split
+    and order, nothing allocated per point): (T,) m² · order²."""
+    tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 2)
+    key = _levels(_longest_edge(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                  np.asarray(h_max, dtype=np.float64), order)
+    m, o = key // 1024, key % 1024
+    return m * m * o * o
+
+
+def segment_point_count(a: np.ndarray, b: np.ndarray, h_max, order=6) -> np.ndarray:
+    """Points per segment that :func:`segment_quadrature_rows` places: (S,) m · order."""
+    d = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    key = _levels(np.hypot(d[:, 0], d[:, 1]), np.asarray(h_max, dtype=np.float64), order)
+    return (key // 1024) * (key % 1024)
+
+
 def _group_by_rule(key: np.ndarray) -> tuple[np.ndarray, list[int], list[int]]:
     """Elements grouped by their rule key (stable: input order within a group).
 
@@ -195,10 +248,7 @@ def triangle_quadrature_grouped(triangles: np.ndarray, h_max, order=5) -> Groupe
     e1 = tri[:, 1, :] - a
     e2 = tri[:, 2, :] - a
     area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-    e3 = e2 - e1
-    longest = np.sqrt(np.maximum(np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2)),
-                                 np.einsum("ij,ij->i", e3, e3)))
-    key = _levels(longest, h_max, order)
+    key = _levels(_longest_edge(e1, e2), h_max, order)
     # (T, 2, 2) with EmatT[t] = [[e1x, e2x], [e1y, e2y]]; pts (2, K) = a + EmatT @ st^T
     EmatT = np.empty((T, 2, 2))
     EmatT[:, :, 0] = e1

@@ -30,6 +30,7 @@ from .comms import CommsSpec, check_comms, parse_comms
 from .distributed import ExecutionSpec, parse_execution
 from .estimation import LocalizationSpec, TrackingSpec, check_tracking, parse_localization, parse_tracking
 from .faults import FaultSpec, check_faults, parse_faults
+from .quadrature import DEFAULT_RTOL, RTOL_RANGE
 from .resources import bundled_scenario_files
 from .schema import (
     Problems,
@@ -111,6 +112,9 @@ class SimSpec:
     error_threshold: float = key("number", 0.01, positive=True, doc="m, settling metrics")
     max_memory_gb: float | None = key("number_or_none", None, positive=True,
                                       doc="GB a run may use (maacc_mj.budget); default half the available")
+    partition_rtol: float = key("number", DEFAULT_RTOL, positive=True,
+                                doc=f"relative tolerance of the coverage integrals (maacc_mj.partition), "
+                                    f"{RTOL_RANGE[0]:g} … {RTOL_RANGE[1]:g}")
 
     @property
     def substeps(self) -> int:
@@ -405,6 +409,9 @@ def _parse_sim(source: str, raw: Mapping[str, Any]) -> SimSpec:
     if abs(nsteps - round(nsteps)) > 1e-9 * max(1.0, nsteps):
         problems.add(r.err("duration", f"{sim.duration} s is not a whole number of control periods of "
                            f"{sim.control_period} s"))
+    if not RTOL_RANGE[0] <= sim.partition_rtol <= RTOL_RANGE[1]:
+        problems.add(r.err("partition_rtol", f"{sim.partition_rtol:g} is outside [{RTOL_RANGE[0]:g}, "
+                           f"{RTOL_RANGE[1]:g}] (the measured quadrature tables' range)"))
     problems.raise_if_any()
     return sim
 

@@ -5,15 +5,9 @@ on random configurations of two workspaces (SPEC §2–3):
 * harbour: the thesis harbour, 3 moving targets (β = (0.4, 0.5), |q̄̇| = 0.3 m/s), μ = 1, λ = 0.5;
 * square: a 1000 m square, 32 moving targets (β = 50 m, |q̄̇| ≤ 2 m/s), φ0 = 0.05, λ = 1e-6.
 
-Errors (the worst over cells, configurations and both densities φ and φ̃), each against the
-natural scale of the quantity:
-
-* masses: |m − m_ref| / m_ref;
-* centroids: |c − c_ref| / √(area of the cell);
-* Jacobian blocks: |∂c_i/∂p_j − ref| / max(1, |ref|) entry-wise, |ref| the largest entry of
-  the reference block (blocks are dimensionless; near 1 at a centroidal configuration, up
-  to ~10 far from one);
-* ∂t c: |∂t c − ref| / max_h |q̄̇_h| (the targets' speed).
+Errors: :func:`maacc_mj.partition.coverage_errors` (masses relative, centroids against
+√(cell area), Jacobian blocks against max(1, |block|), ∂t c against the targets' speed), the
+worst over cells, configurations and both densities φ and φ̃.
 
     python3 benchmarks/partition_accuracy.py [--configs 3]
 """
@@ -25,7 +19,7 @@ import numpy as np
 
 from maacc_mj.density import RiskDensity, Sensing
 from maacc_mj.geometry import Workspace
-from maacc_mj.partition import compute_coverage
+from maacc_mj.partition import compute_coverage, coverage_errors
 
 HARBOUR = Workspace([(1.0, 0.05), (2.2, 0.05), (3.0, 0.5), (3.0, 2.4), (2.5, 3.0), (1.2, 3.0), (0.05, 2.4),
                      (0.05, 0.4)])
@@ -53,25 +47,6 @@ def square_case(seed: int, n: int):
                                                                                       edge_order=11)
 
 
-def _block_error(a: np.ndarray, ref: np.ndarray) -> float:
-    scale = np.maximum(1.0, np.abs(ref).max(axis=(1, 2)))
-    return float((np.abs(a - ref).max(axis=(1, 2)) / scale).max())
-
-
-def errors(s, r, dens) -> dict[str, float]:
-    """The four relative errors of ``s`` against the reference ``r`` (see the module docstring)."""
-    speed = float(np.abs(dens.target_velocities).sum(1).max()) or 1.0
-    size = np.sqrt(r.areas)[:, None]
-    return {
-        "masses": max(np.max(np.abs(s.masses - r.masses) / r.masses),
-                      np.max(np.abs(s.gen_masses - r.gen_masses) / r.gen_masses)),
-        "centroids": max(np.max(np.abs(s.centroids - r.centroids) / size),
-                         np.max(np.abs(s.gen_centroids - r.gen_centroids) / size)),
-        "jacobian": max(_block_error(s.jac_blocks, r.jac_blocks), _block_error(s.plain_jac_blocks, r.plain_jac_blocks)),
-        "dcdt": max(np.max(np.abs(s.dcdt - r.dcdt)), np.max(np.abs(s.plain_dcdt - r.plain_dcdt))) / speed,
-    }
-
-
 CASES = {"harbour": (harbour_case, (5, 12, 32)), "square": (square_case, (32, 128))}
 
 
@@ -84,7 +59,7 @@ def table(configs: int, rtols=RTOLS) -> dict[str, dict[float, dict[str, float]]]
                 p, ws, dens, sens, fine = make(seed, n)
                 ref = compute_coverage(p, ws, dens, sens, rtol=1e-12, **fine)
                 for rt in rtols:
-                    e = errors(compute_coverage(p, ws, dens, sens, rtol=rt), ref, dens)
+                    e = coverage_errors(compute_coverage(p, ws, dens, sens, rtol=rt), ref, dens)
                     for k, v in e.items():
                         worst[rt][k] = max(worst[rt].get(k, 0.0), float(v))
         out[name] = worst

@@ -43,6 +43,12 @@ def _scratch(slot: str, shape: tuple[int, ...], dtype=np.float64) -> np.ndarray:
     return buf[:size].reshape(shape)
 
 
+#: points per chunk of :meth:`RiskDensity._phi_and_dphi_runs` (at least), and the (points ×
+#: targets) evaluations per chunk it aims at: the size of its one work block
+CHUNK_POINTS = 1024
+CHUNK_EVALUATIONS = 1 << 16
+
+
 def _finite_positive(name: str, value: float) -> float:
     try:
         v = float(value)
@@ -207,56 +213,100 @@ class RiskDensity:
                            centers: np.ndarray, radii: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
         """(φ, ∂_tφ) at points (qx, qy) (P,) that come in runs ``[start[e], start[e] + count[e])``,
         one per element e with bounding disc (``centers`` (E, 2), ``radii`` (E,)), the runs
-        covering every point once. Target h is left out of element e when its
-        :meth:`skip_bound` at the disc is below ``cutoff`` (so each left-out term is below
-        ``cutoff`` in φ; 0 leaves nothing out). A target near every element is added over all
-        points at once; the others over the points of their near elements only (gathered
-        runs, summed with ``bincount``): no (targets × points) temporaries."""
+        covering every point once.
+
+        A target whose :meth:`skip_bound` reaches ``cutoff`` at every element is added over
+        all points (one (P,) pass). For the others the elements are taken in spatial order (row-major over a grid holding about
+        :data:`CHUNK_POINTS` points per square) and their points in chunks of about that many;
+        a target is left out of a chunk when its :meth:`skip_bound` at the chunk's bounding
+        box is below ``cutoff`` (every left-out term then is below ``cutoff`` in φ; 0 leaves
+        nothing out). Per chunk the exponents of all its targets are one matrix product
+        (B × 5)(5 × L_c) on coordinates about the chunk's corner, and Σ_h g_h (1, q̄̇_h …)
+        another: the work memory is one (B × L_c) block, never (targets × points)."""
         P = qx.shape[0]
         phi = np.full(P, self.phi0)
         dphi = np.zeros(P)
         L = self.n_targets
         if L == 0 or P == 0:
             return phi, dphi
-        tp = self.target_positions
-        ddx = centers[None, :, 0] - tp[:, 0, None]           # (L, E): targets × elements
-        ddy = centers[None, :, 1] - tp[:, 1, None]
+        # a target near every element is added over all points at once (contiguous, no gathers)
+        tp_all = self.target_positions
+        ddx = centers[None, :, 0] - tp_all[:, 0, None]           # (L, E): targets × elements
+        ddy = centers[None, :, 1] - tp_all[:, 1, None]
         ddx *= ddx
         ddy *= ddy
         ddx += ddy
         dist = np.sqrt(ddx, out=ddx)
         dist -= radii[None, :]
-        near = self.skip_bound(dist) >= cutoff
-        whole = near.all(axis=1)
+        whole = (self.skip_bound(dist) >= cutoff).all(axis=1)
         for h in np.flatnonzero(whole):
             self._add_target(int(h), qx, qy, phi, dphi)
-        hh, ee = np.nonzero(near & ~whole[:, None])          # target-major pairs
-        if hh.size == 0:
+        rest = np.flatnonzero(~whole)
+        if rest.size == 0:
             return phi, dphi
-        cnt = count[ee]
-        W = int(cnt.sum())
-        offs = np.cumsum(cnt)
-        offs -= cnt
-        pidx = np.repeat(start[ee] - offs, cnt)
-        pidx += np.arange(W)
+        L = rest.size
         bx, by = self.beta
-        tv = cast(np.ndarray, self.target_velocities)
-        dx = qx[pidx]
-        dx -= np.repeat(tp[hh, 0], cnt)
-        dy = qy[pidx]
-        dy -= np.repeat(tp[hh, 1], cnt)
-        e = dx * dx
-        e *= -0.5 / (bx * bx)
-        t = dy * dy
-        t *= -0.5 / (by * by)
-        e += t
-        g = np.exp(e, out=e)
-        phi += np.bincount(pidx, g, P)
-        dx *= np.repeat(tv[hh, 0] / (bx * bx), cnt)
-        dy *= np.repeat(tv[hh, 1] / (by * by), cnt)
-        dx += dy
-        dx *= g
-        dphi += np.bincount(pidx, dx, P)
+        tp = tp_all[rest]
+        tv = cast(np.ndarray, self.target_velocities)[rest]
+        B = max(CHUNK_POINTS, CHUNK_EVALUATIONS // L)
+        lo = centers.min(axis=0)
+        span = np.maximum(centers.max(axis=0) - lo, 1e-300)
+        g = max(math.sqrt(span[0] * span[1] * B / P), 1e-3 * max(span))     # grid spacing
+        nx = int(span[0] // g) + 1
+        cell = ((centers[:, 1] - lo[1]) // g) * nx + (centers[:, 0] - lo[0]) // g
+        order = np.argsort(cell, kind="stable")
+        cnt = count[order]
+        ends = np.cumsum(cnt)
+        pidx = np.repeat(start[order] - (ends - cnt), cnt)
+        pidx += np.arange(P)
+        # chunk boundaries on element boundaries, ≈ B points each
+        cuts = np.searchsorted(ends, np.arange(B, ends[-1], B), side="left")
+        e_bounds = np.unique(np.concatenate(([0], cuts + 1, [order.size])))
+        e_bounds = e_bounds[e_bounds <= order.size]
+        p_bounds = np.concatenate(([0], ends))[e_bounds]
+        c_lo = centers[order] - radii[order, None]
+        c_hi = centers[order] + radii[order, None]
+        ivx, ivy = 1.0 / (bx * bx), 1.0 / (by * by)
+        for k in range(e_bounds.size - 1):
+            e0, e1, p0, p1 = e_bounds[k], e_bounds[k + 1], p_bounds[k], p_bounds[k + 1]
+            if p1 == p0:
+                continue
+            blo, bhi = c_lo[e0:e1].min(axis=0), c_hi[e0:e1].max(axis=0)
+            gap = np.maximum(np.maximum(blo - tp, tp - bhi), 0.0)          # target to box, per axis
+            near = np.flatnonzero(self.skip_bound(np.hypot(gap[:, 0], gap[:, 1])) >= cutoff)
+            if near.size == 0:
+                continue
+            idx = pidx[p0:p1]
+            x = qx[idx] - blo[0]
+            y = qy[idx] - blo[1]
+            t = tp[near] - blo
+            A = np.empty((p1 - p0, 5))
+            np.multiply(x, x, out=A[:, 0])
+            np.multiply(y, y, out=A[:, 1])
+            A[:, 2] = x
+            A[:, 3] = y
+            A[:, 4] = 1.0
+            C = np.empty((5, near.size))
+            C[0] = -0.5 * ivx
+            C[1] = -0.5 * ivy
+            C[2] = t[:, 0] * ivx
+            C[3] = t[:, 1] * ivy
+            C[4] = -0.5 * (t[:, 0] * t[:, 0] * ivx + t[:, 1] * t[:, 1] * ivy)
+            E = np.matmul(A, C, out=_scratch("phi.E", (p1 - p0, near.size)))
+            np.minimum(E, 0.0, out=E)                # the exponent is ≤ 0 (round-off aside)
+            np.exp(E, out=E)
+            V = np.empty((near.size, 4))
+            V[:, 0] = 1.0
+            V[:, 1] = tv[near, 0] * ivx
+            V[:, 2] = tv[near, 1] * ivy
+            V[:, 3] = t[:, 0] * V[:, 1] + t[:, 1] * V[:, 2]
+            R = E @ V
+            phi[idx] += R[:, 0]
+            R[:, 1] *= x
+            R[:, 2] *= y
+            R[:, 1] += R[:, 2]
+            R[:, 1] -= R[:, 3]
+            dphi[idx] += R[:, 1]
         return phi, dphi
 
 

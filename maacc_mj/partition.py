@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, cast
 
 import numpy as np
 
@@ -49,7 +49,7 @@ __all__ = [
     "evaluate_density", "PointValues", "area_integrals", "CellIntegrals", "centroids", "centroid_rates",
     "edge_integrals", "EdgeIntegrals", "jacobian_pairs", "centroid_jacobians", "coverage_metric",
     "local_scale", "local_rule", "triangle_discs", "near_sigmas", "density_cutoff", "check_rtol",
-    "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE",
+    "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE", "coverage_errors",
 ]
 
 Kind = Literal["generalized", "plain"]
@@ -186,39 +186,39 @@ class CoverageState:
 #: elements add up, and the cell quantities divide by masses smaller than the peak × area.
 ELEMENT_SAFETY = 0.1
 EDGE_SAFETY = 0.01
-#: The measured reach of the rules (benchmarks/quadrature_tables.py, 240 random elements per
+#: The measured reach of the rules (benchmarks/quadrature_tables.py --samples 120: 120 random elements per
 #: entry, worst case): an element of size ℓ (triangle: longest edge; segment: length) at
 #: Gaussian width s, split into m pieces per side with Gauss–Legendre order k, has error
-#: ≤ tol · size · peak on Gaussian × (1, ξ, ξη) integrands if ℓ / (m s) ≤ REACH[tol][k].
+#: ≤ tol · size · peak on Gaussian × (1, ξ, ξη, x, xξ) integrands if ℓ / (m s) ≤ REACH[tol][k].
 TABLE_TOLS = tuple(10.0 ** -k for k in range(2, 14))
 TABLE_ORDERS = tuple(range(2, 13))
 TRIANGLE_REACH = (  # rows: tolerance 1e-2 … 1e-13; columns: order 2 … 12
-    (2.0871, 3.739, 5.9611, 7.5268, 12, 12, 12, 12, 12, 12, 12),  # 1e-02
-    (0.515, 2.3452, 4.2014, 6.6983, 7.5268, 8.4577, 12, 12, 12, 12, 12),  # 1e-03
-    (0.0562, 1.3091, 2.9612, 3.739, 5.305, 6.6983, 7.5268, 9.5038, 10.6792, 12, 12),  # 1e-04
-    (0, 0.8211, 1.8574, 2.9612, 4.7211, 5.305, 7.5268, 7.5268, 8.4577, 10.6792, 10.6792),  # 1e-05
-    (0, 0.2558, 1.165, 2.0871, 3.739, 4.2014, 4.7211, 5.9611, 6.6983, 8.4577, 9.5038),  # 1e-06
-    (0, 0.1605, 0.7307, 1.471, 2.3452, 3.739, 4.2014, 4.7211, 5.9611, 7.5268, 8.4577),  # 1e-07
-    (0, 0.0709, 0.515, 1.165, 2.0871, 2.9612, 3.739, 4.2014, 5.305, 5.9611, 6.6983),  # 1e-08
-    (0, 0, 0.323, 0.7307, 1.471, 2.3452, 2.9612, 4.2014, 4.7211, 5.9611, 6.6983),  # 1e-09
-    (0, 0, 0.1803, 0.5787, 1.165, 1.8574, 2.6353, 3.3274, 4.2014, 4.7211, 5.305),  # 1e-10
-    (0, 0, 0.1271, 0.4079, 0.9227, 1.6529, 2.0871, 2.9612, 3.739, 4.2014, 4.7211),  # 1e-11
-    (0, 0, 0.0709, 0.2875, 0.7307, 1.165, 1.8574, 2.6353, 2.9612, 3.3274, 4.2014),  # 1e-12
-    (0, 0, 0.0562, 0.2277, 0.5787, 1.0368, 1.6529, 2.0871, 2.6353, 2.9612, 3.739),  # 1e-13
+    (1.471, 3.3274, 5.9611, 7.5268, 10.6792, 10.6792, 12, 12, 12, 12, 12),  # 1e-02
+    (0.4583, 1.8574, 3.3274, 5.305, 5.9611, 6.6983, 9.5038, 12, 12, 12, 12),  # 1e-03
+    (0.05, 1.0368, 2.0871, 3.3274, 4.2014, 5.9611, 7.5268, 7.5268, 9.5038, 10.6792, 12),  # 1e-04
+    (0, 0.6503, 1.6529, 2.3452, 3.739, 4.7211, 5.305, 5.9611, 7.5268, 8.4577, 10.6792),  # 1e-05
+    (0, 0.323, 1.0368, 1.8574, 2.6353, 3.739, 4.7211, 5.305, 6.6983, 7.5268, 8.4577),  # 1e-06
+    (0, 0.1271, 0.7307, 1.6529, 2.0871, 3.3274, 3.739, 5.305, 5.305, 6.6983, 7.5268),  # 1e-07
+    (0, 0.0631, 0.4583, 1.0368, 1.6529, 2.3452, 3.3274, 3.739, 4.7211, 5.9611, 5.9611),  # 1e-08
+    (0, 0, 0.323, 0.8211, 1.471, 2.0871, 2.6353, 3.3274, 4.2014, 4.7211, 5.305),  # 1e-09
+    (0, 0, 0.1803, 0.6503, 1.165, 1.6529, 2.3452, 2.6353, 3.3274, 4.2014, 5.305),  # 1e-10
+    (0, 0, 0.1131, 0.4079, 0.8211, 1.471, 1.8574, 2.3452, 3.3274, 4.2014, 4.7211),  # 1e-11
+    (0, 0, 0.0797, 0.323, 0.6503, 1.165, 1.471, 2.0871, 2.9612, 3.3274, 4.2014),  # 1e-12
+    (0, 0, 0.05, 0.2277, 0.515, 0.9227, 1.471, 1.8574, 2.3452, 2.6353, 3.739),  # 1e-13
 )
 SEGMENT_REACH = (  # rows: tolerance 1e-2 … 1e-13; columns: order 2 … 12
-    (2.0871, 3.739, 5.305, 6.6983, 8.4577, 10.6792, 12, 12, 12, 12, 12),  # 1e-02
-    (0.9227, 2.3452, 3.739, 4.7211, 6.6983, 7.5268, 8.4577, 10.6792, 12, 12, 12),  # 1e-03
-    (0.2558, 1.471, 2.6353, 3.739, 4.7211, 5.9611, 6.6983, 7.5268, 8.4577, 10.6792, 10.6792),  # 1e-04
-    (0.1131, 0.8211, 1.8574, 2.6353, 3.739, 4.7211, 5.305, 6.6983, 7.5268, 8.4577, 9.5038),  # 1e-05
-    (0, 0.515, 1.3091, 2.0871, 2.9612, 3.739, 4.7211, 5.305, 6.6983, 7.5268, 8.4577),  # 1e-06
-    (0, 0.2875, 0.9227, 1.6529, 2.3452, 3.3274, 3.739, 4.7211, 5.9611, 6.6983, 6.6983),  # 1e-07
-    (0, 0.1605, 0.6503, 1.165, 1.8574, 2.6353, 3.3274, 4.2014, 4.7211, 5.305, 5.9611),  # 1e-08
-    (0, 0.0797, 0.4079, 0.9227, 1.471, 2.3452, 2.9612, 3.3274, 4.2014, 4.7211, 5.305),  # 1e-09
-    (0, 0.05, 0.2558, 0.6503, 1.165, 1.8574, 2.3452, 2.9612, 3.739, 4.2014, 4.7211),  # 1e-10
-    (0, 0, 0.2026, 0.515, 1.0368, 1.6529, 2.0871, 2.6353, 3.3274, 3.739, 4.2014),  # 1e-11
-    (0, 0, 0.1271, 0.363, 0.7307, 1.165, 1.8574, 2.3452, 2.9612, 3.3274, 4.2014),  # 1e-12
-    (0, 0, 0.0797, 0.323, 0.5787, 1.0368, 1.471, 2.0871, 2.6353, 2.9612, 3.739),  # 1e-13
+    (1.6529, 2.9612, 4.7211, 6.6983, 7.5268, 9.5038, 10.6792, 12, 12, 12, 12),  # 1e-02
+    (0.8211, 2.0871, 3.3274, 4.2014, 5.305, 6.6983, 7.5268, 8.4577, 9.5038, 10.6792, 12),  # 1e-03
+    (0.2875, 1.165, 2.3452, 3.3274, 4.2014, 5.305, 5.9611, 7.5268, 8.4577, 9.5038, 9.5038),  # 1e-04
+    (0.0797, 0.8211, 1.6529, 2.3452, 3.3274, 4.2014, 5.305, 5.9611, 6.6983, 7.5268, 8.4577),  # 1e-05
+    (0, 0.4583, 1.165, 1.8574, 2.6353, 3.739, 4.2014, 5.305, 5.9611, 6.6983, 7.5268),  # 1e-06
+    (0, 0.2558, 0.8211, 1.471, 2.0871, 2.9612, 3.739, 4.2014, 5.305, 5.9611, 6.6983),  # 1e-07
+    (0, 0.1428, 0.6503, 1.165, 1.6529, 2.3452, 2.9612, 3.739, 4.7211, 5.305, 5.9611),  # 1e-08
+    (0, 0.0797, 0.4079, 0.8211, 1.471, 2.0871, 2.6353, 3.3274, 3.739, 4.7211, 5.305),  # 1e-09
+    (0, 0, 0.2875, 0.6503, 1.165, 1.6529, 2.0871, 2.9612, 3.3274, 4.2014, 4.7211),  # 1e-10
+    (0, 0, 0.1803, 0.515, 0.9227, 1.3091, 1.8574, 2.6353, 2.9612, 3.739, 4.2014),  # 1e-11
+    (0, 0, 0.1271, 0.4079, 0.7307, 1.165, 1.6529, 2.0871, 2.6353, 3.3274, 3.739),  # 1e-12
+    (0, 0, 0.0797, 0.2875, 0.5787, 0.9227, 1.3091, 1.8574, 2.3452, 2.9612, 3.3274),  # 1e-13
 )
 #: the Gaussian tail beyond this many widths of a target is below the element tolerance:
 #: there the element is integrated at the sensing width (visibility check of scenario.py:
@@ -284,16 +284,19 @@ def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, se
 
 def local_rule(size: np.ndarray, scale: np.ndarray, rtol: float = DEFAULT_RTOL, max_order: int | None = None,
                segment: bool = False) -> Rule:
-    """(h_max, order) per element of ``size`` at Gaussian width ``scale``: of the measured
-    (order k, reach R_k) pairs for ``rtol`` (TRIANGLE_REACH / SEGMENT_REACH), the one with the
-    fewest points, m^d k^d with m = ⌈size / (R_k s)⌉ pieces per side (d = 2 triangles, 1
-    segments); h_max = R_k s. ``max_order`` caps k."""
+    """(h_max, order) per element of ``size`` at Gaussian width ``scale``: triangles: of the
+    measured (order k, reach R_k) pairs for ``rtol`` (TRIANGLE_REACH), the one with the fewest
+    points m² k², m = ⌈size / (R_k s)⌉ pieces per side; segments (``segment``): the highest
+    order of SEGMENT_REACH for all (edges hold few points; one order keeps the rule groups
+    few). h_max = R_k s. ``max_order`` caps k."""
     orders, reach = _reach_row(rtol, segment)
     if max_order is not None:
         keep = orders <= max_order
         if not keep.any():
             keep = orders == orders[0]
         orders, reach = orders[keep], reach[keep]
+    if segment:   # one order for all edges (the highest): few points either way, fewest rule groups
+        orders, reach = orders[-1:], reach[-1:]
     h = scale[:, None] * reach[None, :]                 # (N, K) h_max per candidate order
     m = np.ceil(size[:, None] / h)
     np.maximum(m, 1.0, out=m)
@@ -717,6 +720,37 @@ def coverage_metric(cint: CellIntegrals, sensing: Sensing) -> tuple[float, float
     total = float(cint.masses.sum())
     H = float(cint.gen_masses.sum()) / (2.0 * sensing.lam)
     return H, H / (sensing.mu * total), total
+
+
+def coverage_errors(s: CoverageState, ref: CoverageState, density: RiskDensity) -> dict[str, float]:
+    """The errors ``rtol`` bounds (docs/benchmarks.md, "Partition accuracy"): the worst over
+    cells and both densities (φ and φ̃) of ``s`` against a converged ``ref`` of the same
+    configuration, each against the natural scale of the quantity —
+
+    * ``masses``: |m − m_ref| / m_ref;
+    * ``centroids``: |c − c_ref| / √(area of the cell);
+    * ``jacobian``: |∂c_i/∂p_j − ref| / max(1, |ref|) entry-wise, |ref| the largest entry of the
+      reference block (blocks are dimensionless; ≈ 1 at a centroidal configuration);
+    * ``dcdt``: |∂_t c − ref| / max_h ‖q̄̇_h‖₁ (the targets' speed; 1 without moving targets).
+    """
+    tv = cast(np.ndarray, density.target_velocities)
+    speed = float(np.abs(tv).sum(axis=1).max()) if tv.size else 0.0
+    size = np.sqrt(ref.areas)[:, None]
+
+    def block(a: np.ndarray, b: np.ndarray) -> float:
+        if a.size == 0:
+            return 0.0
+        return float((np.abs(a - b).max(axis=(1, 2)) / np.maximum(1.0, np.abs(b).max(axis=(1, 2)))).max())
+
+    return {
+        "masses": float(max(np.max(np.abs(s.masses - ref.masses) / ref.masses),
+                            np.max(np.abs(s.gen_masses - ref.gen_masses) / ref.gen_masses))),
+        "centroids": float(max(np.max(np.abs(s.centroids - ref.centroids) / size),
+                               np.max(np.abs(s.gen_centroids - ref.gen_centroids) / size))),
+        "jacobian": max(block(s.jac_blocks, ref.jac_blocks), block(s.plain_jac_blocks, ref.plain_jac_blocks)),
+        "dcdt": float(max(np.max(np.abs(s.dcdt - ref.dcdt)), np.max(np.abs(s.plain_dcdt - ref.plain_dcdt)))
+                      / (speed or 1.0)),
+    }
 
 
 def compute_coverage(

@@ -122,3 +122,56 @@ def test_sensing_and_generalized_density():
     np.testing.assert_allclose(s.generalized(phi, r2), -2 * phi * dfdr2, rtol=1e-8)
     np.testing.assert_allclose(s.generalized(phi, r2), 2 * 0.7 * 1.3 * np.exp(-0.7 * r2) * phi, rtol=1e-15)
     assert Sensing().mu == 1.0 and Sensing().lam == 0.5
+
+
+# ---------------------------------------------------------------------- far targets left out
+def _runs(rng, n_el: int, k: int, lo: float, hi: float):
+    """n_el groups of k points (within 0.05·(hi − lo) of a centre), their runs in shuffled
+    order; (qx, qy, start, count, centres, radii), the discs still to be fitted to the runs."""
+    ctr = rng.uniform(lo, hi, (n_el, 2))
+    rad = rng.uniform(0.001, 0.05, n_el) * (hi - lo)
+    r = rad[:, None] * np.sqrt(rng.uniform(0, 1, (n_el, k)))
+    a = rng.uniform(0, 2 * np.pi, (n_el, k))
+    qx = (ctr[:, 0, None] + r * np.cos(a)).ravel()
+    qy = (ctr[:, 1, None] + r * np.sin(a)).ravel()
+    return qx, qy, rng.permutation(n_el) * k, np.full(n_el, k), ctr, rad
+
+
+@pytest.mark.parametrize("phi0, beta, L, span", [(0.05, (0.4, 0.5), 3, 3.0), (0.05, (50.0, 50.0), 32, 1000.0),
+                                                  (0.0, (50.0, 30.0), 32, 1000.0), (1.0, (0.05, 0.08), 40, 3.0)])
+def test_far_targets_left_out_within_the_cutoff(phi0, beta, L, span):
+    """_phi_and_dphi_runs (chunked, far targets left out per chunk) against the full sum: each
+    left-out term is below the cut-off, so φ changes by < L · cutoff; cut-off 0 leaves nothing
+    out (equal to round-off); with φ0 = 0 only underflowing terms may go."""
+    rng = np.random.default_rng(L)
+    tp = rng.uniform(-0.1 * span, 1.1 * span, (L, 2))
+    d = RiskDensity(phi0, beta, tp, rng.normal(0, 1, (L, 2)))
+    qx, qy, start, count, ctr, rad = _runs(rng, 400, 25, 0.0, span)
+    # the element discs must be the real ones: recompute from the points
+    for e in range(len(start)):
+        s = slice(start[e], start[e] + count[e])
+        ctr[e] = (qx[s].mean(), qy[s].mean())
+        rad[e] = np.hypot(qx[s] - ctr[e, 0], qy[s] - ctr[e, 1]).max()
+    full_phi, full_dphi = d._phi_and_dphi_xy(qx, qy)
+    scale_d = np.abs(d.target_velocities).max() / min(beta)
+    for cutoff in (0.0, 1e-12, 1e-6, 1e-3):
+        phi, dphi = d._phi_and_dphi_runs(qx, qy, start, count, ctr, rad, cutoff)
+        tol = L * cutoff + 1e-12 * (phi0 + 1.0)
+        assert np.abs(phi - full_phi).max() <= tol
+        assert np.abs(dphi - full_dphi).max() <= tol * scale_d * 2 + 1e-12 * scale_d
+    if span > 100:   # the cut-off really leaves targets out (the check has teeth)
+        phi, _ = d._phi_and_dphi_runs(qx, qy, start, count, ctr, rad, 1e-3)
+        assert np.abs(phi - full_phi).max() > 0.0
+
+
+def test_phi_one_target_at_a_time_is_the_definition():
+    """The public φ / ∂tφ (now one target at a time, (P,) work memory) against a direct
+    (targets × points) evaluation of the definition."""
+    d = RiskDensity(0.05, (0.4, 0.5), [(1.0, 1.0), (2.0, 0.5)], [(0.1, 0.0), (0.0, -0.2)])
+    q = np.random.default_rng(0).uniform(0, 3, (1000, 2))
+    dx = q[None, :, :] - d.target_positions[:, None, :]
+    g = np.exp(-0.5 * (dx[..., 0] ** 2 / 0.16 + dx[..., 1] ** 2 / 0.25))
+    np.testing.assert_allclose(d.phi(q), 0.05 + g.sum(0), rtol=1e-14)
+    v = d.target_velocities[:, None, :]
+    dd = (g * (dx[..., 0] * v[..., 0] / 0.16 + dx[..., 1] * v[..., 1] / 0.25)).sum(0)
+    np.testing.assert_allclose(d.dphi_dt(q), dd, rtol=1e-12, atol=1e-15)

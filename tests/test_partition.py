@@ -8,7 +8,7 @@ import pytest
 
 from maacc_mj.density import RiskDensity, Sensing
 from maacc_mj.geometry import Workspace
-from maacc_mj.partition import CoverageState, compute_coverage
+from maacc_mj.partition import DEFAULT_RTOL, TIGHT_RTOL, CoverageState, compute_coverage, coverage_errors
 from maacc_mj.quadrature import triangle_quadrature
 
 HARBOUR = [(1.0, 0.05), (2.2, 0.05), (3.0, 0.5), (3.0, 2.4), (2.5, 3.0), (1.2, 3.0), (0.05, 2.4), (0.05, 0.4)]
@@ -21,6 +21,11 @@ DENSITY3 = RiskDensity(
     0.05, (0.4, 0.5), [(1.1, 0.1), (0.2, 2.4), (2.2, 3.0)],
     np.array([(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)]) / np.sqrt(2) * 0.3)
 SENS = Sensing(1.0, 0.5)
+
+
+def tight(*args, **kw) -> CoverageState:
+    """compute_coverage at TIGHT_RTOL: what finite differences (error ε → ε / h) need."""
+    return compute_coverage(*args, rtol=TIGHT_RTOL, **kw)
 
 
 def _random_agents(seed: int, n: int) -> np.ndarray:
@@ -74,7 +79,7 @@ def test_harbour_uniform_area_centroid():
 @pytest.mark.parametrize("n, seed", [(5, 0), (50, 1), (300, 2)])
 def test_partition_sums(n, seed):
     p = _random_agents(seed, n)
-    s = compute_coverage(p, W, DENSITY3)
+    s = tight(p, W, DENSITY3)
     assert abs(s.areas.sum() - W.area) < 1e-10
     whole = _integrate(W.vertices, lambda q: DENSITY3.phi(q)[:, None], h=0.02, order=10)[0]
     assert abs(s.masses.sum() - whole) < 1e-10
@@ -84,7 +89,7 @@ def test_partition_sums(n, seed):
 @pytest.mark.slow  # brute-force reference integrals
 def test_H_equals_direct_integral_and_norm():
     for _, p, d in CONFIGS:
-        s = compute_coverage(p, W, d, SENS)
+        s = tight(p, W, d, SENS)
         direct = sum(
             _integrate(c, lambda q, pi=pi, d=d: (SENS.f(np.sum((q - pi) ** 2, 1)) * d.phi(q))[:, None])[0]
             for c, pi in zip(s.cells, p))
@@ -98,15 +103,84 @@ def test_H_equals_direct_integral_and_norm():
             np.testing.assert_allclose(s.centroids[i], [mx / m, my / m], atol=1e-10)
 
 
-@pytest.mark.slow  # brute-force reference integrals
-def test_quadrature_converged():
-    """Default rule against a much finer one: centroids, Jacobians and ∂t c agree to 1e-8."""
-    for _, p, d in CONFIGS:
-        s = compute_coverage(p, W, d)
-        r = compute_coverage(p, W, d, h_max=0.04, order=9, edge_order=10)
-        for a, b in [(s.gen_centroids, r.gen_centroids), (s.centroids, r.centroids), (s.jac_blocks, r.jac_blocks),
-                     (s.plain_jac_blocks, r.plain_jac_blocks), (s.dcdt, r.dcdt), (s.plain_dcdt, r.plain_dcdt)]:
-            assert np.abs(a - b).max() < 1e-8
+SQUARE = Workspace([(0.0, 0.0), (1000.0, 0.0), (1000.0, 1000.0), (0.0, 1000.0)])
+
+
+def harbour_case(seed: int, n: int):
+    """n agents in the harbour, 3 targets at random, moving at 0.3 m/s; fixed fine reference rule."""
+    rng = np.random.default_rng(seed)
+    tp = rng.uniform(0.3, 2.7, (3, 2))
+    ang = rng.uniform(0, 2 * np.pi, 3)
+    dens = RiskDensity(0.05, (0.4, 0.5), tp, 0.3 * np.c_[np.cos(ang), np.sin(ang)])
+    return _random_agents(100 + seed, n), W, dens, SENS, dict(h_max=0.04, order=9, edge_order=10)
+
+
+def square_case(seed: int, n: int):
+    """n agents in a 1000 m square, 32 targets β = 50 m at up to 2 m/s, λ = 1e-6."""
+    rng = np.random.default_rng(1000 + seed)
+    p = rng.uniform(5.0, 995.0, (n, 2))
+    dens = RiskDensity(0.05, (50.0, 50.0), rng.uniform(0.0, 1000.0, (32, 2)),
+                       rng.uniform(-2.0, 2.0, (32, 2)) / np.sqrt(2))
+    return p, SQUARE, dens, Sensing(1.0, 1e-6), dict(h_max=20.0, order=10, edge_order=11)
+
+
+ACCURACY_CASES = [(harbour_case, 0, 12), (harbour_case, 1, 5), (square_case, 0, 32)]
+
+
+@pytest.mark.parametrize("rtol", [DEFAULT_RTOL, 1e-4, TIGHT_RTOL])
+@pytest.mark.parametrize("make, seed, n", ACCURACY_CASES)
+def test_accuracy_setting_holds(make, seed, n, rtol):
+    """Each setting's stated accuracy (coverage_errors ≤ rtol: masses, centroids, Jacobian
+    blocks, ∂t c, plain and generalized) against a converged reference (fixed fine rule,
+    rtol = 1e-12) on random configurations of the harbour (3 targets) and of a 1000 m square
+    (32 targets, β = 50, λ = 1e-6)."""
+    p, ws, dens, sens, fine = make(seed, n)
+    ref = compute_coverage(p, ws, dens, sens, rtol=1e-12, **fine)
+    s = compute_coverage(p, ws, dens, sens, rtol=rtol)
+    err = coverage_errors(s, ref, dens)
+    assert max(err.values()) <= rtol, err
+    # the check has teeth: a coarser setting is measurably worse
+    if rtol < 1e-4:
+        coarse = coverage_errors(compute_coverage(p, ws, dens, sens, rtol=1e-3), ref, dens)
+        assert max(coarse.values()) > 10 * max(err.values())
+
+
+@pytest.mark.slow  # a dozen converged references in the 1000 m square
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_accuracy_setting_holds_more_configurations(seed):
+    for make, n in ((harbour_case, 32), (square_case, 32), (square_case, 128)):
+        p, ws, dens, sens, fine = make(seed, n)
+        ref = compute_coverage(p, ws, dens, sens, rtol=1e-12, **fine)
+        for rtol in (1e-3, 1e-6, 1e-8, TIGHT_RTOL):
+            err = coverage_errors(compute_coverage(p, ws, dens, sens, rtol=rtol), ref, dens)
+            assert max(err.values()) <= rtol, (make.__name__, n, rtol, err)
+
+
+def test_default_setting_is_the_documented_one():
+    from maacc_mj import partition as pt
+    from maacc_mj.scenario import SimSpec
+
+    assert pt.DEFAULT_RTOL == 1e-6 and pt.TIGHT_RTOL == 1e-10
+    assert SimSpec(duration=1.0).partition_rtol == pt.DEFAULT_RTOL
+
+
+@pytest.mark.parametrize("bad", [0.0, -1e-6, 1e-13, 0.1, float("nan"), "x"])
+def test_bad_rtol_is_refused(bad):
+    with pytest.raises(ValueError, match="rtol"):
+        compute_coverage(AGENTS, W, DENSITY3, rtol=bad)
+
+
+def test_fixed_rule_overrides_still_apply():
+    """h_max / order / edge_order give the fixed rule whatever rtol is (rtol then only sets the
+    density cut-off, which is far below the rule's error here)."""
+    from maacc_mj import partition as pt
+
+    cells = pt.partition_cells(AGENTS, W)
+    q = pt.area_quadrature(pt.fan_triangles(cells), DENSITY3, SENS, h_max=0.3, order=4, rtol=1e-3)
+    assert {g.points_per_triangle % 16 for g in q.groups} == {0}
+    a = compute_coverage(AGENTS, W, DENSITY3, SENS, h_max=0.1, order=6, edge_order=7, rtol=1e-3)
+    b = compute_coverage(AGENTS, W, DENSITY3, SENS, h_max=0.1, order=6, edge_order=7, rtol=1e-10)
+    np.testing.assert_allclose(a.jac_blocks, b.jac_blocks, rtol=0, atol=1e-9)
 
 
 # ---------------------------------------------------------------------- check 3
@@ -119,7 +193,7 @@ def _fd_jacobians(p, d, h=1e-5):
             pp, pm = p.copy(), p.copy()
             pp[j, b] += h
             pm[j, b] -= h
-            sp, sm = compute_coverage(pp, W, d), compute_coverage(pm, W, d)
+            sp, sm = tight(pp, W, d), tight(pm, W, d)
             Jg[:, 2 * j + b] = ((sp.gen_centroids - sm.gen_centroids) / (2 * h)).ravel()
             Jp[:, 2 * j + b] = ((sp.centroids - sm.centroids) / (2 * h)).ravel()
     return Jg, Jp
@@ -129,7 +203,7 @@ def _fd_jacobians(p, d, h=1e-5):
 def fd_results():
     out = {}
     for name, p, d in CONFIGS:
-        out[name] = (compute_coverage(p, W, d), *_fd_jacobians(p, d))
+        out[name] = (tight(p, W, d), *_fd_jacobians(p, d))
     return out
 
 
@@ -155,7 +229,7 @@ def test_jacobian_blocks_vs_finite_differences(fd_results, name):
 def test_single_agent_jacobian():
     """n = 1: the cell is Ω, so the plain centroid does not move; the generalized one does (area term)."""
     p = np.array([[1.2, 1.7]])
-    s = compute_coverage(p, W, DENSITY3)
+    s = tight(p, W, DENSITY3)
     assert np.all(s.plain_jacobian == 0.0)
     Jg, _ = _fd_jacobians(p, DENSITY3)
     assert np.abs(s.jacobian - Jg).max() < 1e-6 and np.abs(Jg).max() > 0.05
@@ -194,9 +268,9 @@ def test_thesis_area_integral_form_fails(fd_results):
 def test_time_derivatives_vs_finite_differences(name):
     _, p, d = next(c for c in CONFIGS if c[0] == name)
     h = 1e-4
-    s = compute_coverage(p, W, d)
-    sp = compute_coverage(p, W, d.advanced(h), t=h)
-    sm = compute_coverage(p, W, d.advanced(-h), t=-h)
+    s = tight(p, W, d)
+    sp = tight(p, W, d.advanced(h), t=h)
+    sm = tight(p, W, d.advanced(-h), t=-h)
     for an, fd in [(s.dcdt, (sp.gen_centroids - sm.gen_centroids) / (2 * h)),
                    (s.dmdt, (sp.gen_masses - sm.gen_masses) / (2 * h)),
                    (s.plain_dcdt, (sp.centroids - sm.centroids) / (2 * h)),
@@ -209,7 +283,7 @@ def test_time_derivatives_vs_finite_differences(name):
 @pytest.mark.parametrize("name", [c[0] for c in CONFIGS])
 def test_grad_H_vs_finite_differences(name):
     _, p, d = next(c for c in CONFIGS if c[0] == name)
-    s = compute_coverage(p, W, d)
+    s = tight(p, W, d)
     h = 1e-5
     g = np.zeros_like(p)
     for j in range(len(p)):
@@ -217,7 +291,7 @@ def test_grad_H_vs_finite_differences(name):
             pp, pm = p.copy(), p.copy()
             pp[j, b] += h
             pm[j, b] -= h
-            g[j, b] = (compute_coverage(pp, W, d).H - compute_coverage(pm, W, d).H) / (2 * h)
+            g[j, b] = (tight(pp, W, d).H - tight(pm, W, d).H) / (2 * h)
     np.testing.assert_allclose(s.grad_H, s.gen_masses[:, None] * (s.gen_centroids - p))
     assert np.abs(s.grad_H - g).max() < 1e-8 * max(1.0, np.abs(g).max())
 
@@ -229,7 +303,7 @@ def converged_cvt():
     p = AGENTS.copy()
     Hs = []
     for _ in range(5000):
-        s = compute_coverage(p, W, d)
+        s = tight(p, W, d)
         Hs.append(s.H)
         if np.abs(s.gen_centroids - p).max() < 1e-10:
             break
@@ -250,7 +324,7 @@ def test_lloyd_partial_step_monotone():
     p = _random_agents(21, 9)
     Hs = []
     for _ in range(60):
-        s = compute_coverage(p, W, d)
+        s = tight(p, W, d)
         Hs.append(s.H)
         p = p + 0.5 * (s.gen_centroids - p)
     assert np.all(np.diff(Hs) >= -1e-12) and Hs[-1] > Hs[0]
@@ -355,13 +429,14 @@ def test_stages_one_by_one_reproduce_compute_coverage():
     edge_q = pt.edge_quadrature(edges, DENSITY3, SENS)
     vals = pt.evaluate_density(p, tris, area_q, edges, edge_q, DENSITY3, SENS)
     cint = pt.area_integrals(tris, area_q, vals, SENS)
-    c, gc = pt.centroids(cint.masses, cint.moments), pt.centroids(cint.gen_masses, cint.gen_moments)
+    dc, gdc = pt.centroids(cint.masses, cint.moments), pt.centroids(cint.gen_masses, cint.gen_moments)
     pairs, perm = pt.jacobian_pairs(len(p), edges)
-    plain, gen = pt.centroid_jacobians(cint, pt.edge_integrals(p, edges, edge_q, vals, SENS), c, gc, pairs, perm)
+    plain, gen = pt.centroid_jacobians(cint, pt.edge_integrals(p, edges, edge_q, vals, SENS), dc, gdc, pairs, perm)
     H, H_norm, total = pt.coverage_metric(cint, SENS)
-    for got, want in [(c, s.centroids), (gc, s.gen_centroids), (cint.masses, s.masses), (cint.areas, s.areas),
-                      (pt.centroid_rates(cint.gen_masses, gc, cint.gen_dmdt, cint.gen_dMdt), s.dcdt),
-                      (pt.centroid_rates(cint.masses, c, cint.dmdt, cint.dMdt), s.plain_dcdt),
+    for got, want in [(p + dc, s.centroids), (p + gdc, s.gen_centroids), (cint.masses, s.masses),
+                      (cint.areas, s.areas),
+                      (pt.centroid_rates(cint.gen_masses, gdc, cint.gen_dmdt, cint.gen_dMdt), s.dcdt),
+                      (pt.centroid_rates(cint.masses, dc, cint.dmdt, cint.dMdt), s.plain_dcdt),
                       (pairs, s.jac_pairs), (plain, s.plain_jac_blocks), (gen, s.jac_blocks)]:
         assert np.asarray(got).tobytes() == np.asarray(want).tobytes()
     assert (H, H_norm, total) == (s.H, s.H_norm, s.total_mass)

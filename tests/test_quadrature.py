@@ -112,3 +112,28 @@ def test_empty_and_bad_inputs():
         triangle_quadrature(np.ones((1, 3, 2)), 0.0)
     with pytest.raises(ValueError):
         segment_quadrature(np.zeros((1, 2)), np.zeros((2, 2)), 1.0)
+
+
+def test_point_counts_are_the_rules_own():
+    """triangle_point_count / segment_point_count (the resource estimate's counts) equal the
+    points the rules place, per element, for per-element sizes and orders."""
+    from maacc_mj.quadrature import segment_point_count, triangle_point_count
+
+    rng = np.random.default_rng(5)
+    tri = rng.uniform(0, 3, (60, 3, 2))
+    h = rng.uniform(0.2, 2.0, 60)
+    order = rng.integers(2, 12, 60)
+    _, _, own = triangle_quadrature(tri, h, order)
+    np.testing.assert_array_equal(triangle_point_count(tri, h, order), np.bincount(own, minlength=60))
+    a, b = rng.uniform(0, 3, (40, 2)), rng.uniform(0, 3, (40, 2))
+    _, _, own = segment_quadrature(a, b, h[:40], order[:40])
+    np.testing.assert_array_equal(segment_point_count(a, b, h[:40], order[:40]), np.bincount(own, minlength=40))
+
+
+@pytest.mark.parametrize("bad", [0.0, 1e-13, 0.5, float("nan"), None])
+def test_rtol_range(bad):
+    from maacc_mj.quadrature import RTOL_RANGE, check_rtol
+
+    assert check_rtol(RTOL_RANGE[0]) == RTOL_RANGE[0] and check_rtol(1e-6) == 1e-6
+    with pytest.raises(ValueError, match="rtol"):
+        check_rtol(bad)

@@ -203,3 +203,34 @@ def test_raw_is_not_shared(raw):
     sc = parse_scenario(raw, "x.toml")
     raw["sim"]["duration"] = 1.0
     assert sc.sim.duration == original["sim"]["duration"]
+
+
+def test_partition_rtol_key():
+    """[sim] partition_rtol: default the partition's DEFAULT_RTOL, validated against RTOL_RANGE."""
+    from maacc_mj.partition import DEFAULT_RTOL
+
+    assert load_scenario("thesis_one_target_linear").sim.partition_rtol == DEFAULT_RTOL
+    assert load_scenario("thesis_one_target_linear", {"sim.partition_rtol": 1e-9}).sim.partition_rtol == 1e-9
+    for bad in (1e-20, 0.5, -1.0):
+        with pytest.raises(ScenarioError) as info:
+            load_scenario("thesis_one_target_linear", {"sim.partition_rtol": bad})
+        assert info.value.key == "sim.partition_rtol"
+
+
+def test_every_partition_of_a_run_uses_its_rtol(monkeypatch):
+    """ClosedLoop.partition is the one call: observe() and coverage() pass [sim] partition_rtol."""
+    import maacc_mj.loop as loop_mod
+    from maacc_mj.loop import ClosedLoop
+
+    seen = []
+    real = loop_mod.compute_coverage
+
+    def spy(*a, **kw):
+        seen.append(kw.get("rtol"))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(loop_mod, "compute_coverage", spy)
+    loop = ClosedLoop(load_scenario("static_density", {"sim.partition_rtol": 3e-8}))
+    loop.reset()
+    loop.coverage(loop.world.positions(), 0.0)
+    assert seen and set(seen) == {3e-8}

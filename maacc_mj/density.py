@@ -293,7 +293,6 @@ class RiskDensity:
             C[3] = t[:, 1] * ivy
             C[4] = -0.5 * (t[:, 0] * t[:, 0] * ivx + t[:, 1] * t[:, 1] * ivy)
             E = np.matmul(A, C, out=_scratch("phi.E", (p1 - p0, near.size)))
-            np.minimum(E, 0.0, out=E)                # the exponent is ≤ 0 (round-off aside)
             np.exp(E, out=E)
             V = np.empty((near.size, 4))
             V[:, 0] = 1.0

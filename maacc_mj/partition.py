@@ -8,7 +8,9 @@ density value, cells and edges, in one vectorized call) → :func:`area_integral
 :func:`centroids`, :func:`centroid_rates` → :func:`edge_integrals` → :func:`jacobian_pairs`,
 :func:`centroid_jacobians` → :func:`coverage_metric` → :class:`CoverageState`.
 
-For a cell density ψ ∈ {φ, φ̃_i} (SPEC §2): m_i = ∫ψ, M_i = ∫qψ, c_i = M_i/m_i.
+For a cell density ψ ∈ {φ, φ̃_i} (SPEC §2): m_i = ∫ψ, M_i = ∫qψ, c_i = M_i/m_i. The moments are
+computed about the generator, M'_i = ∫(q − p_i)ψ, so c_i = p_i + M'_i/m_i and the differences
+below (∂M − c ∂m, translation invariant) are formed from small numbers.
 Derivatives w.r.t. generators (SPEC §3 — *not* the thesis's 3.18, which uses area
 integrals): with E_ij = V_i ∩ V_j and d_ij = ‖p_j − p_i‖,
 
@@ -16,7 +18,14 @@ integrals): with E_ij = V_i ∩ V_j and d_ij = ‖p_j − p_i‖,
 * ∂m_i/∂p_i = Σ_j ∫_{E_ij} ψ (q − p_i)ᵀ/d_ij ds + ∫_{V_i} ∂ψ/∂p_i,  likewise ∂M_i/∂p_i with q
   (the area term only for ψ = φ̃_i, where ∂φ̃_i/∂p_i = 2λ (q − p_i)ᵀ φ̃_i; ∂Ω contributes nothing)
 * ∂c_i/∂p_k = (∂M_i/∂p_k − c_i ∂m_i/∂p_k)/m_i,
-* ∂_t m_i = ∫ ∂_tψ, ∂_t c_i = (∫ q ∂_tψ − c_i ∂_t m_i)/m_i (thesis 3.16–3.17).
+* ∂_t m_i = ∫ ∂_tψ, ∂_t c_i = (∫ q ∂_tψ − c_i ∂_t m_i)/m_i (thesis 3.16–3.17)
+  = (∫ (q − p_i) ∂_tψ − (c_i − p_i) ∂_t m_i)/m_i.
+
+Accuracy: ``rtol`` (:data:`DEFAULT_RTOL` for runs and controllers, :data:`TIGHT_RTOL` for finite
+differences) bounds the errors of :func:`coverage_errors`; it picks each element's rule from
+tables measured by benchmarks/quadrature_tables.py and the targets each chunk of points may
+leave out (:func:`density_cutoff`). Measured errors and costs: docs/benchmarks.md, "Partition
+accuracy".
 
 H = Σ_i ∫_{V_i} f φ (thesis 2.13) = Σ_i m̃_i/(2λ), since φ̃_i = 2λ f φ.
 """

@@ -11,8 +11,9 @@ The estimate has four parts, each tied to the scenario keys that drive it:
   at local Gaussian width s is split into m pieces per side (at most
   ``quadrature._MAX_SPLIT``), m² sub-triangles of order² points each, m and the order from
   the measured tables for rtol; s is ≈ min(β) near a target and 1/√(2λ) elsewhere. So small
-  ``density.beta`` or large ``sensing.lambda`` (against the size of Ω) cost quadratically. Counted at the agents' start positions with the targets
-  where their paths put them at a few instants of the run; the largest count is used.
+  ``density.beta`` or large ``sensing.lambda`` (against the size of Ω) cost quadratically.
+  Counted at the agents' start positions with the targets where their paths put them at a
+  few instants of the run; the largest count is used.
 * **recorder** — (N + 1) rows of per-agent series, N = ``sim.duration`` / ``sim.control_period``.
 * **trace** — the MuJoCo state recorded at ``sim.trace_rate`` for re-rendering.
 * **physics** — one control period's per-substep log, ``sim.control_period`` /

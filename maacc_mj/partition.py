@@ -306,29 +306,58 @@ def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, se
     return sc
 
 
-def local_rule(size: np.ndarray, scale: np.ndarray, rtol: float = DEFAULT_RTOL, max_order: int | None = None,
-               segment: bool = False) -> Rule:
-    """(h_max, order) per element of ``size`` at Gaussian width ``scale``: triangles: of the
-    measured (order k, reach R_k) pairs for ``rtol`` (TRIANGLE_REACH), the one with the fewest
-    points m² k², m = ⌈size / (R_k s)⌉ pieces per side; segments (``segment``): the highest
-    order of SEGMENT_REACH for all (edges hold few points; one order keeps the rule groups
-    few). h_max = R_k s. ``max_order`` caps k."""
+def _candidates(rtol: float, segment: bool, max_order: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """(orders, reaches) of :func:`_reach_row`, orders above ``max_order`` left out (the lowest
+    kept if none is left)."""
     orders, reach = _reach_row(rtol, segment)
     if max_order is not None:
         keep = orders <= max_order
         if not keep.any():
             keep = orders == orders[0]
         orders, reach = orders[keep], reach[keep]
-    if segment:   # one order for all edges (the highest): few points either way, fewest rule groups
-        orders, reach = orders[-1:], reach[-1:]
-    h = scale[:, None] * reach[None, :]                 # (N, K) h_max per candidate order
-    m = np.ceil(size[:, None] / h)
-    np.maximum(m, 1.0, out=m)
-    cost = m * orders[None, :]
-    if not segment:
-        cost *= cost
-    best = np.argmin(cost, axis=1)
-    return h[np.arange(size.size), best], orders[best]
+    return orders, reach
+
+
+@cache
+def _triangle_lookup(rtol: float, max_order: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cheapest triangle rule as a function of r = size / s, piecewise constant between
+    the breakpoints m R_k (m ≤ quadrature._MAX_SPLIT): ``(breaks, reach, order)``, interval i
+    = (breaks[i − 1], breaks[i]] taking order[i] with reach[i] (the last entry beyond)."""
+    from .quadrature import _MAX_SPLIT
+
+    orders, reach = _candidates(rtol, False, max_order)
+    breaks = np.unique((np.arange(1, _MAX_SPLIT + 1)[:, None] * reach[None, :]).ravel())
+    mid = np.concatenate([[0.5 * breaks[0]], 0.5 * (breaks[1:] + breaks[:-1]), [2.0 * breaks[-1]]])
+    m = np.maximum(np.ceil(mid[:, None] / reach[None, :]), 1.0)
+    best = np.argmin((m * orders[None, :]) ** 2, axis=1)
+    out = breaks, reach[best], orders[best]
+    for x in out:
+        x.setflags(write=False)
+    return out
+
+
+def local_rule(size: np.ndarray, scale: np.ndarray, rtol: float = DEFAULT_RTOL, max_order: int | None = None,
+               segment: bool = False) -> Rule:
+    """(h_max, order) per element of ``size`` at Gaussian width ``scale``: triangles: of the
+    measured (order k, reach R_k) pairs for ``rtol`` (TRIANGLE_REACH), the one with the fewest
+    points m² k², m = ⌈size / (R_k s)⌉ pieces per side (looked up by r = size / s,
+    :func:`_triangle_lookup`); segments (``segment``, SEGMENT_REACH): one order k for all,
+    the one with the fewest points Σ m k in total (one order keeps the rule groups few).
+    h_max = R_k s. ``max_order`` caps k."""
+    r = size / scale
+    if segment:
+        orders, reach = _candidates(rtol, True, max_order)
+        if size.size == 0:
+            return scale * reach[-1], int(orders[-1])
+        m = np.ceil(np.multiply.outer(r, 1.0 / reach))
+        np.maximum(m, 1.0, out=m)
+        k = int(np.argmin(m.sum(axis=0) * orders))
+        return scale * reach[k], int(orders[k])
+    breaks, reach_of, order_of = _triangle_lookup(rtol, max_order)
+    i = np.searchsorted(breaks, r, side="left")
+    h = reach_of[i]
+    h *= scale
+    return h, order_of[i]
 
 
 # ====================================================================== stages
@@ -425,14 +454,30 @@ def fan_triangles(cells: Cells) -> FanTriangles:
 def triangle_discs(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centres (T, 2), radii (T,), longest edges (T,)) of triangles ``tri`` (T, 3, 2): the
     bounding disc about the vertex mean, and the size the rules are chosen by."""
-    ctr = np.add.reduce(tri, axis=1)
-    ctr /= 3.0                                      # = tri.mean(axis=1)
-    dc = tri - ctr[:, None, :]
-    dc *= dc
-    rad = np.sqrt(np.maximum.reduce(np.add.reduce(dc, axis=-1), axis=1))
-    dl = tri - tri[:, (2, 0, 1)]                     # edges (v0 − v2, v1 − v0, v2 − v1)
-    dl *= dl
-    longest = np.sqrt(np.maximum.reduce(np.add.reduce(dl, axis=-1), axis=1))
+    # column by column: reductions over the short (3, 2) axes are slow in NumPy
+    x0, x1, x2 = tri[:, 0, 0], tri[:, 1, 0], tri[:, 2, 0]
+    y0, y1, y2 = tri[:, 0, 1], tri[:, 1, 1], tri[:, 2, 1]
+    ctr = np.empty((tri.shape[0], 2))
+    cx, cy = ctr[:, 0], ctr[:, 1]
+    np.add(x0, x1, out=cx)
+    cx += x2
+    cx /= 3.0
+    np.add(y0, y1, out=cy)
+    cy += y2
+    cy /= 3.0
+
+    def d2(ax, ay, bx, by):
+        u = ax - bx
+        u *= u
+        v = ay - by
+        v *= v
+        u += v
+        return u
+
+    rad = np.maximum(np.maximum(d2(x0, y0, cx, cy), d2(x1, y1, cx, cy)), d2(x2, y2, cx, cy))
+    np.sqrt(rad, out=rad)
+    longest = np.maximum(np.maximum(d2(x0, y0, x2, y2), d2(x1, y1, x0, y0)), d2(x2, y2, x1, y1))
+    np.sqrt(longest, out=longest)
     return ctr, rad, longest
 
 

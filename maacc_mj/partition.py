@@ -726,17 +726,30 @@ def edge_integrals(p: np.ndarray, edges: SharedEdges, edge_q: EdgePoints, vals: 
     inv_d = (1.0 / np.sqrt(ddx * ddx + ddy * ddy))[eo]
     wpe = we * vals.phi[NP:] * inv_d                   # w φ / d_ij
     wge = (2.0 * sensing.lam) * vals.f[NP:] * wpe      # w φ̃ / d_ij
-    Fe = np.empty((2, 3, 4, NE))                       # [s, r, u, point]
-    U = np.empty((4, NE))
+    G = np.empty((2, 4, NE))                           # [s, u, point]: w ψ u / d_ij
+    U = G[0]
     U[2] = vals.dx[NP:]
     U[3] = vals.dy[NP:]
     np.subtract(ddx[eo], U[2], out=U[0])               # p_j − q = (p_j − p_i) − (q − p_i)
     np.subtract(ddy[eo], U[3], out=U[1])
-    np.multiply(wpe, U, out=Fe[0, 0])
-    np.multiply(wge, U, out=Fe[1, 0])
-    np.multiply(Fe[:, 0], U[2], out=Fe[:, 1])
-    np.multiply(Fe[:, 0], U[3], out=Fe[:, 2])
-    Se = _segment_sums(_leading_rows(Fe), eo, E).reshape(2, 3, 4, E)
+    np.multiply(wge, U, out=G[1])
+    U *= wpe
+    # Σ over each edge's (contiguous) points of G[s, u] · (1, (q − p_i)_x, (q − p_i)_y): one
+    # batched matmul per run of edges with equal point counts (segment_quadrature_rows groups
+    # the edges by rule)
+    Gr = G.reshape(8, NE)
+    R = vals.xy[:, NP:]
+    S = np.empty((E, 8, 3))
+    if NE:
+        starts = np.flatnonzero(np.concatenate(([True], eo[1:] != eo[:-1])))
+        cnt = np.diff(np.append(starts, NE))
+        cut = np.flatnonzero(np.concatenate(([True], cnt[1:] != cnt[:-1], [True])))
+        for a, b in zip(cut[:-1], cut[1:]):
+            K, p0 = int(cnt[a]), int(starts[a])
+            p1 = p0 + (b - a) * K
+            S[eo[starts[a:b]]] = np.matmul(Gr[:, p0:p1].reshape(8, b - a, K).transpose(1, 0, 2),
+                                           R[:, p0:p1].reshape(3, b - a, K).transpose(1, 2, 0))
+    Se = np.ascontiguousarray(S.reshape(E, 2, 4, 3).transpose(1, 3, 2, 0))   # [s, r, u, edge]
     Sd = _segment_sums(_leading_rows(Se[:, :, 2:]), edges.i, n).reshape(2, 3, 2, n)
     return EdgeIntegrals(Se, Sd)
 

@@ -47,6 +47,9 @@ def _scratch(slot: str, shape: tuple[int, ...], dtype=np.float64) -> np.ndarray:
 #: targets) evaluations per chunk it aims at: the size of its one work block
 CHUNK_POINTS = 1024
 CHUNK_EVALUATIONS = 1 << 16
+#: up to this many targets that some element may leave out are still evaluated at every point
+#: (one pass each beats the chunked product for so few; see _phi_and_dphi_runs)
+FEW_TARGETS = 4
 
 
 def _finite_positive(name: str, value: float) -> float:
@@ -216,7 +219,8 @@ class RiskDensity:
         covering every point once.
 
         A target whose :meth:`skip_bound` reaches ``cutoff`` at every element is added over
-        all points (one (P,) pass). For the others the elements are taken in spatial order (row-major over a grid holding about
+        all points (one (P,) pass), and so are all when at most :data:`FEW_TARGETS` are left
+        (gathering their share would cost more). For the others the elements are taken in spatial order (row-major over a grid holding about
         :data:`CHUNK_POINTS` points per square) and their points in chunks of about that many;
         a target is left out of a chunk when its :meth:`skip_bound` at the chunk's bounding
         box is below ``cutoff`` (every left-out term then is below ``cutoff`` in φ; 0 leaves
@@ -239,6 +243,8 @@ class RiskDensity:
         dist = np.sqrt(ddx, out=ddx)
         dist -= radii[None, :]
         whole = (self.skip_bound(dist) >= cutoff).all(axis=1)
+        if L - int(whole.sum()) <= FEW_TARGETS:   # too few to chunk: a (P,) pass each is cheaper
+            whole[:] = True
         for h in np.flatnonzero(whole):
             self._add_target(int(h), qx, qy, phi, dphi)
         rest = np.flatnonzero(~whole)

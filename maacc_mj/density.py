@@ -220,8 +220,9 @@ class RiskDensity:
 
         A target whose :meth:`skip_bound` reaches ``cutoff`` at every element is added over
         all points (one (P,) pass), and so are all when at most :data:`FEW_TARGETS` are left
-        (gathering their share would cost more). For the others the elements are taken in spatial order (row-major over a grid holding about
-        :data:`CHUNK_POINTS` points per square) and their points in chunks of about that many;
+        (gathering their share would cost more). For the others the elements are taken in
+        spatial order (row-major over a grid holding about B = max(:data:`CHUNK_POINTS`,
+        :data:`CHUNK_EVALUATIONS` / L) points per square) and their points in chunks of ≈ B;
         a target is left out of a chunk when its :meth:`skip_bound` at the chunk's bounding
         box is below ``cutoff`` (every left-out term then is below ``cutoff`` in φ; 0 leaves
         nothing out). Per chunk the exponents of all its targets are one matrix product
@@ -242,9 +243,9 @@ class RiskDensity:
         ddx += ddy
         dist = np.sqrt(ddx, out=ddx)
         dist -= radii[None, :]
-        whole = (self.skip_bound(dist) >= cutoff).all(axis=1)
+        whole = np.asarray((self.skip_bound(dist) >= cutoff).all(axis=1))
         if L - int(whole.sum()) <= FEW_TARGETS:   # too few to chunk: a (P,) pass each is cheaper
-            whole[:] = True
+            whole = np.ones(L, dtype=bool)
         for h in np.flatnonzero(whole):
             self._add_target(int(h), qx, qy, phi, dphi)
         rest = np.flatnonzero(~whole)

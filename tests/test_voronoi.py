@@ -152,9 +152,10 @@ def test_coverage_on_new_cells_matches_reference_cells(monkeypatch, n):
                        np.array([(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)]) / np.sqrt(2) * 0.3)
     sens = Sensing(1.0, 0.5)
     p = _uniform(HARBOUR, n, 3, margin=0.02)
-    new = pt.compute_coverage(p, HARBOUR, dens, sens)
+    # at TIGHT_RTOL: the tolerances below are the tight setting's (1e-9 and finer)
+    new = pt.compute_coverage(p, HARBOUR, dens, sens, rtol=pt.TIGHT_RTOL)
     monkeypatch.setattr(pt, "bounded_voronoi", _reference_partition)
-    old = pt.compute_coverage(p, HARBOUR, dens, sens)
+    old = pt.compute_coverage(p, HARBOUR, dens, sens, rtol=pt.TIGHT_RTOL)
     assert [x.tolist() for x in new.neighbors] == [x.tolist() for x in old.neighbors]
     np.testing.assert_array_equal(new.jac_pairs, old.jac_pairs)
     for name in ("areas", "masses", "gen_masses"):

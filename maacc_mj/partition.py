@@ -8,7 +8,9 @@ density value, cells and edges, in one vectorized call) → :func:`area_integral
 :func:`centroids`, :func:`centroid_rates` → :func:`edge_integrals` → :func:`jacobian_pairs`,
 :func:`centroid_jacobians` → :func:`coverage_metric` → :class:`CoverageState`.
 
-For a cell density ψ ∈ {φ, φ̃_i} (SPEC §2): m_i = ∫ψ, M_i = ∫qψ, c_i = M_i/m_i.
+For a cell density ψ ∈ {φ, φ̃_i} (SPEC §2): m_i = ∫ψ, M_i = ∫qψ, c_i = M_i/m_i. The moments are
+computed about the generator, M'_i = ∫(q − p_i)ψ, so c_i = p_i + M'_i/m_i and the differences
+below (∂M − c ∂m, translation invariant) are formed from small numbers.
 Derivatives w.r.t. generators (SPEC §3 — *not* the thesis's 3.18, which uses area
 integrals): with E_ij = V_i ∩ V_j and d_ij = ‖p_j − p_i‖,
 
@@ -16,7 +18,14 @@ integrals): with E_ij = V_i ∩ V_j and d_ij = ‖p_j − p_i‖,
 * ∂m_i/∂p_i = Σ_j ∫_{E_ij} ψ (q − p_i)ᵀ/d_ij ds + ∫_{V_i} ∂ψ/∂p_i,  likewise ∂M_i/∂p_i with q
   (the area term only for ψ = φ̃_i, where ∂φ̃_i/∂p_i = 2λ (q − p_i)ᵀ φ̃_i; ∂Ω contributes nothing)
 * ∂c_i/∂p_k = (∂M_i/∂p_k − c_i ∂m_i/∂p_k)/m_i,
-* ∂_t m_i = ∫ ∂_tψ, ∂_t c_i = (∫ q ∂_tψ − c_i ∂_t m_i)/m_i (thesis 3.16–3.17).
+* ∂_t m_i = ∫ ∂_tψ, ∂_t c_i = (∫ q ∂_tψ − c_i ∂_t m_i)/m_i (thesis 3.16–3.17)
+  = (∫ (q − p_i) ∂_tψ − (c_i − p_i) ∂_t m_i)/m_i.
+
+Accuracy: ``rtol`` (:data:`DEFAULT_RTOL` for runs and controllers, :data:`TIGHT_RTOL` for finite
+differences) bounds the errors of :func:`coverage_errors`; it picks each element's rule from
+tables measured by benchmarks/quadrature_tables.py and the targets each chunk of points may
+leave out (:func:`density_cutoff`). Measured errors and costs: docs/benchmarks.md, "Partition
+accuracy".
 
 H = Σ_i ∫_{V_i} f φ (thesis 2.13) = Σ_i m̃_i/(2λ), since φ̃_i = 2λ f φ.
 """
@@ -25,13 +34,22 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from functools import cache
+from typing import Literal, NamedTuple, cast
 
 import numpy as np
 
 from .density import RiskDensity, Sensing, _scratch
 from .geometry import VoronoiCell, Workspace
-from .quadrature import GroupedTriangleQuadrature, segment_quadrature_rows, triangle_quadrature_grouped
+from .quadrature import (
+    DEFAULT_RTOL,
+    RTOL_RANGE,
+    TIGHT_RTOL,
+    GroupedTriangleQuadrature,
+    check_rtol,
+    segment_quadrature_rows,
+    triangle_quadrature_grouped,
+)
 from .voronoi import bounded_voronoi
 
 __all__ = [
@@ -41,7 +59,8 @@ __all__ = [
     "area_quadrature", "shared_edges", "SharedEdges", "edge_rules", "edge_quadrature", "EdgePoints",
     "evaluate_density", "PointValues", "area_integrals", "CellIntegrals", "centroids", "centroid_rates",
     "edge_integrals", "EdgeIntegrals", "jacobian_pairs", "centroid_jacobians", "coverage_metric",
-    "local_scale", "local_rule",
+    "local_scale", "local_rule", "triangle_discs", "near_sigmas", "density_cutoff", "check_rtol",
+    "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE", "coverage_errors",
 ]
 
 Kind = Literal["generalized", "plain"]
@@ -184,27 +203,55 @@ class CoverageState:
 
 
 # ====================================================================== quadrature rules
-#: Quadrature defaults (from a convergence study on Gaussians; see
-#: tests/test_partition.py::test_quadrature_converged). Each element (fan triangle or edge) is
-#: measured against the local Gaussian width s — min(β) near a target, 1/√(2λ) elsewhere —
-#: by r = (longest edge) / s. It is split into m = ceil(r / H_FACTOR) pieces per side and each
-#: piece gets the Gauss–Legendre order ORDER_TABLE[k][1] of the first row with r/m ≤
-#: ORDER_TABLE[k][0]. (High order on large pieces needs the fewest points.) Per-element
-#: relative error ≲ 1e-9; measured against a converged reference: ≲ 1e-9 in Jacobian
-#: blocks, ≲ 1e-11 in centroids and ∂t c.
-ORDER_TABLE = ((0.25, 4), (0.6, 5), (1.0, 6), (1.5, 7), (2.2, 8), (3.0, 9))
-H_FACTOR = 3.0
-#: a triangle farther than NEAR_SIGMAS × max(β) from every target sees < e^{-24} of its Gaussian
+#: The accuracy setting: DEFAULT_RTOL, TIGHT_RTOL, RTOL_RANGE and check_rtol live in
+#: :mod:`maacc_mj.quadrature` (importable without SciPy, for the scenario schema).
+#: each element (fan triangle, shared edge) is integrated to ELEMENT_SAFETY · rtol in the
+#: units of the measured tables (error / (element size · Gaussian peak)): the errors of many
+#: elements add up, and the cell quantities divide by masses smaller than the peak × area.
+ELEMENT_SAFETY = 0.1
+EDGE_SAFETY = 0.01
+#: The measured reach of the rules (benchmarks/quadrature_tables.py --samples 120: 120 random elements per
+#: entry, worst case): an element of size ℓ (triangle: longest edge; segment: length) at
+#: Gaussian width s, split into m pieces per side with Gauss–Legendre order k, has error
+#: ≤ tol · size · peak on Gaussian × (1, ξ, ξη, x, xξ) integrands if ℓ / (m s) ≤ REACH[tol][k].
+TABLE_TOLS = tuple(10.0 ** -k for k in range(2, 14))
+TABLE_ORDERS = tuple(range(2, 13))
+TRIANGLE_REACH = (  # rows: tolerance 1e-2 … 1e-13; columns: order 2 … 12
+    (1.471, 3.3274, 5.9611, 7.5268, 10.6792, 10.6792, 12, 12, 12, 12, 12),  # 1e-02
+    (0.4583, 1.8574, 3.3274, 5.305, 5.9611, 6.6983, 9.5038, 12, 12, 12, 12),  # 1e-03
+    (0.05, 1.0368, 2.0871, 3.3274, 4.2014, 5.9611, 7.5268, 7.5268, 9.5038, 10.6792, 12),  # 1e-04
+    (0, 0.6503, 1.6529, 2.3452, 3.739, 4.7211, 5.305, 5.9611, 7.5268, 8.4577, 10.6792),  # 1e-05
+    (0, 0.323, 1.0368, 1.8574, 2.6353, 3.739, 4.7211, 5.305, 6.6983, 7.5268, 8.4577),  # 1e-06
+    (0, 0.1271, 0.7307, 1.6529, 2.0871, 3.3274, 3.739, 5.305, 5.305, 6.6983, 7.5268),  # 1e-07
+    (0, 0.0631, 0.4583, 1.0368, 1.6529, 2.3452, 3.3274, 3.739, 4.7211, 5.9611, 5.9611),  # 1e-08
+    (0, 0, 0.323, 0.8211, 1.471, 2.0871, 2.6353, 3.3274, 4.2014, 4.7211, 5.305),  # 1e-09
+    (0, 0, 0.1803, 0.6503, 1.165, 1.6529, 2.3452, 2.6353, 3.3274, 4.2014, 5.305),  # 1e-10
+    (0, 0, 0.1131, 0.4079, 0.8211, 1.471, 1.8574, 2.3452, 3.3274, 4.2014, 4.7211),  # 1e-11
+    (0, 0, 0.0797, 0.323, 0.6503, 1.165, 1.471, 2.0871, 2.9612, 3.3274, 4.2014),  # 1e-12
+    (0, 0, 0.05, 0.2277, 0.515, 0.9227, 1.471, 1.8574, 2.3452, 2.6353, 3.739),  # 1e-13
+)
+SEGMENT_REACH = (  # rows: tolerance 1e-2 … 1e-13; columns: order 2 … 12
+    (1.6529, 2.9612, 4.7211, 6.6983, 7.5268, 9.5038, 10.6792, 12, 12, 12, 12),  # 1e-02
+    (0.8211, 2.0871, 3.3274, 4.2014, 5.305, 6.6983, 7.5268, 8.4577, 9.5038, 10.6792, 12),  # 1e-03
+    (0.2875, 1.165, 2.3452, 3.3274, 4.2014, 5.305, 5.9611, 7.5268, 8.4577, 9.5038, 9.5038),  # 1e-04
+    (0.0797, 0.8211, 1.6529, 2.3452, 3.3274, 4.2014, 5.305, 5.9611, 6.6983, 7.5268, 8.4577),  # 1e-05
+    (0, 0.4583, 1.165, 1.8574, 2.6353, 3.739, 4.2014, 5.305, 5.9611, 6.6983, 7.5268),  # 1e-06
+    (0, 0.2558, 0.8211, 1.471, 2.0871, 2.9612, 3.739, 4.2014, 5.305, 5.9611, 6.6983),  # 1e-07
+    (0, 0.1428, 0.6503, 1.165, 1.6529, 2.3452, 2.9612, 3.739, 4.7211, 5.305, 5.9611),  # 1e-08
+    (0, 0.0797, 0.4079, 0.8211, 1.471, 2.0871, 2.6353, 3.3274, 3.739, 4.7211, 5.305),  # 1e-09
+    (0, 0, 0.2875, 0.6503, 1.165, 1.6529, 2.0871, 2.9612, 3.3274, 4.2014, 4.7211),  # 1e-10
+    (0, 0, 0.1803, 0.515, 0.9227, 1.3091, 1.8574, 2.6353, 2.9612, 3.739, 4.2014),  # 1e-11
+    (0, 0, 0.1271, 0.4079, 0.7307, 1.165, 1.6529, 2.0871, 2.6353, 3.3274, 3.739),  # 1e-12
+    (0, 0, 0.0797, 0.2875, 0.5787, 0.9227, 1.3091, 1.8574, 2.3452, 2.9612, 3.3274),  # 1e-13
+)
+#: the Gaussian tail beyond this many widths of a target is below the element tolerance:
+#: there the element is integrated at the sensing width (visibility check of scenario.py:
+#: the tightest setting's reach, rounded up)
 NEAR_SIGMAS = 7.0
-#: adaptive edge rule: one order, the table's highest, for every edge (edges have few points;
-#: fewer rule groups mean less per-group overhead)
-EDGE_ORDER = ORDER_TABLE[-1][1]
 #: Gauss–Legendre orders of the triangle and segment rules with a fixed ``h_max`` when
 #: ``order`` / ``edge_order`` are not given
 FIXED_TRIANGLE_ORDER = 8
 FIXED_EDGE_ORDER = 9
-_LIMS = np.array([lim for lim, _ in ORDER_TABLE])
-_ORDERS = np.array([o for _, o in ORDER_TABLE], dtype=np.intp)
 
 #: a cell (convex polygon) with fewer vertices is empty: its generator lies far outside Ω
 MIN_CELL_VERTICES = 3
@@ -216,15 +263,38 @@ AREA_INTEGRANDS = ("w", "w φ", "w φ̃", "w ∂tφ", "w ∂tφ̃",
 Rule = tuple[float | np.ndarray, int | np.ndarray]
 
 
-def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing) -> np.ndarray:
-    """Local Gaussian width per element: min(β) if a target is within NEAR_SIGMAS·max(β) of the
-    element's bounding disc (``centers``, ``radii``), else the sensing width 1/√(2λ)."""
-    far = 1.0 / np.sqrt(2.0 * sensing.lam)
+@cache
+def _reach_row(rtol: float, segment: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(orders, reaches) of the table row for ELEMENT_SAFETY · rtol (the first tabulated
+    tolerance at or below it), orders with reach 0 left out."""
+    tol = (EDGE_SAFETY if segment else ELEMENT_SAFETY) * rtol
+    k = next((i for i, t in enumerate(TABLE_TOLS) if t <= tol * (1 + 1e-9)), len(TABLE_TOLS) - 1)
+    row = np.array((SEGMENT_REACH if segment else TRIANGLE_REACH)[k])
+    ok = row > 0
+    orders, reach = np.array(TABLE_ORDERS, dtype=np.intp)[ok], row[ok]
+    orders.setflags(write=False)
+    reach.setflags(write=False)
+    return orders, reach
+
+
+def near_sigmas(rtol: float) -> float:
+    """Widths beyond which a target's Gaussian is below ELEMENT_SAFETY · rtol of its peak:
+    √(2 ln(1 / (ELEMENT_SAFETY · rtol)))."""
+    return math.sqrt(2.0 * math.log(1.0 / (ELEMENT_SAFETY * rtol)))
+
+
+def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, sensing: Sensing,
+                rtol: float = DEFAULT_RTOL) -> np.ndarray:
+    """Local Gaussian width per element: near a target (within :func:`near_sigmas` · max(β) of
+    the element's bounding disc ``centers``, ``radii``) the width of the generalized density's
+    Gaussians, 1/√(1/min(β)² + 2λ) (the product of a target's and f's); elsewhere the sensing
+    width 1/√(2λ)."""
+    far = 1.0 / math.sqrt(2.0 * sensing.lam)
     sc = np.empty(centers.shape[0])
     sc.fill(far)
     if density.n_targets:
-        near = min(far, density.length_scale)
-        reach = NEAR_SIGMAS * max(density.beta) + radii
+        near = 1.0 / math.sqrt(1.0 / density.length_scale ** 2 + 2.0 * sensing.lam)
+        reach = near_sigmas(rtol) * max(density.beta) + radii
         tp = density.target_positions
         ddx = centers[:, 0, None] - tp[None, :, 0]
         ddy = centers[:, 1, None] - tp[None, :, 1]
@@ -236,15 +306,58 @@ def local_scale(centers: np.ndarray, radii: np.ndarray, density: RiskDensity, se
     return sc
 
 
-def local_rule(size: np.ndarray, scale: np.ndarray, max_order: int | None = None) -> Rule:
-    """(h_max, order) per element from r = size/scale and :data:`ORDER_TABLE` (see above)."""
-    m = np.maximum(np.ceil(size / (H_FACTOR * scale)), 1.0)
-    r = size / (scale * m)
-    # first row with r <= lim (the last row beyond the table)
-    order = _ORDERS[np.minimum(np.searchsorted(_LIMS, r, side="left"), _ORDERS.size - 1)]
+def _candidates(rtol: float, segment: bool, max_order: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """(orders, reaches) of :func:`_reach_row`, orders above ``max_order`` left out (the lowest
+    kept if none is left)."""
+    orders, reach = _reach_row(rtol, segment)
     if max_order is not None:
-        order = np.minimum(order, max_order)
-    return H_FACTOR * scale, order
+        keep = orders <= max_order
+        if not keep.any():
+            keep = orders == orders[0]
+        orders, reach = orders[keep], reach[keep]
+    return orders, reach
+
+
+@cache
+def _triangle_lookup(rtol: float, max_order: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cheapest triangle rule as a function of r = size / s, piecewise constant between
+    the breakpoints m R_k (m ≤ quadrature._MAX_SPLIT): ``(breaks, reach, order)``, interval i
+    = (breaks[i − 1], breaks[i]] taking order[i] with reach[i] (the last entry beyond)."""
+    from .quadrature import _MAX_SPLIT
+
+    orders, reach = _candidates(rtol, False, max_order)
+    breaks = np.unique((np.arange(1, _MAX_SPLIT + 1)[:, None] * reach[None, :]).ravel())
+    mid = np.concatenate([[0.5 * breaks[0]], 0.5 * (breaks[1:] + breaks[:-1]), [2.0 * breaks[-1]]])
+    m = np.maximum(np.ceil(mid[:, None] / reach[None, :]), 1.0)
+    best = np.argmin((m * orders[None, :]) ** 2, axis=1)
+    out = breaks, reach[best], orders[best]
+    for x in out:
+        x.setflags(write=False)
+    return out
+
+
+def local_rule(size: np.ndarray, scale: np.ndarray, rtol: float = DEFAULT_RTOL, max_order: int | None = None,
+               segment: bool = False) -> Rule:
+    """(h_max, order) per element of ``size`` at Gaussian width ``scale``: triangles: of the
+    measured (order k, reach R_k) pairs for ``rtol`` (TRIANGLE_REACH), the one with the fewest
+    points m² k², m = ⌈size / (R_k s)⌉ pieces per side (looked up by r = size / s,
+    :func:`_triangle_lookup`); segments (``segment``, SEGMENT_REACH): one order k for all,
+    the one with the fewest points Σ m k in total (one order keeps the rule groups few).
+    h_max = R_k s. ``max_order`` caps k."""
+    r = size / scale
+    if segment:
+        orders, reach = _candidates(rtol, True, max_order)
+        if size.size == 0:
+            return scale * reach[-1], int(orders[-1])
+        m = np.ceil(np.multiply.outer(r, 1.0 / reach))
+        np.maximum(m, 1.0, out=m)
+        k = int(np.argmin(m.sum(axis=0) * orders))
+        return scale * reach[k], int(orders[k])
+    breaks, reach_of, order_of = _triangle_lookup(rtol, max_order)
+    i = np.searchsorted(breaks, r, side="left")
+    h = reach_of[i]
+    h *= scale
+    return h, order_of[i]
 
 
 # ====================================================================== stages
@@ -338,30 +451,55 @@ def fan_triangles(cells: Cells) -> FanTriangles:
     return FanTriangles(tri, cell, first)
 
 
+def triangle_discs(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centres (T, 2), radii (T,), longest edges (T,)) of triangles ``tri`` (T, 3, 2): the
+    bounding disc about the vertex mean, and the size the rules are chosen by."""
+    # column by column: reductions over the short (3, 2) axes are slow in NumPy
+    x0, x1, x2 = tri[:, 0, 0], tri[:, 1, 0], tri[:, 2, 0]
+    y0, y1, y2 = tri[:, 0, 1], tri[:, 1, 1], tri[:, 2, 1]
+    ctr = np.empty((tri.shape[0], 2))
+    cx, cy = ctr[:, 0], ctr[:, 1]
+    np.add(x0, x1, out=cx)
+    cx += x2
+    cx /= 3.0
+    np.add(y0, y1, out=cy)
+    cy += y2
+    cy /= 3.0
+
+    def d2(ax, ay, bx, by):
+        u = ax - bx
+        u *= u
+        v = ay - by
+        v *= v
+        u += v
+        return u
+
+    rad = np.maximum(np.maximum(d2(x0, y0, cx, cy), d2(x1, y1, cx, cy)), d2(x2, y2, cx, cy))
+    np.sqrt(rad, out=rad)
+    longest = np.maximum(np.maximum(d2(x0, y0, x2, y2), d2(x1, y1, x0, y0)), d2(x2, y2, x1, y1))
+    np.sqrt(longest, out=longest)
+    return ctr, rad, longest
+
+
 def triangle_rules(tri: np.ndarray, density: RiskDensity, sensing: Sensing,
-                   h_max: float | None = None, order: int | None = None) -> Rule:
+                   h_max: float | None = None, order: int | None = None, rtol: float = DEFAULT_RTOL) -> Rule:
     """Quadrature rule for triangles ``tri`` (T, 3, 2) (SPEC §2, numerics: subdivided where a
     cell is large against β). With ``h_max``: that size and ``order`` (default
     FIXED_TRIANGLE_ORDER) everywhere; without: per triangle from its bounding disc and longest
-    edge by :func:`local_scale` / :func:`local_rule`, ``order`` capping the order."""
+    edge by :func:`local_scale` / :func:`local_rule` for ``rtol``, ``order`` capping the order."""
     if h_max is not None:
         return float(h_max), (FIXED_TRIANGLE_ORDER if order is None else order)
-    ctr = np.add.reduce(tri, axis=1)
-    ctr /= 3.0                                      # = tri.mean(axis=1)
-    dc = tri - ctr[:, None, :]
-    dc *= dc
-    rad = np.sqrt(np.maximum.reduce(np.add.reduce(dc, axis=-1), axis=1))
-    dl = tri - tri[:, (2, 0, 1)]                     # edges (v0 − v2, v1 − v0, v2 − v1)
-    dl *= dl
-    longest = np.sqrt(np.maximum.reduce(np.add.reduce(dl, axis=-1), axis=1))
-    return local_rule(longest, local_scale(ctr, rad, density, sensing), order)
+    ctr, rad, longest = triangle_discs(tri)
+    return local_rule(longest, local_scale(ctr, rad, density, sensing, rtol), rtol, order)
 
 
 def area_quadrature(tris: FanTriangles, density: RiskDensity, sensing: Sensing,
-                    h_max: float | None = None, order: int | None = None) -> GroupedTriangleQuadrature:
+                    h_max: float | None = None, order: int | None = None,
+                    rtol: float = DEFAULT_RTOL) -> GroupedTriangleQuadrature:
     """Collapsed Gauss points of every fan triangle, grouped by rule (SPEC §2, numerics; the
     rule from :func:`triangle_rules`)."""
-    return triangle_quadrature_grouped(tris.vertices, *triangle_rules(tris.vertices, density, sensing, h_max, order))
+    return triangle_quadrature_grouped(tris.vertices,
+                                       *triangle_rules(tris.vertices, density, sensing, h_max, order, rtol))
 
 
 class SharedEdges(NamedTuple):
@@ -386,10 +524,11 @@ def shared_edges(cells: Cells) -> SharedEdges:
 
 
 def edge_rules(edges: SharedEdges, density: RiskDensity, sensing: Sensing,
-               h_max: float | None = None, edge_order: int | None = None) -> Rule:
+               h_max: float | None = None, edge_order: int | None = None, rtol: float = DEFAULT_RTOL) -> Rule:
     """Gauss–Legendre rule for the shared edges (SPEC §2, numerics). With ``h_max``: that
-    size and ``edge_order`` (default FIXED_EDGE_ORDER); without: H_FACTOR × the local width
-    of each edge's bounding disc and one order for all, ``edge_order`` or EDGE_ORDER."""
+    size and ``edge_order`` (default FIXED_EDGE_ORDER); without: per edge from its length and
+    the local width of its bounding disc by :func:`local_scale` / :func:`local_rule` for
+    ``rtol`` (SEGMENT_REACH), ``edge_order`` capping the order."""
     if h_max is not None:
         return float(h_max), (FIXED_EDGE_ORDER if edge_order is None else edge_order)
     ectr = edges.a + edges.b
@@ -397,8 +536,7 @@ def edge_rules(edges: SharedEdges, density: RiskDensity, sensing: Sensing,
     ed = edges.b - edges.a
     ed *= ed
     elen = np.sqrt(np.add.reduce(ed, axis=1))     # = ‖b − a‖
-    return (H_FACTOR * local_scale(ectr, 0.5 * elen, density, sensing),
-            EDGE_ORDER if edge_order is None else edge_order)
+    return local_rule(elen, local_scale(ectr, 0.5 * elen, density, sensing, rtol), rtol, edge_order, segment=True)
 
 
 class EdgePoints(NamedTuple):
@@ -410,43 +548,86 @@ class EdgePoints(NamedTuple):
 
 
 def edge_quadrature(edges: SharedEdges, density: RiskDensity, sensing: Sensing,
-                    h_max: float | None = None, edge_order: int | None = None) -> EdgePoints:
+                    h_max: float | None = None, edge_order: int | None = None,
+                    rtol: float = DEFAULT_RTOL) -> EdgePoints:
     """Gauss–Legendre points on every shared edge (SPEC §2–3, numerics; the rule from
     :func:`edge_rules`), each edge's points contiguous, edges grouped by rule."""
     return EdgePoints(*segment_quadrature_rows(edges.a, edges.b, *edge_rules(edges, density, sensing, h_max,
-                                                                             edge_order), sort=False))
+                                                                             edge_order, rtol), sort=False))
 
 
 class PointValues(NamedTuple):
     """Density and sensing at every quadrature point (see :func:`evaluate_density`): area
     points ``[0, n_area)``, then edge points."""
 
-    xy: np.ndarray     # (3, P) rows (1, q_x, q_y); the row of ones is set on area points only
+    xy: np.ndarray     # (3, P) rows (1, (q − p_i)_x, (q − p_i)_y), i the cell owning the point
     n_area: int        # number of area points (the first columns)
-    dx: np.ndarray     # (P,) (q − p_i)_x, i the cell owning the point
-    dy: np.ndarray     # (P,) (q − p_i)_y
+    dx: np.ndarray     # (P,) (q − p_i)_x (a view of xy[1])
+    dy: np.ndarray     # (P,) (q − p_i)_y (a view of xy[2])
     phi: np.ndarray    # (P,) φ(q)
     dphi: np.ndarray   # (P,) ∂_tφ(q)
     f: np.ndarray      # (P,) f(‖q − p_i‖²)
 
 
+def density_cutoff(density: RiskDensity, rtol: float = DEFAULT_RTOL) -> float:
+    """Terms of φ left out per point (see :func:`evaluate_density`): with φ0 > 0, up to
+    ELEMENT_SAFETY · rtol · φ0 over all targets together (so φ, ≥ φ0, changes by less than
+    ELEMENT_SAFETY · rtol relatively); with φ0 = 0 nothing can be bounded relatively, and only
+    terms below the smallest normal double are left out (exact)."""
+    if density.phi0 > 0.0:
+        return ELEMENT_SAFETY * rtol * density.phi0 / max(density.n_targets, 1)
+    return float(np.finfo(np.float64).tiny)
+
+
+def _point_runs(tris: FanTriangles, area_q: GroupedTriangleQuadrature, edges: SharedEdges,
+                edge_q: EdgePoints) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every element's run of points (start, count) and bounding disc (centre, radius):
+    the fan triangles in grouped order, then the shared edges (offset by the area points)."""
+    T = area_q.perm.size
+    start = np.empty(T, dtype=np.intp)
+    count = np.empty(T, dtype=np.intp)
+    for p0, _, t0, t1, K in area_q.groups:
+        start[t0:t1] = np.arange(p0, p0 + (t1 - t0) * K, K)
+        count[t0:t1] = K
+    ctr, rad, _ = triangle_discs(tris.vertices[area_q.perm] if len(area_q.groups) > 1 else tris.vertices)
+    eo = edge_q.owner
+    if eo.size:
+        es = np.flatnonzero(np.concatenate(([True], eo[1:] != eo[:-1])))
+        ec = np.diff(np.append(es, eo.size))
+        k = eo[es]
+        a, b = edges.a[k], edges.b[k]
+        ectr = a + b
+        ectr *= 0.5
+        d = b - a
+        erad = 0.5 * np.hypot(d[:, 0], d[:, 1])
+        start = np.concatenate([start, es + area_q.weights.size])
+        count = np.concatenate([count, ec])
+        ctr = np.concatenate([ctr, ectr])
+        rad = np.concatenate([rad, erad])
+    return start, count, ctr, rad
+
+
 def evaluate_density(p: np.ndarray, tris: FanTriangles, area_q: GroupedTriangleQuadrature,
                      edges: SharedEdges, edge_q: EdgePoints, density: RiskDensity, sensing: Sensing,
-                     out: np.ndarray | None = None) -> PointValues:
-    """φ, ∂_tφ (SPEC §1, the corrected ∂_tφ) and f(‖q − p_i‖²) at every area and edge point in
-    one vectorized call; i is the cell owning the point (cell i for an edge point of E_ij).
+                     out: np.ndarray | None = None, rtol: float = DEFAULT_RTOL) -> PointValues:
+    """φ, ∂_tφ (SPEC §1, the corrected ∂_tφ) and f(‖q − p_i‖²) at every area and edge point;
+    i is the cell owning the point (cell i for an edge point of E_ij). A target is left out
+    of an element whose bounding disc is so far from it that its term is below
+    :func:`density_cutoff` (``rtol``) everywhere in the element (:meth:`RiskDensity.skip_bound`).
     ``out``: optional (3, P) buffer for :attr:`PointValues.xy`."""
     NP = area_q.weights.size
     XY = np.empty((3, NP + edge_q.weights.size)) if out is None else out
-    XY[0, :NP] = 1.0
-    XY[1:, :NP] = area_q.xy
-    XY[1:, NP:] = edge_q.xy
-    Qx, Qy = XY[1], XY[2]
+    XY[0] = 1.0
     own = np.concatenate([tris.cell[area_q.owner], edges.i[edge_q.owner]])
-    dx = Qx - np.ascontiguousarray(p[:, 0])[own]
-    dy = Qy - np.ascontiguousarray(p[:, 1])[own]
-    phi, dphi = density._phi_and_dphi_xy(Qx, Qy)
-    return PointValues(XY, NP, dx, dy, phi, dphi, sensing.f(dx * dx + dy * dy))
+    Qx = np.concatenate([area_q.xy[0], edge_q.xy[0]])
+    Qy = np.concatenate([area_q.xy[1], edge_q.xy[1]])
+    dx = np.subtract(Qx, np.ascontiguousarray(p[:, 0])[own], out=XY[1])
+    dy = np.subtract(Qy, np.ascontiguousarray(p[:, 1])[own], out=XY[2])
+    phi, dphi = density._phi_and_dphi_runs(Qx, Qy, *_point_runs(tris, area_q, edges, edge_q),
+                                           density_cutoff(density, rtol))
+    r2 = dx * dx
+    r2 += dy * dy
+    return PointValues(XY, NP, dx, dy, phi, dphi, sensing.f(r2))
 
 
 class CellIntegrals(NamedTuple):
@@ -457,12 +638,12 @@ class CellIntegrals(NamedTuple):
     gen_masses: np.ndarray   # (n,) m̃ = ∫ φ̃_i
     dmdt: np.ndarray         # (n,) ∂_t m = ∫ ∂_tφ
     gen_dmdt: np.ndarray     # (n,) ∂_t m̃ = ∫ ∂_tφ̃_i
-    moments: np.ndarray      # (n, 2) M = ∫ q φ
-    gen_moments: np.ndarray  # (n, 2) M̃ = ∫ q φ̃_i
-    dMdt: np.ndarray         # (n, 2) ∫ q ∂_tφ
-    gen_dMdt: np.ndarray     # (n, 2) ∫ q ∂_tφ̃_i
+    moments: np.ndarray      # (n, 2) M' = ∫ (q − p_i) φ  (moments about the generator)
+    gen_moments: np.ndarray  # (n, 2) M̃' = ∫ (q − p_i) φ̃_i
+    dMdt: np.ndarray         # (n, 2) ∫ (q − p_i) ∂_tφ
+    gen_dMdt: np.ndarray     # (n, 2) ∫ (q − p_i) ∂_tφ̃_i
     area_dm: np.ndarray      # (n, 2) ∫ ∂φ̃_i/∂p_i = ∫ 2λ (q − p_i)ᵀ φ̃_i
-    area_dM: np.ndarray      # (n, 2, 2) [i, a, b] = ∫ q_a 2λ (q − p_i)_b φ̃_i
+    area_dM: np.ndarray      # (n, 2, 2) [i, a, b] = ∫ (q − p_i)_a 2λ (q − p_i)_b φ̃_i
 
 
 def _cell_sums(G: np.ndarray, XY: np.ndarray, q: GroupedTriangleQuadrature, first: np.ndarray) -> np.ndarray:
@@ -484,10 +665,12 @@ def _cell_sums(G: np.ndarray, XY: np.ndarray, q: GroupedTriangleQuadrature, firs
 
 def area_integrals(tris: FanTriangles, area_q: GroupedTriangleQuadrature, vals: PointValues,
                    sensing: Sensing, out: np.ndarray | None = None) -> CellIntegrals:
-    """m_i = ∫ψ, M_i = ∫qψ for ψ ∈ {φ, φ̃_i} (SPEC §2), the time derivatives ∂_t m_i = ∫∂_tψ
-    and ∫q ∂_tψ (SPEC §3; ∂_tφ̃_i = 2λ f ∂_tφ), and the area terms ∫ ∂φ̃_i/∂p_i, ∫ q ∂φ̃_i/∂p_i
-    of ∂m̃_i/∂p_i, ∂M̃_i/∂p_i (SPEC §3: ∂φ̃_i/∂p_i = 2λ (q − p_i)ᵀ φ̃_i). ``out``: optional
-    (len(AREA_INTEGRANDS), n_area) work buffer."""
+    """m_i = ∫ψ, M'_i = ∫(q − p_i)ψ for ψ ∈ {φ, φ̃_i} (SPEC §2; moments about the generator,
+    so that c_i − p_i = M'_i/m_i and the differences below lose no digits to |q| ≫ |q − p_i|),
+    the time derivatives ∂_t m_i = ∫∂_tψ and ∫(q − p_i) ∂_tψ (SPEC §3; ∂_tφ̃_i = 2λ f ∂_tφ),
+    and the area terms ∫ ∂φ̃_i/∂p_i, ∫ (q − p_i) ∂φ̃_i/∂p_i of ∂m̃_i/∂p_i, ∂M̃'_i/∂p_i (SPEC
+    §3: ∂φ̃_i/∂p_i = 2λ (q − p_i)ᵀ φ̃_i). ``out``: optional (len(AREA_INTEGRANDS), n_area)
+    work buffer."""
     NP = vals.n_area
     w = area_q.weights
     lam2 = 2.0 * sensing.lam
@@ -501,7 +684,7 @@ def area_integrals(tris: FanTriangles, area_q: GroupedTriangleQuadrature, vals: 
     lg = lam2 * G[2]
     np.multiply(lg, vals.dx[:NP], out=G[5])            # w 2λ φ̃ (q − p_i)_x  (area term)
     np.multiply(lg, vals.dy[:NP], out=G[6])
-    S = _cell_sums(G, vals.xy, area_q, tris.first)     # (7, 3, n): rows (1, q_x, q_y)
+    S = _cell_sums(G, vals.xy, area_q, tris.first)     # (7, 3, n): rows (1, (q − p_i)_x, (q − p_i)_y)
     return CellIntegrals(
         areas=S[0, 0], masses=S[1, 0], gen_masses=S[2, 0], dmdt=S[3, 0], gen_dmdt=S[4, 0],
         moments=S[1, 1:].T, gen_moments=S[2, 1:].T, dMdt=S[3, 1:].T, gen_dMdt=S[4, 1:].T,
@@ -509,13 +692,15 @@ def area_integrals(tris: FanTriangles, area_q: GroupedTriangleQuadrature, vals: 
 
 
 def centroids(masses: np.ndarray, moments: np.ndarray) -> np.ndarray:
-    """c_i = M_i / m_i (SPEC §2), (n, 2)."""
+    """c_i − p_i = M'_i / m_i (SPEC §2; M' the moments about the generators, as
+    :func:`area_integrals` gives them), (n, 2)."""
     return moments / masses[:, None]
 
 
-def centroid_rates(masses: np.ndarray, centroid: np.ndarray, dmdt: np.ndarray, dMdt: np.ndarray) -> np.ndarray:
-    """∂_t c_i = (∫ q ∂_tψ − c_i ∂_t m_i) / m_i (SPEC §3; thesis 3.16–3.17), (n, 2)."""
-    return (dMdt - centroid * dmdt[:, None]) / masses[:, None]
+def centroid_rates(masses: np.ndarray, offset: np.ndarray, dmdt: np.ndarray, dMdt: np.ndarray) -> np.ndarray:
+    """∂_t c_i = (∫ (q − p_i) ∂_tψ − (c_i − p_i) ∂_t m_i) / m_i (SPEC §3; thesis 3.16–3.17 about
+    p_i, the same quantity), ``offset`` = c − p, (n, 2)."""
+    return (dMdt - offset * dmdt[:, None]) / masses[:, None]
 
 
 class EdgeIntegrals(NamedTuple):
@@ -531,7 +716,8 @@ class EdgeIntegrals(NamedTuple):
 def edge_integrals(p: np.ndarray, edges: SharedEdges, edge_q: EdgePoints, vals: PointValues,
                    sensing: Sensing) -> EdgeIntegrals:
     """∫_{E_ij} ψ r (p_j − q)ᵀ/d_ij ds per directed edge and Σ_j ∫_{E_ij} ψ r (q − p_i)ᵀ/d_ij ds
-    per cell, r ∈ (1, q), ψ ∈ {φ, φ̃_i}: the edge terms of ∂m_i/∂p_j, ∂M_i/∂p_j (SPEC §3)."""
+    per cell, r ∈ (1, q − p_i), ψ ∈ {φ, φ̃_i}: the edge terms of ∂m_i/∂p_j, ∂M'_i/∂p_j (SPEC §3;
+    moments about p_i as in :func:`area_integrals`)."""
     n, NP = p.shape[0], vals.n_area
     we, eo = edge_q.weights, edge_q.owner
     NE, E = we.size, edges.i.size
@@ -540,19 +726,30 @@ def edge_integrals(p: np.ndarray, edges: SharedEdges, edge_q: EdgePoints, vals: 
     inv_d = (1.0 / np.sqrt(ddx * ddx + ddy * ddy))[eo]
     wpe = we * vals.phi[NP:] * inv_d                   # w φ / d_ij
     wge = (2.0 * sensing.lam) * vals.f[NP:] * wpe      # w φ̃ / d_ij
-    ej = edges.j[eo]
-    Qx, Qy = vals.xy[1, NP:], vals.xy[2, NP:]
-    Fe = np.empty((2, 3, 4, NE))                       # [s, r, u, point]
-    U = np.empty((4, NE))
-    np.subtract(px[ej], Qx, out=U[0])
-    np.subtract(py[ej], Qy, out=U[1])
+    G = np.empty((2, 4, NE))                           # [s, u, point]: w ψ u / d_ij
+    U = G[0]
     U[2] = vals.dx[NP:]
     U[3] = vals.dy[NP:]
-    np.multiply(wpe, U, out=Fe[0, 0])
-    np.multiply(wge, U, out=Fe[1, 0])
-    np.multiply(Fe[:, 0], Qx, out=Fe[:, 1])
-    np.multiply(Fe[:, 0], Qy, out=Fe[:, 2])
-    Se = _segment_sums(_leading_rows(Fe), eo, E).reshape(2, 3, 4, E)
+    np.subtract(ddx[eo], U[2], out=U[0])               # p_j − q = (p_j − p_i) − (q − p_i)
+    np.subtract(ddy[eo], U[3], out=U[1])
+    np.multiply(wge, U, out=G[1])
+    U *= wpe
+    # Σ over each edge's (contiguous) points of G[s, u] · (1, (q − p_i)_x, (q − p_i)_y): one
+    # batched matmul per run of edges with equal point counts (segment_quadrature_rows groups
+    # the edges by rule)
+    Gr = G.reshape(8, NE)
+    R = vals.xy[:, NP:]
+    S = np.empty((E, 8, 3))
+    if NE:
+        starts = np.flatnonzero(np.concatenate(([True], eo[1:] != eo[:-1])))
+        cnt = np.diff(np.append(starts, NE))
+        cut = np.flatnonzero(np.concatenate(([True], cnt[1:] != cnt[:-1], [True])))
+        for a, b in zip(cut[:-1], cut[1:]):
+            K, p0 = int(cnt[a]), int(starts[a])
+            p1 = p0 + (b - a) * K
+            S[eo[starts[a:b]]] = np.matmul(Gr[:, p0:p1].reshape(8, b - a, K).transpose(1, 0, 2),
+                                           R[:, p0:p1].reshape(3, b - a, K).transpose(1, 2, 0))
+    Se = np.ascontiguousarray(S.reshape(E, 2, 4, 3).transpose(1, 3, 2, 0))   # [s, r, u, edge]
     Sd = _segment_sums(_leading_rows(Se[:, :, 2:]), edges.i, n).reshape(2, 3, 2, n)
     return EdgeIntegrals(Se, Sd)
 
@@ -575,7 +772,10 @@ def centroid_jacobians(cint: CellIntegrals, eint: EdgeIntegrals, plain_c: np.nda
                        pairs: np.ndarray, perm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Blocks ∂c_i/∂p_k = (∂M_i/∂p_k − c_i ∂m_i/∂p_k) / m_i at ``pairs`` (SPEC §3), for ψ = φ
     and ψ = φ̃_i: ``(plain (n + E, 2, 2), generalized (n + E, 2, 2))``. Off the diagonal ∂m, ∂M
-    are the edge terms; on it the edge terms summed over N_i, plus the area term for φ̃_i."""
+    are the edge terms; on it the edge terms summed over N_i, plus the area term for φ̃_i.
+    Computed about p_i (a fixed translation, not differentiated: ∂M − c ∂m is invariant):
+    ``plain_c``, ``gen_c`` are the offsets c_i − p_i and the moments those of
+    :func:`area_integrals` / :func:`edge_integrals`."""
     Se, Sd = eint
     n, E = Sd.shape[-1], Se.shape[-1]
     # ∂m [s, pair, b], ∂M [s, pair, a, b] for s = (plain, generalized), diagonal first
@@ -608,6 +808,37 @@ def coverage_metric(cint: CellIntegrals, sensing: Sensing) -> tuple[float, float
     return H, H / (sensing.mu * total), total
 
 
+def coverage_errors(s: CoverageState, ref: CoverageState, density: RiskDensity) -> dict[str, float]:
+    """The errors ``rtol`` bounds (docs/benchmarks.md, "Partition accuracy"): the worst over
+    cells and both densities (φ and φ̃) of ``s`` against a converged ``ref`` of the same
+    configuration, each against the natural scale of the quantity —
+
+    * ``masses``: |m − m_ref| / m_ref;
+    * ``centroids``: |c − c_ref| / √(area of the cell);
+    * ``jacobian``: |∂c_i/∂p_j − ref| / max(1, |ref|) entry-wise, |ref| the largest entry of the
+      reference block (blocks are dimensionless; ≈ 1 at a centroidal configuration);
+    * ``dcdt``: |∂_t c − ref| / max_h ‖q̄̇_h‖₁ (the targets' speed; 1 without moving targets).
+    """
+    tv = cast(np.ndarray, density.target_velocities)
+    speed = float(np.abs(tv).sum(axis=1).max()) if tv.size else 0.0
+    size = np.sqrt(ref.areas)[:, None]
+
+    def block(a: np.ndarray, b: np.ndarray) -> float:
+        if a.size == 0:
+            return 0.0
+        return float((np.abs(a - b).max(axis=(1, 2)) / np.maximum(1.0, np.abs(b).max(axis=(1, 2)))).max())
+
+    return {
+        "masses": float(max(np.max(np.abs(s.masses - ref.masses) / ref.masses),
+                            np.max(np.abs(s.gen_masses - ref.gen_masses) / ref.gen_masses))),
+        "centroids": float(max(np.max(np.abs(s.centroids - ref.centroids) / size),
+                               np.max(np.abs(s.gen_centroids - ref.gen_centroids) / size))),
+        "jacobian": max(block(s.jac_blocks, ref.jac_blocks), block(s.plain_jac_blocks, ref.plain_jac_blocks)),
+        "dcdt": float(max(np.max(np.abs(s.dcdt - ref.dcdt)), np.max(np.abs(s.plain_dcdt - ref.plain_dcdt)))
+                      / (speed or 1.0)),
+    }
+
+
 def compute_coverage(
     positions: np.ndarray,
     workspace: Workspace,
@@ -618,6 +849,7 @@ def compute_coverage(
     h_max: float | None = None,
     order: int | None = None,
     edge_order: int | None = None,
+    rtol: float = DEFAULT_RTOL,
 ) -> CoverageState:
     """Partition, integrals, Jacobians and time derivatives at one instant (SPEC §2–3).
 
@@ -631,26 +863,33 @@ def compute_coverage(
         :func:`local_scale`/:func:`local_rule`.
     order, edge_order: with ``h_max``, the Gauss–Legendre orders of the triangle and segment rules;
         without it, caps on the adaptive orders.
+    rtol: the accuracy setting (:data:`RTOL_RANGE`; DEFAULT_RTOL for controllers, TIGHT_RTOL for
+        finite differences): the adaptive rules (:func:`local_rule`) and the targets left out of
+        far elements (:func:`density_cutoff`) follow it. Measured errors: docs/benchmarks.md,
+        "Partition accuracy". With ``h_max`` it only sets the density cut-off.
 
-    Raises ValueError for bad shapes, coincident generators or an empty cell (a generator far
-    outside Ω).
+    Raises ValueError for bad shapes, a bad ``rtol``, coincident generators or an empty cell (a
+    generator far outside Ω).
     """
+    rtol = check_rtol(rtol)
     p = _as_positions(positions)
     cells = partition_cells(p, workspace)
     tris, edges = fan_triangles(cells), shared_edges(cells)
-    area_q = area_quadrature(tris, density, sensing, h_max, order)
-    edge_q = edge_quadrature(edges, density, sensing, h_max, edge_order)
+    area_q = area_quadrature(tris, density, sensing, h_max, order, rtol)
+    edge_q = edge_quadrature(edges, density, sensing, h_max, edge_order, rtol)
     n_area = area_q.weights.size
     vals = evaluate_density(p, tris, area_q, edges, edge_q, density, sensing,
-                            out=_scratch("cov.XY", (3, n_area + edge_q.weights.size)))
+                            out=_scratch("cov.XY", (3, n_area + edge_q.weights.size)), rtol=rtol)
     cint = area_integrals(tris, area_q, vals, sensing, out=_scratch("cov.G", (len(AREA_INTEGRANDS), n_area)))
-    c, gc = centroids(cint.masses, cint.moments), centroids(cint.gen_masses, cint.gen_moments)
-    plain_dcdt = centroid_rates(cint.masses, c, cint.dmdt, cint.dMdt)
-    gen_dcdt = centroid_rates(cint.gen_masses, gc, cint.gen_dmdt, cint.gen_dMdt)
+    # offsets c − p from the moments about the generators (see area_integrals)
+    dc, gdc = centroids(cint.masses, cint.moments), centroids(cint.gen_masses, cint.gen_moments)
+    plain_dcdt = centroid_rates(cint.masses, dc, cint.dmdt, cint.dMdt)
+    gen_dcdt = centroid_rates(cint.gen_masses, gdc, cint.gen_dmdt, cint.gen_dMdt)
     eint = edge_integrals(p, edges, edge_q, vals, sensing)
     pairs, perm = jacobian_pairs(p.shape[0], edges)
-    plain_blocks, gen_blocks = centroid_jacobians(cint, eint, c, gc, pairs, perm)
+    plain_blocks, gen_blocks = centroid_jacobians(cint, eint, dc, gdc, pairs, perm)
     H, H_norm, total = coverage_metric(cint, sensing)
+    c, gc = p + dc, p + gdc
     return CoverageState(
         t=float(t),
         positions=_ro(p),

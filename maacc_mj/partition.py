@@ -418,13 +418,16 @@ def partition_cells(p: np.ndarray, workspace: Workspace) -> Cells:
 
 def neighbour_lists(cells: Cells) -> list[np.ndarray]:
     """N_i for every cell: the sorted neighbour labels j ≥ 0 of its edges (SPEC §2; a label
-    exists iff the shared edge has positive length, and a neighbour shares one edge)."""
+    exists iff the shared edge has positive length, and a neighbour shares one edge), as
+    read-only views of one array."""
     own = np.repeat(np.arange(cells.size.size), cells.size)
     shared = cells.labels >= 0
     o, j = own[shared], cells.labels[shared]
     key = o * (int(j.max(initial=0)) + 1) + j
     counts = np.bincount(o, minlength=cells.size.size)
-    return _cut(j[np.argsort(key)], np.cumsum(counts) - counts)
+    nb = j[np.argsort(key)]
+    nb.flags.writeable = False  # the views below inherit it
+    return _cut(nb, np.cumsum(counts) - counts)
 
 
 class FanTriangles(NamedTuple):
@@ -895,7 +898,7 @@ def compute_coverage(
         positions=_ro(p),
         cells=_ro_split(cells.vertices, cells.start),
         edge_labels=_ro_split(cells.labels, cells.start),
-        neighbors=tuple(_ro(x) for x in neighbour_lists(cells)),
+        neighbors=tuple(neighbour_lists(cells)),
         masses=_ro(cint.masses), centroids=_ro(c), gen_masses=_ro(cint.gen_masses), gen_centroids=_ro(gc),
         jac_pairs=_ro(pairs), jac_blocks=_ro(gen_blocks), plain_jac_blocks=_ro(plain_blocks),
         dcdt=_ro(gen_dcdt), dmdt=_ro(cint.gen_dmdt), plain_dcdt=_ro(plain_dcdt), plain_dmdt=_ro(cint.dmdt),

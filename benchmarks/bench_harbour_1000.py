@@ -3,8 +3,8 @@
 For each controller: wall time of ``maacc_mj.runner.run``, and where it went — the physics
 (``World.advance``: MuJoCo steps plus the per-substep Python), the partition
 (``compute_coverage``, every call the loop makes), the controller's ``act`` — with H_norm at
-the start, a quarter, half way and the end, whether it rose at every control period, and
-whether every agent stayed inside Ω at every recorded instant.
+the start, a quarter, half way and the end, in how many control periods it fell (the threats
+move) and by how much at most, and whether every agent stayed inside Ω at every recorded instant.
 
     python benchmarks/bench_harbour_1000.py [--controllers lloyd,cortes,...] [--duration 150]
 """
@@ -55,8 +55,10 @@ def one(controller: str, duration: float) -> dict:
         World.advance, loop_mod.compute_coverage, runner_mod.controller_act = saved  # type: ignore[method-assign]
     H = np.asarray(res.metrics["H_norm"])
     pos = np.asarray(res.metrics["positions"])
+    dH = np.diff(H)
     return dict(controller=controller, wall=wall, **spent, H=H[[0, len(H) // 4, len(H) // 2, -1]],
-                rising=bool(np.all(np.diff(H) > 0)), inside=bool(sc.workspace.inside(pos.reshape(-1, 2)).all()))
+                falls=int((dH < 0).sum()), steps=int(dH.size), worst_fall=float(-dH.min(initial=0.0)),
+                inside=bool(sc.workspace.inside(pos.reshape(-1, 2)).all()))
 
 
 def main() -> None:
@@ -69,14 +71,15 @@ def main() -> None:
     print(f"`harbour_1000`, {args.duration:g} s, no video:")
     print()
     print("| controller | wall | physics (`World.advance`) | partition (`compute_coverage`) | `act` | rest "
-          "| H_norm 0, ¼, ½, end | rising | inside Ω |")
+          "| H_norm 0, ¼, ½, end | periods where H_norm fell (largest fall) | inside Ω |")
     print("|---|---:|---:|---:|---:|---:|---|---|---|")
     for c in args.controllers.split(","):
         r = one(c, args.duration)
         rest = r["wall"] - r.get("physics", 0) - r.get("partition", 0) - r.get("act", 0)
         print(f"| {c} | {r['wall']:.1f} s | {r.get('physics', 0):.1f} s | {r.get('partition', 0):.1f} s "
               f"| {r.get('act', 0):.1f} s | {rest:.1f} s | {', '.join(f'{h:.3f}' for h in r['H'])} "
-              f"| {'yes' if r['rising'] else 'no'} | {'yes' if r['inside'] else 'no'} |", flush=True)
+              f"| {r['falls']} of {r['steps']} ({r['worst_fall']:.1e}) | {'yes' if r['inside'] else 'no'} |",
+              flush=True)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""The bundled ``harbour_1000`` scenario (issue 11): a thousand agents, runnable by every CVT law."""
+"""The bundled ``harbour_1000`` scenario (issue 11): a thousand agents, runnable by every controller
+(the full 150 s of each: ``benchmarks/bench_harbour_1000.py``)."""
 from __future__ import annotations
 
 import runpy
@@ -53,8 +54,9 @@ def test_its_video_stays_readable_at_this_n(scenario):
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", [
     "lloyd", "cortes", "tvd_d1", "tvd_c",  # tvd_c: σ_min through the LU (issue 11 item 3)
+    "maacc_pi", "maacc_nn",  # the learners, batched over 1000 agents
 ])
-def test_every_cvt_controller_runs_it_keeping_agents_inside(scenario, controller):
+def test_every_controller_runs_it_keeping_agents_inside(scenario, controller):
     sc = scenario.with_overrides({"sim.duration": 3.0})
     res = run(sc, controller, progress=False)
     pos = res.metrics["positions"]

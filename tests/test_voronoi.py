@@ -165,3 +165,32 @@ def test_coverage_on_new_cells_matches_reference_cells(monkeypatch, n):
     for name in ("jac_blocks", "plain_jac_blocks", "dcdt", "plain_dcdt"):
         a, b = getattr(new, name), getattr(old, name)
         assert np.abs(a - b).max() <= 1e-8 * max(1.0, np.abs(b).max()), name
+
+
+def _grid_in(ws: Workspace, k: int) -> np.ndarray:
+    lo, hi = ws.vertices.min(axis=0), ws.vertices.max(axis=0)
+    g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], k), np.linspace(lo[1], hi[1], k)), -1).reshape(-1, 2)
+    return g[ws.contains(g, tol=-0.02 * ws.diameter_scale)]
+
+
+@pytest.mark.parametrize("config", ["grid", "boundary", "random"])
+def test_coverage_error_on_either_cells_within_the_default_tolerance(monkeypatch, config):
+    """At the default rtol, the coverage quantities on the vectorized cells and on the
+    reference's each lie within rtol of a converged reference (the fixed fine rule on the
+    reference's cells), in the errors rtol is stated for (``partition.coverage_errors``):
+    cocircular grids, cells touching ∂Ω, random."""
+    dens = RiskDensity(0.05, (0.4, 0.5), [(1.1, 0.1), (0.2, 2.4), (2.2, 3.0)],
+                       np.array([(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)]) / np.sqrt(2) * 0.3)
+    sens = Sensing(1.0, 0.5)
+    p = {"grid": lambda: _grid_in(HARBOUR, 9),
+         "boundary": lambda: np.concatenate([_near_boundary(HARBOUR, 30, 4), _uniform(HARBOUR, 10, 5, 0.1)]),
+         "random": lambda: _uniform(HARBOUR, 60, 6)}[config]()
+    assert len(p) > 20
+    new = pt.compute_coverage(p, HARBOUR, dens, sens)
+    monkeypatch.setattr(pt, "bounded_voronoi", _reference_partition)
+    old = pt.compute_coverage(p, HARBOUR, dens, sens)
+    ref = pt.compute_coverage(p, HARBOUR, dens, sens, h_max=0.04, order=9, edge_order=10)
+    assert [x.tolist() for x in new.neighbors] == [x.tolist() for x in ref.neighbors]
+    for got in (new, old):
+        errs = pt.coverage_errors(got, ref, dens)
+        assert max(errs.values()) <= pt.DEFAULT_RTOL, errs

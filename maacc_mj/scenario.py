@@ -40,6 +40,7 @@ from .schema import (
     key,
     read_section,
     read_spec,
+    read_toml_file,
     spec_keys,
 )
 from .targets import PATHS, BoundedPath, TargetPath
@@ -617,22 +618,8 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], source: s
 
 def load_scenario(path: str | FsPath | Traversable, overrides: Mapping[str, Any] | None = None) -> Scenario:
     """Read, override and validate a scenario file. Bundled names (``thesis_one_target_linear``) work too."""
-    p = resolve_scenario_path(path)
     source = str(path)
-    try:
-        with p.open("rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ScenarioError(source, "<file>", "no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(source, "<file>", "is a folder, not a scenario file") from None
-    except UnicodeDecodeError as exc:  # TOML is UTF-8 text
-        raise ScenarioError(source, "<file>", f"not a text file: byte {exc.object[exc.start]:#04x} at offset "
-                            f"{exc.start} is not UTF-8 (a scenario is a UTF-8 TOML file)") from None
-    except OSError as exc:
-        raise ScenarioError(source, "<file>", f"cannot be read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "<syntax>", f"not valid TOML: {exc}") from None
+    raw = read_toml_file(resolve_scenario_path(path), source)
     if overrides:
         apply_overrides(raw, overrides, source)
     return parse_scenario(raw, source)

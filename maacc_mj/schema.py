@@ -315,3 +315,26 @@ def read_section(source: str, raw: Mapping[str, Any], name: str, cls: type, *,
     spec = problems.call(read_spec, r, cls, **fixed)
     problems.raise_if_any()
     return spec
+
+
+def read_toml_file(path: Any, source: str, kind: str = "scenario",
+                   missing: str = "no such file") -> dict[str, Any]:
+    """The TOML table of the file ``path`` (anything with ``open("rb")``: a path or a bundled
+    resource), or a :class:`ScenarioError` naming ``source`` and what is wrong: ``missing``
+    when there is no such file, a folder, bytes that are not UTF-8, unreadable, bad TOML."""
+    import tomllib
+
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(source, "<file>", missing) from None
+    except IsADirectoryError:
+        raise ScenarioError(source, "<file>", f"is a folder, not a {kind} file") from None
+    except UnicodeDecodeError as exc:  # TOML is UTF-8 text
+        raise ScenarioError(source, "<file>", f"not a text file: byte {exc.object[exc.start]:#04x} at offset "
+                            f"{exc.start} is not UTF-8 (a {kind} is a UTF-8 TOML file)") from None
+    except OSError as exc:
+        raise ScenarioError(source, "<file>", f"cannot be read: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "<syntax>", f"not valid TOML: {exc}") from None

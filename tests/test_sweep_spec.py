@@ -203,6 +203,8 @@ def test_sweep_file_syntax_and_missing_file(tmp_path):
     (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00")
     with pytest.raises(ScenarioError, match="UTF-8"):
         load_sweep_file(tmp_path / "bin.toml")
+    with pytest.raises(ScenarioError, match="is a folder, not a sweep file"):
+        load_sweep_file(tmp_path)
 
 
 def test_ray_backend_without_ray_says_what_to_install(monkeypatch):

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..schema import ScenarioError
+from ..schema import ScenarioError, read_toml_file
 
 #: version of the identity recipe; bump it if :func:`run_identity` ever changes what it hashes
 IDENTITY_VERSION = 1
@@ -225,7 +225,8 @@ def resolve(specs: Sequence[RunSpec], out: str | Path | None = None, *, trust_co
     tasks: list[RunTask] = []
     for spec in specs:
         if spec.scenario not in files:
-            files[spec.scenario] = _read_toml(spec.scenario, resolve_scenario_path(spec.scenario))
+            files[spec.scenario] = read_toml_file(resolve_scenario_path(spec.scenario), spec.scenario,
+                                                  missing="no such file (nor a bundled scenario of that name)")
         raw = copy.deepcopy(files[spec.scenario])
         apply_overrides(raw, dict(spec.overrides), spec.scenario)
         sc = parse_scenario(raw, spec.scenario)
@@ -240,20 +241,6 @@ def resolve(specs: Sequence[RunSpec], out: str | Path | None = None, *, trust_co
                              scenario="", raw=raw, controller=cname, seed=seed, params=dict(spec.params),
                              folder=spec.out_dir))
     return assign_labels(tasks, out)
-
-
-def _read_toml(source: str, path: Any) -> dict[str, Any]:
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ScenarioError(source, "<file>", "no such file (nor a bundled scenario of that name)") from None
-    except IsADirectoryError:
-        raise ScenarioError(source, "<file>", "is a folder, not a scenario file") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(source, "<file>", f"not a text (UTF-8) TOML file: {exc.reason}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "<syntax>", f"not valid TOML: {exc}") from None
 
 
 def assign_labels(tasks: Sequence[RunTask], out: str | Path | None = None) -> list[RunTask]:

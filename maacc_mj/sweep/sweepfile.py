@@ -21,13 +21,12 @@ command line itself (``--controllers my_pkg.ctrl:MyController``) is the user's o
 from __future__ import annotations
 
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..schema import ScenarioError, TableReader
+from ..schema import ScenarioError, TableReader, read_toml_file
 from .spec import seed_ranges
 
 TOP_KEYS = ("scenarios", "controllers", "seeds", "out", "set", "grid", "backend", "workers", "address",
@@ -57,16 +56,7 @@ def looks_like_code(value: Any) -> bool:
 def load_sweep_file(path: str | Path, *, allow_code: bool = False) -> SweepFile:
     source = str(path)
     p = Path(path)
-    try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(source, "<file>", "no such sweep file") from None
-    except IsADirectoryError:
-        raise ScenarioError(source, "<file>", "is a folder, not a sweep file") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(source, "<file>", f"not a text (UTF-8) TOML file: {exc.reason}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "<syntax>", f"not valid TOML: {exc}") from None
+    raw = read_toml_file(p, source, kind="sweep", missing="no such sweep file")
     return parse_sweep(raw, source, base=p.parent, allow_code=allow_code)
 
 

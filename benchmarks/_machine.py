@@ -25,6 +25,14 @@ def machine() -> str:
             f"NumPy {np.__version__}, MuJoCo {mujoco.__version__}")
 
 
+def load_average() -> str:
+    """The 1, 5 and 15 min load averages (or "unknown")."""
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
+
+
 def best_of(fn: Callable[[], Any], repeat: int, *, warmup: bool = False) -> tuple[float, Any]:
     """(the fastest of ``repeat`` wall times of ``fn()``, s; the last call's result)."""
     if warmup:

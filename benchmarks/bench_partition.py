@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import load_average, machine  # noqa: E402
 from partition_accuracy import SQUARE, square_case  # noqa: E402
 
 from maacc_mj.density import RiskDensity, Sensing  # noqa: E402
@@ -83,11 +83,7 @@ def main() -> None:
     args = ap.parse_args()
     rtols = [float(x) for x in args.rtols.split(",")]
     print(f"Machine: {machine()}")
-    try:
-        with open("/proc/loadavg") as fh:
-            print(f"Load average at start: {' '.join(fh.read().split()[:3])}")
-    except OSError:
-        pass
+    print(f"Load average at start: {load_average()}")
     print()
     print("| workspace | n | rtol | best | median | cells (best) | stages (best) | area points | edge points |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")

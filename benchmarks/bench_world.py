@@ -3,7 +3,7 @@
 1. **World build** at n = 512 / 1000 / 2000 agents in the thesis harbour: ``build_spec``
    (assembling the MjSpec), ``MjSpec.compile`` and the whole ``World(...)``, for the current
    build (:class:`~maacc_mj.vehicles.piece.PieceCopier`) and the previous one (one
-   ``attach_body`` per agent, kept here as :class:`AttachPerAgent`). Both compile to the same
+   ``attach_body`` per agent, kept as ``tests.world_reference.AttachPerAgent``). Both compile to the same
    model (``tests/test_world.py``).
 2. **Physics step** at n = 1000 (hull radius 0.012 m, agents spread over the harbour, random
    commands of a few cm/s, ``physics_step`` 0.005 s): CPU time per ``mj_step`` inside
@@ -27,32 +27,12 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.world_reference
+from _machine import load_average, machine  # noqa: E402
 
-from maacc_mj.palette import agent_color  # noqa: E402
 from maacc_mj.scenario import load_scenario  # noqa: E402
-from maacc_mj.vehicles import Holonomic  # noqa: E402
 from maacc_mj.world import World, build_spec  # noqa: E402
-
-
-class AttachPerAgent(Holonomic):
-    """The holonomic model built as before issue 11: one ``attach_body`` per agent (O(n²))."""
-
-    def add_agent(self, spec, piece, i):
-        ag, pr = self.agents, self.params
-        spec.worldbody.add_frame().attach_body(piece.copy().body("agent"), f"agent{i}/", "")
-        hull = spec.geom(f"agent{i}/hull")
-        hull.size = [ag.radius, 0.02, 0]
-        hull.mass = pr.mass
-        hull.rgba = agent_color(i)
-        hull.contype, hull.conaffinity = 2, 3 if ag.collide else 1
-        bow = spec.geom(f"agent{i}/bow")
-        bow.size = [ag.radius / 2, ag.radius / 5, 0.021]
-        bow.pos = [ag.radius * 0.75, 0, 0]
-        for axis in ("x", "y"):
-            act = spec.actuator(f"agent{i}/v{axis}")
-            act.set_to_velocity(kv=pr.kv)
-            act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+from tests.world_reference import AttachPerAgent  # noqa: E402
 
 
 def spread_positions(n: int, ws, seed: int = 7) -> np.ndarray:
@@ -155,11 +135,7 @@ def main() -> None:
     ap.add_argument("--skip-old-2000", action="store_true", help="skip the O(n²) build at n = 2000")
     args = ap.parse_args()
     print(f"Machine: {machine()}")
-    try:
-        with open("/proc/loadavg") as fh:
-            print(f"Load average at start: {' '.join(fh.read().split()[:3])}")
-    except OSError:
-        pass
+    print(f"Load average at start: {load_average()}")
     print()
     bench_build((512, 1000, 2000), args.repeats, args.skip_old_2000)
     bench_step(1000)

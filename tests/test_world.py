@@ -5,11 +5,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from maacc_mj.palette import agent_color
 from maacc_mj.scenario import load_scenario, parse_scenario
 from maacc_mj.vehicles import VEHICLES, Holonomic, register_vehicle
 from maacc_mj.world import World, build_spec
 from tests.vehicles.test_piece import model_differences
+from tests.world_reference import AttachPerAgent
 
 pytestmark = pytest.mark.physics
 
@@ -114,33 +114,6 @@ def test_snapshots_restore_exactly():
 
 # ----------------------------------------------------------------- construction at scale (issue 11)
 
-class _AttachPerAgent(Holonomic):
-    """The holonomic model as it was built before issue 11: one ``attach_body`` per agent."""
-
-    def add_agent(self, spec, piece, i):
-        ag, pr = self.agents, self.params
-        spec.worldbody.add_frame().attach_body(piece.copy().body("agent"), f"agent{i}/", "")
-        hull = spec.geom(f"agent{i}/hull")
-        hull.size = [ag.radius, 0.02, 0]
-        hull.mass = pr.mass
-        hull.rgba = agent_color(i)
-        hull.contype = 2
-        hull.conaffinity = 3 if ag.collide else 1
-        bow = spec.geom(f"agent{i}/bow")
-        bow.size = [ag.radius / 2, ag.radius / 5, 0.021]
-        bow.pos = [ag.radius * 0.75, 0, 0]
-        for axis in ("x", "y"):
-            act = spec.actuator(f"agent{i}/v{axis}")
-            act.set_to_velocity(kv=pr.kv)
-            act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-            if ag.max_speed is not None:
-                act.ctrlrange = [-ag.max_speed, ag.max_speed]
-                act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            if pr.max_force is not None:
-                act.forcerange = [-pr.max_force, pr.max_force]
-                act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-
-
 @pytest.mark.parametrize("overrides", [
     {},
     {"agents.collide": True, "agents.max_speed": 0.2, "agents.max_force": 0.5, "agents.kv": 12.0},
@@ -149,7 +122,7 @@ def test_build_is_the_model_one_attach_per_agent_built(overrides):
     sc = load_scenario("thesis_three_targets_linear", overrides)
     ag = sc.agents
     new = build_spec(sc).compile()
-    old = build_spec(sc, _AttachPerAgent(ag.vehicle_params, ag)).compile()
+    old = build_spec(sc, AttachPerAgent(ag.vehicle_params, ag)).compile()
     assert model_differences(old, new) == []
     assert new.nbody == 1 + ag.n + 3 and new.nq == 3 * ag.n
 

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .excitation import Excitation
+from .pi import sample_grid
 
 __all__ = ["Code", "REASONS", "inv2", "stabilizable", "care", "dare", "discretize", "ModelDataPlan",
            "collect_model_data", "policy_iteration", "hdp"]
@@ -310,12 +311,7 @@ class ModelDataPlan:
               dt: float, t0: float = 0.0) -> ModelDataPlan:
         """The plan for agents excited by ``excitations`` (one per agent, m = 2), on the grid of
         :func:`~.pi.collect_model_data` (h = interval_length / ⌈interval_length / dt⌉)."""
-        if n_intervals < 1 or not interval_length > 0 or not dt > 0:
-            raise ValueError("n_intervals ≥ 1, interval_length > 0 and dt > 0 are required")
-        spi = max(1, int(np.ceil(interval_length / dt - 1e-9)))
-        h = interval_length / spi
-        N = spi * n_intervals
-        tk = t0 + h * np.arange(N)
+        spi, h, N, tk = sample_grid(n_intervals, interval_length, dt, t0)
         n = len(excitations)
         eps = np.empty((n, N, 6))
         for i, exc in enumerate(excitations):

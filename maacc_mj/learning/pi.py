@@ -117,6 +117,18 @@ class PIData:
         return int(np.sum(sv > rtol * sv[0]))
 
 
+def sample_grid(n_intervals: int, interval_length: float, dt: float,
+                t0: float = 0.0) -> tuple[int, float, int, np.ndarray]:
+    """The RK4 grid of :func:`collect_model_data`: ``(steps per interval, h, steps N, the
+    N step start times)``, h = interval_length / ⌈interval_length / dt⌉ (SPEC §4.2)."""
+    if n_intervals < 1 or not interval_length > 0 or not dt > 0:
+        raise ValueError("n_intervals ≥ 1, interval_length > 0 and dt > 0 are required")
+    spi = max(1, int(np.ceil(interval_length / dt - 1e-9)))
+    h = interval_length / spi
+    N = spi * n_intervals
+    return spi, h, N, t0 + h * np.arange(N)
+
+
 def collect_model_data(
     A: np.ndarray,
     B: np.ndarray,
@@ -149,12 +161,7 @@ def collect_model_data(
     n, m = B.shape
     if A.shape != (n, n) or K0.shape != (m, n) or e0.shape != (n,):
         raise ValueError("shape mismatch among A, B, K0, e0")
-    if n_intervals < 1 or not interval_length > 0 or not dt > 0:
-        raise ValueError("n_intervals ≥ 1, interval_length > 0 and dt > 0 are required")
-    spi = max(1, int(np.ceil(interval_length / dt - 1e-9)))
-    h = interval_length / spi
-    N = spi * n_intervals
-    tk = t0 + h * np.arange(N)
+    spi, h, N, tk = sample_grid(n_intervals, interval_length, dt, t0)
     eps0 = np.asarray(excitation(tk), dtype=float).reshape(N, m)
     eps1 = np.asarray(excitation(tk + 0.5 * h), dtype=float).reshape(N, m)
     eps2 = np.asarray(excitation(tk + h), dtype=float).reshape(N, m)

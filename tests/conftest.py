@@ -55,3 +55,14 @@ def _physics_mark_is_true(request: pytest.FixtureRequest, monkeypatch: pytest.Mo
     monkeypatch.setattr(world_mod.World, "__init__", guarded)
     yield
     monkeypatch.setattr(world_mod.World, "__init__", original)
+
+
+@pytest.fixture()
+def raw() -> dict:
+    """The thesis scenario ``thesis_one_target_linear`` as its raw TOML table (a fresh copy)."""
+    import tomllib
+
+    from maacc_mj.resources import bundled_scenario_files
+
+    with bundled_scenario_files()["thesis_one_target_linear"].open("rb") as fh:
+        return tomllib.load(fh)

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +19,6 @@ from maacc_mj.scenario import (
 ROOT = Path(__file__).resolve().parents[1]
 BASE_FILE = ROOT / "scenarios" / "thesis_one_target_linear.toml"
 
-
-@pytest.fixture()
-def raw() -> dict:
-    with open(BASE_FILE, "rb") as fh:
-        return tomllib.load(fh)
 
 
 def bad(raw: dict, key_fragment: str, reason_fragment: str = "") -> ScenarioError:

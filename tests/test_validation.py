@@ -6,7 +6,6 @@ from __future__ import annotations
 import copy
 import math
 import pickle
-import tomllib
 import warnings
 from pathlib import Path
 
@@ -21,11 +20,6 @@ from maacc_mj.schema import ScenarioWarning
 ROOT = Path(__file__).resolve().parents[1]
 BASE_FILE = ROOT / "scenarios" / "thesis_one_target_linear.toml"
 
-
-@pytest.fixture()
-def raw() -> dict:
-    with open(BASE_FILE, "rb") as fh:
-        return tomllib.load(fh)
 
 
 def errors_of(raw: dict, source: str = "bad.toml") -> ScenarioError:

@@ -50,7 +50,7 @@ from .quadrature import (
     segment_quadrature_rows,
     triangle_quadrature_grouped,
 )
-from .voronoi import bounded_voronoi
+from .voronoi import FlatCells, bounded_voronoi, cut_at
 
 __all__ = [
     "compute_coverage", "CoverageState", "CentroidSet",
@@ -79,17 +79,10 @@ class CentroidSet(NamedTuple):
     dmdt: np.ndarray            # (n,)
 
 
-def _cut(a: np.ndarray, start: np.ndarray) -> list[np.ndarray]:
-    """Views of ``a`` cut at ``start[1:]`` (slicing: np.split costs ~20× more per piece)."""
-    b = start.tolist()
-    e = b[1:] + [len(a)]
-    return [a[i:j] for i, j in zip(b, e)]
-
-
 def _ro_split(a: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, ...]:
     """Read-only views of ``a`` cut at ``start[1:]`` (``a`` itself becomes read-only)."""
     a.flags.writeable = False
-    return tuple(_cut(a, start))
+    return tuple(cut_at(a, start))
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -400,7 +393,7 @@ class Cells(NamedTuple):
     @property
     def polygons(self) -> list[VoronoiCell]:
         """One :class:`~maacc_mj.geometry.VoronoiCell` per cell (views of the flat arrays)."""
-        return [VoronoiCell(v, lab) for v, lab in zip(_cut(self.vertices, self.start), _cut(self.labels, self.start))]
+        return FlatCells(self.vertices, self.labels, self.size, self.start).polygons()
 
 
 def partition_cells(p: np.ndarray, workspace: Workspace) -> Cells:
@@ -427,7 +420,7 @@ def neighbour_lists(cells: Cells) -> list[np.ndarray]:
     counts = np.bincount(o, minlength=cells.size.size)
     nb = j[np.argsort(key)]
     nb.flags.writeable = False  # the views below inherit it
-    return _cut(nb, np.cumsum(counts) - counts)
+    return cut_at(nb, np.cumsum(counts) - counts)
 
 
 class FanTriangles(NamedTuple):

@@ -31,7 +31,7 @@ import numpy as np
 
 from .geometry import BOUNDARY, VoronoiCell, Workspace, check_generators, voronoi_cells_clipped
 
-__all__ = ["FlatCells", "bounded_voronoi", "voronoi_cells", "clip_cells", "SMALL_N"]
+__all__ = ["FlatCells", "bounded_voronoi", "voronoi_cells", "clip_cells", "cut_at", "SMALL_N"]
 
 #: up to this many generators the reference clips every cell against all the others in Python
 #: (no Qhull call; 0.09 ms at n = 5 against 0.25 ms for the vectorized passes)
@@ -51,9 +51,16 @@ class FlatCells(NamedTuple):
 
     def polygons(self) -> list[VoronoiCell]:
         """The cells as a list of :class:`~maacc_mj.geometry.VoronoiCell` (views)."""
-        b = self.start.tolist()
-        e = b[1:] + [len(self.labels)]
-        return [VoronoiCell(self.vertices[i:j], self.labels[i:j]) for i, j in zip(b, e)]
+        return [VoronoiCell(v, lab) for v, lab in zip(cut_at(self.vertices, self.start),
+                                                      cut_at(self.labels, self.start))]
+
+
+def cut_at(a: np.ndarray, start: np.ndarray) -> list[np.ndarray]:
+    """Views of ``a`` cut at ``start[1:]``: each cell's run of a flat per-vertex array
+    (slicing; ``np.split`` costs ≈ 20× more per piece)."""
+    b = start.tolist()
+    e = b[1:] + [len(a)]
+    return [a[i:j] for i, j in zip(b, e)]
 
 
 def _starts(size: np.ndarray) -> np.ndarray:
@@ -221,9 +228,9 @@ def bounded_voronoi(positions: np.ndarray, workspace: Workspace, *, rel_tol: flo
     non-finite positions; a generator far outside Ω may get an empty cell (size 0)."""
     p = np.asarray(positions, dtype=np.float64)
     n = p.shape[0] if p.ndim == 2 else 0
-    tri = _triangulate(p) if n > SMALL_N and p.shape[1] == 2 and np.isfinite(p).all() else None
     if n <= SMALL_N:
         return _flatten(voronoi_cells_clipped(p, workspace, rel_tol=rel_tol))
+    tri = _triangulate(p) if p.shape[1] == 2 and np.isfinite(p).all() else None
     if tri is None:
         p = check_generators(p, workspace)
         indptr, cand = _all_pairs(n)

@@ -233,3 +233,27 @@ def test_errors_pickle_with_their_fields():
     assert again.agent == 3 and again.agents == (3,) and str(again) == str(e) and isinstance(again, RunError)
     t = pickle.loads(pickle.dumps(ActTimeout(0.5)))
     assert t.seconds == 0.5 and "0.5 s" in str(t)
+
+
+def test_containment_check_names_the_first_point_beyond_the_tolerance():
+    """A point on ∂Ω within the boundary tolerance is inside; the error names the first
+    (time, agent) beyond it, with its distance, and a NaN position counts as outside."""
+    from maacc_mj.geometry import Workspace
+    from maacc_mj.guards import check_containment
+
+    ws = Workspace([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+    tol = ws.boundary_tol
+    q = np.full((3, 4, 2), 0.5)
+    q[0, 0] = (1.0 + 0.5 * tol, 0.5)     # just beyond the line, within the tolerance: inside
+    check_containment(ws, q, np.array([0.0, 1.0, 2.0]), "lloyd")
+    q[1, 2] = (0.5, 1.0 + 1e-3)          # the first offender
+    q[2, 1] = (-0.2, 0.5)
+    with pytest.raises(ContainmentError) as info:
+        check_containment(ws, q, np.array([0.0, 1.0, 2.0]), "lloyd")
+    e = info.value
+    assert (e.t, e.agent) == (1.0, 2) and e.outside == pytest.approx(1e-3, rel=1e-9)
+    q[1, 2] = 0.5
+    q[0, 3] = np.nan
+    with pytest.raises(ContainmentError) as info:
+        check_containment(ws, q, np.array([0.0, 1.0, 2.0]), "lloyd")
+    assert (info.value.t, info.value.agent) == (0.0, 3)

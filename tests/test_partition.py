@@ -354,6 +354,10 @@ def test_state_api():
         s.H = 0.0  # type: ignore[misc]
     with pytest.raises(ValueError):
         s.masses[0] = 1.0
+    # the per-cell sequences are tuples of read-only views (observations need not re-freeze them)
+    for seq in (s.cells, s.edge_labels, s.neighbors):
+        assert isinstance(seq, tuple) and len(seq) == s.n
+        assert not any(a.flags.writeable for a in seq)
     for kind, blocks, cen, m, dcdt, dmdt in [
             ("generalized", s.jac_blocks, s.gen_centroids, s.gen_masses, s.dcdt, s.dmdt),
             ("plain", s.plain_jac_blocks, s.centroids, s.masses, s.plain_dcdt, s.plain_dmdt)]:

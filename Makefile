@@ -5,7 +5,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test test-fast lint bench install sysdeps clean
+.PHONY: demo test test-fast test-portable lint bench install sysdeps clean
 
 $(STAMP): pyproject.toml
 	@bash scripts/sysdeps.sh
@@ -23,6 +23,15 @@ demo: $(STAMP)
 ## Run the test suite (lint and type check first).
 test: $(STAMP) lint
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VPY) -m pytest -q
+
+## The pinned results again under another OpenBLAS kernel and NumPy's AVX2 loops than this
+## machine's own (Haswell, or Prescott where Haswell is the machine's): results must not depend
+## on the CPU's floating-point kernels (docs/testing.md, "Pinned results").
+test-portable: $(STAMP)
+	@own=$$($(VPY) scripts/blas_kernel.py); other=Haswell; [ "$$own" = Haswell ] && other=Prescott; \
+	echo "pinned results under OPENBLAS_CORETYPE=$$other (this machine's own: $$own), NumPy without AVX-512"; \
+	OPENBLAS_CORETYPE=$$other NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" \
+	  $(VPY) -m pytest -q -p no:cacheprovider tests/test_pinned_results.py
 
 ## The tests that need no MuJoCo physics: geometry, learners, schema, plumbing.
 test-fast: $(STAMP)

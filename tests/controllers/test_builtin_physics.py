@@ -60,3 +60,6 @@ def test_same_seed_writes_bit_identical_metrics(tmp_path, scenario, controller, 
         assert len(z.files) > 20
     assert_same_metrics(tmp_path / "a", tmp_path / "b")
     assert_same_metrics(a, b)
+    # the files themselves, byte for byte (this is where bit-identity belongs: one machine, one
+    # seed; across machines the pins hold to a tolerance, tests/pinned.py)
+    assert (tmp_path / "a" / "metrics.npz").read_bytes() == (tmp_path / "b" / "metrics.npz").read_bytes()

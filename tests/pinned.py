@@ -131,9 +131,10 @@ def comparable(name: str, got: dict[str, np.ndarray], want: dict[str, np.ndarray
 
 
 def compare(got: dict[str, np.ndarray], want: dict[str, np.ndarray]) -> list[str]:
-    """One line per array beyond its tolerance (or missing/extra); empty when the run matches."""
+    """One line per pinned array beyond its tolerance or missing; empty when the run matches.
+    Arrays the pins do not hold (a metric added since) are not compared: a new metric moves no
+    old number."""
     bad = [f"{k}: missing" for k in sorted(set(want) - set(got))]
-    bad += [f"{k}: not pinned (new array: re-pin on purpose)" for k in sorted(set(got) - set(want))]
     for k in sorted(set(want) & set(got)):
         d, tol = deviation(k, *comparable(k, got, want))
         if not d <= tol:

@@ -43,3 +43,5 @@ def test_nan_pattern_and_shape_are_pinned() -> None:
     assert compare({"a": np.array([1.0, 3.0, 2.0])}, {"a": want})
     assert compare({"a": np.array([1.0, np.nan])}, {"a": want})
     assert not compare({"a": want.copy()}, {"a": want})
+    assert not compare({"a": want.copy(), "new_metric": np.ones(2)}, {"a": want})
+    assert compare({}, {"a": want}) == ["a: missing"]

@@ -163,29 +163,75 @@ TRAILS_MAX_AGENTS = 100
 
 @dataclass(frozen=True)
 class EnvironmentSpec:
-    """``[environment]``: the water current, uniform over Ω (world frame, m/s):
+    """``[environment]``: the water current and the wind (world frame, m/s).
 
-        V_c(t) = current + current_amplitude · sin(2π t / current_period + current_phase)
+        V_c(p, t) = U(t) + s(t) · F(p, t),
+        U(t) = current + current_amplitude · sin(2π t / current_period + current_phase)
 
-    (a tidal sinusoid when ``current_amplitude`` is not zero). Vehicle models with
-    hydrodynamics (``otter``) drift with it; the holonomic model ignores it."""
+    U is the uniform (optionally tidal) current of before; F is a field — ``kind`` =
+    ``shear`` | ``vortex`` | ``channel`` (analytic) or ``current_field`` (an .npz grid) — times
+    the tide's factor s(t) = tide[0] + tide[1] sin(2π t / current_period + current_phase)
+    (formulas: :mod:`maacc_mj.environment`, docs/vehicles.md). ``wind`` (at 10 m) with
+    optional Davenport gusts (``wind_gusts`` = κ > 0, seeded by ``wind_seed``) pushes the
+    hull's above-water area. Vehicle models with hydrodynamics (``otter``) feel both; the
+    holonomic model ignores them."""
 
     current: tuple[float, float] = key("point", (0.0, 0.0), doc="m/s, steady part")
     current_amplitude: tuple[float, float] = key("point", (0.0, 0.0), doc="m/s, tidal part")
     current_period: float = key("number", 44712.0, positive=True, doc="s (M2 tide: 12.42 h)")
     current_phase: float = key("number", 0.0, doc="deg")
+    # fields (maacc_mj.environment): all off by default
+    kind: str = key("string", "uniform", choices=("uniform", "shear", "vortex", "channel"),
+                    doc="analytic current field added to the uniform part")
+    speed: float = key("number", 0.0, doc="m/s: shear/channel centre speed, vortex speed at its radius")
+    direction: float = key("number", 0.0, doc="deg: the stream's direction (shear, channel)")
+    center: tuple[float, float] = key("point", (0.0, 0.0), doc="m: the field's reference point")
+    radius: float = key("number", 10.0, positive=True, doc="m: the vortex's core radius")
+    width: float = key("number", 50.0, positive=True, doc="m: the channel's width")
+    shear_rate: float = key("number", 0.0, doc="1/s: speed gained per metre across the stream")
+    tide: tuple[float, float] = key("point", (1.0, 0.0), doc="s(t) = tide[0] + tide[1] sin(...) on the field")
+    current_field: str = key("string", "", doc="an .npz grid (x, y, [t], u, v), relative to the scenario file")
+    outside: str = key("string", "zero", choices=("zero", "error"),
+                       doc="the grid's current outside it: zero, or an error")
+    wind: tuple[float, float] = key("point", (0.0, 0.0), doc="m/s at 10 m, the mean wind (where it blows to)")
+    wind_gusts: float = key("number", 0.0, nonneg=True,
+                            doc="Davenport's surface drag coefficient kappa (0: steady; 0.0026 open sea)")
+    wind_seed: int = key("integer", 0, nonneg=True, doc="the gusts' random phases")
+    #: the loaded ``current_field`` grid (set by the parser)
+    grid: Any = field(default=None, compare=False, repr=False)
 
     @property
     def steady(self) -> bool:
-        """True when the current does not change with time."""
+        """True when the uniform current does not change with time."""
         return self.current_amplitude == (0.0, 0.0)
 
     @property
     def has_current(self) -> bool:
+        """True when there is a uniform current (MuJoCo's ``opt.wind`` carries it)."""
         return not (self.steady and self.current == (0.0, 0.0))
 
+    @property
+    def has_field(self) -> bool:
+        """True when the current varies in space (each boat feels its own, per physics step)."""
+        return self.kind != "uniform" or self.grid is not None
+
+    def field(self) -> Any:
+        """The whole current as a :class:`maacc_mj.environment.CurrentField`."""
+        from .environment import CurrentField
+
+        return CurrentField(kind=self.kind, current=self.current, current_amplitude=self.current_amplitude,
+                            current_period=self.current_period, current_phase=self.current_phase, tide=self.tide,
+                            speed=self.speed, direction=self.direction, center=self.center, radius=self.radius,
+                            width=self.width, shear_rate=self.shear_rate, grid=self.grid)
+
+    def wind_model(self) -> Any:
+        """The wind as a :class:`maacc_mj.environment.Wind`."""
+        from .environment import Wind
+
+        return Wind(mean=self.wind, kappa=self.wind_gusts, seed=self.wind_seed)
+
     def current_at(self, t: Any) -> np.ndarray:
-        """V_c(t), shape (2,) for a time or (*t.shape, 2) for an array of times (m/s)."""
+        """U(t), the uniform part: shape (2,) for a time or (*t.shape, 2) for an array of times (m/s)."""
         t = np.asarray(t, float)
         v = np.broadcast_to(np.array(self.current, float), (*t.shape, 2)).copy()
         if not self.steady:
@@ -194,7 +240,7 @@ class EnvironmentSpec:
         return v
 
     def current_rate(self, t: Any) -> np.ndarray:
-        """dV_c/dt, shaped like :meth:`current_at` (m/s²)."""
+        """dU/dt, shaped like :meth:`current_at` (m/s²)."""
         t = np.asarray(t, float)
         if self.steady:
             return np.zeros((*t.shape, 2))
@@ -355,7 +401,9 @@ def _parse_agents(source: str, raw: Mapping[str, Any]) -> AgentsSpec:
         if pairs:
             i, j = sorted(min(pairs))
             problems.add(r.err("positions", f"agents {i} and {j} are at the same point {list(pos[i])}"))
-    params = problems.call(read_spec, r, vcls.Params)
+    upgrade = getattr(vcls.Params, "upgrade", None)  # a model's older spellings of its keys
+    params = problems.call(read_spec, r if upgrade is None else TableReader(source, "agents", upgrade(r.table)),
+                           vcls.Params)
     spec = problems.call(read_spec, r, AgentsSpec, positions=pos or (), vehicle=vname,
                          vehicle_params=params)
     problems.raise_if_any()
@@ -429,6 +477,38 @@ def _parse_controller(source: str, raw: Mapping[str, Any]) -> ControllerSpec:
     return ControllerSpec(cname, MappingProxyType(dict(params)))
 
 
+def _scenario_dir(source: str) -> FsPath:
+    """The folder relative paths in a scenario are taken from (its file's; a bundled one's)."""
+    try:
+        resolved = resolve_scenario_path(source)
+    except Exception:  # noqa: BLE001 - any unresolvable source: the working folder
+        return FsPath(".")
+    return FsPath(str(resolved)).parent
+
+
+def _parse_environment(source: str, raw: Mapping[str, Any]) -> EnvironmentSpec:
+    """``[environment]``: its keys, and the ``current_field`` grid loaded and checked (the path
+    is relative to the scenario file)."""
+    import dataclasses
+
+    from .environment import FieldError, GridField
+
+    spec = _simple_section(source, raw, "environment")
+    if not spec.current_field:
+        return spec
+    if spec.kind != "uniform":
+        raise ScenarioError(source, "environment.current_field",
+                            f"give either kind = {spec.kind!r} or a current_field, not both")
+    path = FsPath(spec.current_field)
+    if not path.is_absolute():
+        path = _scenario_dir(source) / path
+    try:
+        grid = GridField.load(path, outside=spec.outside, source=str(spec.current_field))
+    except FieldError as exc:
+        raise ScenarioError(source, "environment.current_field", str(exc)) from None
+    return dataclasses.replace(spec, grid=grid)
+
+
 #: Scenario field → parser(source, raw) of its section; each runs on its own, so one pass
 #: reports every section's problems. A new section is one line here (and one in SECTIONS).
 PARSERS: dict[str, Callable[[str, Mapping[str, Any]], Any]] = {
@@ -446,7 +526,7 @@ PARSERS: dict[str, Callable[[str, Mapping[str, Any]], Any]] = {
     "faults": parse_faults,
     "localization": parse_localization,
     "tracking": parse_tracking,
-    "environment": _simple("environment"),
+    "environment": _parse_environment,
 }
 
 
@@ -539,6 +619,48 @@ def _check_density(source: str, p: Mapping[str, Any]) -> None:
 
 
 #: (Scenario fields it needs, check(source, parts)): run when those sections parsed
+def _check_environment(source: str, p: Mapping[str, Any]) -> None:
+    """A current field covers the water, has no land (NaN) in it, and a boat can hold station
+    in it (a warning when the field is faster than the Otter's top speed)."""
+    env, ws, ag = p["environment"], p["workspace"], p["agents"]
+    if not env.has_field:
+        return
+    name = "environment.current_field" if env.grid is not None else "environment.kind"
+    verts = np.asarray(ws.vertices, float)
+    g = env.grid
+    if g is not None:
+        what = f"{env.current_field}: "
+        lo, hi = verts.min(axis=0), verts.max(axis=0)
+        if lo[0] < g.x[0] or lo[1] < g.y[0] or hi[0] > g.x[-1] or hi[1] > g.y[-1]:
+            msg = (f"{what}the grid x [{g.x[0]:g}, {g.x[-1]:g}], y [{g.y[0]:g}, {g.y[-1]:g}] does not cover "
+                   f"the water x [{lo[0]:g}, {hi[0]:g}], y [{lo[1]:g}, {hi[1]:g}]")
+            if env.outside == "error":
+                raise ScenarioError(source, name, msg + " (outside = \"error\"; \"zero\" accepts still water there)")
+            warnings.warn(f"{source}: {name}: {msg}; the current is zero beyond it (outside = \"zero\")",
+                          ScenarioWarning, stacklevel=2)
+        if g.land.any():
+            X, Y = np.meshgrid(g.x, g.y)
+            nodes = np.stack([X[g.land], Y[g.land]], axis=-1)
+            wet = ws.inside(nodes)
+            # nodes within one grid cell of the shore may be land (the grid's resolution)
+            cell = float(max(np.diff(g.x).max(), np.diff(g.y).max()))
+            A, b = ws.halfplanes()
+            depth = (b[None, :] - nodes @ A.T).min(axis=1)
+            bad = np.nonzero(wet & (depth > cell))[0]
+            if len(bad):
+                q = nodes[bad[0]]
+                raise ScenarioError(source, name, f"{what}NaN (land) at ({q[0]:g}, {q[1]:g}), inside the water "
+                                    f"({len(bad)} such grid points)")
+    vmax = env.field().max_speed(verts)
+    if ag.vehicle == "otter":
+        from .vehicles.otter import OTTER
+
+        if vmax > OTTER.U_max:
+            warnings.warn(f"{source}: {name}: the current reaches {vmax:.2f} m/s, faster than the Otter's top "
+                          f"speed {OTTER.U_max:.2f} m/s: no boat can hold station there", ScenarioWarning,
+                          stacklevel=2)
+
+
 CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], ...] = (
     (("workspace", "agents"), _check_agents_inside),
     (("workspace", "density", "targets", "sim"), _check_targets),
@@ -546,6 +668,7 @@ CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], 
     (("comms", "execution", "sim"), check_comms),
     (("faults", "agents", "sim"), check_faults),
     (("tracking", "targets"), check_tracking),
+    (("environment", "workspace", "agents"), _check_environment),
 )
 
 

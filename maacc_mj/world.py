@@ -199,8 +199,14 @@ class World:
         self.model.cam_fovy[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "top")] = (
             _top_fovy(scenario))
         env = scenario.environment
-        #: the water current as MuJoCo's ``opt.wind``, for vehicle models that feel it
-        self.current = env if (self.vehicle.feels_current and env.has_current) else None
+        feels = self.vehicle.feels_current
+        #: the uniform water current as MuJoCo's ``opt.wind``, for vehicle models that feel it
+        self.current = env if (feels and env.has_current and not env.has_field) else None
+        #: a current that varies in space (maacc_mj.environment.CurrentField): the vehicle model
+        #: gives each boat its own every physics step (``opt.wind`` stays 0)
+        self.field = env.field() if (feels and env.has_field) else None
+        #: the wind (maacc_mj.environment.Wind), for vehicle models that feel the current
+        self.wind = env.wind_model() if (feels and env.wind_model().on) else None
         #: which hulls may touch a wall in the current advance (contact bits, maacc_mj.contacts)
         self.contacts = WallContacts(self.model, self.index, scenario.workspace, scenario.agents.collide)
         self.vehicle.bind(self)

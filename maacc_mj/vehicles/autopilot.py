@@ -23,14 +23,29 @@ rate, v_d the commanded ground velocity and V̂_c the current as the boat estima
    limited to half the thrust range, then the common part X/2 to what is left inside
    [T_min, T_max] for both propellers: T_port = X/2 − ΔT, T_starboard = X/2 + ΔT (l the
    propellers' lever arm; z up, so more starboard thrust turns the bow to port).
+
+**The current estimate** (:func:`observe_current`, every autopilot period, whatever
+``current_feedforward`` says; the autopilot uses it with ``"estimated"``): the boat predicts its
+velocity through the water ŵ = (û_r, v̂_r) from what it commands and measures — the thrusts
+(shaft speeds), the gyro's yaw rate r — with the hull's surge/sway model
+(m + X_u̇) u̇ = T_p + T_s − X_u u + (m + Y_v̇) v r + m x_g r²,
+(m + Y_v̇) v̇ = −Y_v v − Y_cf(v, r) − (m + X_u̇) u r (damping implicit), and the current is
+what the GNSS velocity shows beyond it: V̂_c ← V̂_c + α (v_GNSS − R(ψ) ŵ − V̂_c),
+α = Δ/(τ + Δ) (a first-order low-pass, τ = ``current_filter``). GNSS velocity noise is the
+``[localization] velocity_sigma``. Why not a disturbance observer on the full model: the
+propellers and damping are what the boat knows best, a speed-through-water prediction needs
+no tuning beyond τ, and what it misses (wind, unmodelled forces) lands in V̂_c, which the
+feed-forward then cancels like a current.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["AutopilotGains", "AutopilotHull", "AutopilotState", "autopilot", "allocate", "ssa"]
+__all__ = ["AutopilotGains", "AutopilotHull", "AutopilotState", "CurrentObserver", "autopilot", "allocate",
+           "observe_current", "ssa"]
 
 _FORWARD_LIMIT = np.deg2rad(100.0)  # go astern when the command is more than this behind the bow ...
 _ASTERN_LIMIT = np.deg2rad(80.0)    # ... and back ahead when it is less than this from the bow
@@ -78,6 +93,39 @@ class AutopilotState:
     astern: np.ndarray     # (n,) 1.0 while going astern, else 0.0
 
 
+@dataclass(frozen=True)
+class CurrentObserver:
+    """The current estimator's hull model and filter (module docstring)."""
+
+    M11: float           # m + X_u̇, kg
+    M22: float           # m + Y_v̇, kg
+    mxg: float           # m x_g, kg m
+    X_u: float           # N s/m
+    Y_v: float           # N s/m
+    tau: float = 2.0     # s, the low-pass time constant
+    velocity_sigma: float = 0.0  # m/s per axis, GNSS velocity noise
+    seed: int = 0
+
+
+def observe_current(obs: CurrentObserver, dt: float, k: int, rot: np.ndarray, v: np.ndarray, r: np.ndarray,
+                    thrust: np.ndarray, w_hat: np.ndarray, c_hat: np.ndarray, hull: Any) -> None:
+    """One estimator period (tick ``k``): update the predicted water velocity ``w_hat`` (body,
+    complex u + iv) and the current estimate ``c_hat`` (world, complex), in place. ``v`` the
+    true ground velocity (noise is added here, seeded by (seed, k)), ``thrust`` (n,) T_p + T_s,
+    ``hull`` the :class:`~maacc_mj.vehicles.otter.OtterHull` (cross-flow drag)."""
+    u_, s_ = w_hat.real.copy(), w_hat.imag.copy()
+    Ycf, _ = hull.crossflow(s_, r)
+    u_new = (u_ + dt / obs.M11 * (thrust + obs.M22 * s_ * r + obs.mxg * r * r)) / (1.0 + dt * obs.X_u / obs.M11)
+    s_new = (s_ + dt / obs.M22 * (Ycf - obs.M11 * u_ * r)) / (1.0 + dt * obs.Y_v / obs.M22)
+    w_hat[:] = u_new + 1j * s_new
+    meas = v
+    if obs.velocity_sigma > 0:
+        z = np.random.default_rng((obs.seed, 21, k)).standard_normal((len(v), 2)) * obs.velocity_sigma
+        meas = v + (z[:, 0] + 1j * z[:, 1])
+    alpha = dt / (obs.tau + dt)
+    c_hat += alpha * (meas - w_hat / rot - c_hat)
+
+
 def allocate(X: np.ndarray, N: np.ndarray, hull: AutopilotHull) -> np.ndarray:
     """(n, 2) thrusts (port, starboard) giving surge force X and yaw moment N (z up) as closely
     as the limits allow, yaw first (see the module docstring)."""
@@ -89,12 +137,12 @@ def allocate(X: np.ndarray, N: np.ndarray, hull: AutopilotHull) -> np.ndarray:
 
 
 def autopilot(g: AutopilotGains, hull: AutopilotHull, dt: float, psi: np.ndarray, rot: np.ndarray,
-              v: np.ndarray, r: np.ndarray, v_d: np.ndarray, current: complex,
+              v: np.ndarray, r: np.ndarray, v_d: np.ndarray, current: Any,
               state: AutopilotState) -> np.ndarray:
     """One autopilot period: thrust commands (n, 2) (port, starboard) in N; updates ``state``.
 
     Planar vectors are complex numbers x + iy: ``v`` and ``v_d`` (n,) the ground and the
-    commanded velocities, ``current`` the current; ``psi`` (n,) the headings and
+    commanded velocities, ``current`` the current (one complex number or one per agent); ``psi`` (n,) the headings and
     ``rot`` = exp(−iψ) (world → body)."""
     cur = current if g.current_feedforward else 0.0
     err = v_d - v

@@ -50,9 +50,11 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from ..environment import OTTER_WINDAGE, Windage, wind_force
 from ..palette import agent_color
 from ..schema import key
-from .autopilot import AutopilotGains, AutopilotHull, AutopilotState, autopilot, ssa
+from .autopilot import (AutopilotGains, AutopilotHull, AutopilotState, CurrentObserver, autopilot,
+                        observe_current, ssa)
 from .base import VehicleModel, register_vehicle
 
 if TYPE_CHECKING:
@@ -61,6 +63,9 @@ if TYPE_CHECKING:
     from ..world import StepArrays, World
 
 G = 9.81
+
+#: ``current_feedforward`` values: the autopilot's own estimate, the true current (oracle), none
+FEEDFORWARD_MODES = ("estimated", "true", "off")
 
 __all__ = ["OtterHull", "OtterParams", "Otter", "OTTER"]
 
@@ -248,14 +253,29 @@ class OtterParams:
                                doc="m/s: slower commands behind the boat are met going astern")
     turn_speed: float = key("number", 0.3, nonneg=True,
                             doc="m/s: below it the yaw-rate limit scales with the commanded speed")
-    current_feedforward: bool = key("boolean", True, doc="the autopilot knows the current (an estimate)")
+    current_feedforward: str = key("string", "estimated", choices=FEEDFORWARD_MODES,
+                                   doc="the autopilot's current: estimated from GNSS and the hull model, "
+                                       "true (an oracle, for studies) or off (integral action only); "
+                                       "true/false as booleans mean \"true\"/\"off\"")
+    current_filter: float = key("number", 2.0, positive=True, doc="s, the current estimate's low-pass time constant")
+    hold_speed: float = key("number", 0.1, nonneg=True,
+                            doc="m/s: slower over ground counts as holding station (energy accounting)")
+
+    @staticmethod
+    def upgrade(table: Any) -> dict[str, Any]:
+        """Before issue 21 ``current_feedforward`` was a boolean: true → "true", false → "off"."""
+        out = dict(table)
+        v = out.get("current_feedforward")
+        if isinstance(v, bool):
+            out["current_feedforward"] = "true" if v else "off"
+        return out
 
     def gains(self) -> AutopilotGains:
         return AutopilotGains(heading_gain=self.heading_gain, max_yaw_rate=math.radians(self.max_yaw_rate),
                               yaw_rate_gain=self.yaw_rate_gain, surge_gain=self.surge_gain,
                               integral_gain=self.integral_gain, deadband=self.deadband,
                               reverse_speed=self.reverse_speed, turn_speed=self.turn_speed,
-                              current_feedforward=self.current_feedforward)
+                              current_feedforward=self.current_feedforward != "off")
 
 
 @dataclass(frozen=True)
@@ -271,7 +291,10 @@ class _StepConstants:
 
 # userdata layout per agent (MuJoCo state: snapshots, resets and restores carry it)
 _CMD, _INT, _HELD, _ASTERN, _ENERGY, _IMPULSE, _DIST, _TRACK = 0, 2, 4, 5, 6, 8, 10, 11
-_STRIDE = 12
+# the current estimator (predicted velocity through the water, body frame; the estimate, world
+# frame), thrust energy holding station / moving
+_WHAT, _CHAT, _EHOLD, _EMOVE = 12, 14, 16, 17
+_STRIDE = 18
 
 
 @register_vehicle
@@ -286,6 +309,8 @@ class Otter(VehicleModel):
     feels_current: ClassVar[bool] = True
     #: the hull's numbers (Fossen's Otter)
     hull: ClassVar[OtterHull] = OTTER
+    #: its above-water areas and wind coefficients (maacc_mj.environment, docs/vehicles.md)
+    windage: ClassVar[Windage] = OTTER_WINDAGE
     params: OtterParams
 
     # ------------------------------------------------------------------ building
@@ -413,6 +438,27 @@ class Otter(VehicleModel):
         self._reach = 2.0 * h.length + (0.25 + 1.0) * self.agents.radius  # hull, plane offset, slack
         self._dofs3 = np.stack([ix.dof_xy[:, 0], ix.dof_xy[:, 1], ix.dof_yaw], axis=1)
         self._rot = np.ones(n, complex)
+        # varying water and air (maacc_mj.environment): each boat's own current and wind
+        self._field = world.field   # a CurrentField when the current varies in space, else None
+        self._windm = world.wind    # a Wind when there is wind, else None
+        self._buf_C = np.zeros((0, n), complex)  # per step: each boat's current (field path)
+        self._zcur = np.zeros(n, complex)
+        self._U = self._S = self._Wt = np.zeros(0, complex)
+        if self._field is not None:
+            self._drift_max = self._field.max_speed(np.asarray(world.scenario.workspace.vertices, float))
+        if self._windm is not None:  # wind drift bound: the beam force at the gusts' 4 sigma over Y_v
+            wm = self._windm
+            U = float(np.hypot(*wm.mean)) + 4.0 * wm.gust_std()
+            w = self.windage
+            self._drift_max += 0.5 * w.rho_a * U * U * max(w.c_x * w.A_F, w.c_y * w.A_L) / h.X_u
+        # the current observer (autopilot.observe_current) and its GNSS velocity noise
+        self._that = ud[:, _WHAT:_WHAT + 2].view(np.complex128)[:, 0]
+        self._chat = ud[:, _CHAT:_CHAT + 2].view(np.complex128)[:, 0]
+        loc = world.scenario.localization
+        self._obs = CurrentObserver(M11=mj.body_mass, M22=h.M[1, 1], mxg=h.mass * h.xg, X_u=h.X_u, Y_v=h.Y_v,
+                                    tau=self.params.current_filter, velocity_sigma=(loc.velocity_sigma if loc else 0.0),
+                                    seed=int(world.scenario.sim.seed))
+        self._mode = self.params.current_feedforward
 
     def containment_speed(self, physics_step: float) -> float:
         """No clamp on the commands: they are not the hull's speed (the autopilot asks the
@@ -455,11 +501,18 @@ class Otter(VehicleModel):
             self._start[:, :, 0], self._start[:, :, 1] = self._qpos, self._qvel
             if self._prune:
                 self._prune_contacts(world, steps)
+            if self._field is not None or self._windm is not None:
+                self._prepare(world, steps)
         c = self._c
         e = self._rot = np.exp(-1j * self._psi)  # world → body
-        if self._velocity_mode and int(round(world.data.time / self._dt)) % self._every == 0:
-            self._autopilot()
-        nu = (self._zvel - self._zwind) * e  # u_r + i v_r: velocity through the water, body frame
+        field = self._field is not None
+        cur: Any = self._local_current(world, s) if field else self._zwind
+        tick = int(round(world.data.time / self._dt))
+        if tick % self._every == 0:
+            self._observe(tick // self._every, cur)
+            if self._velocity_mode:
+                self._autopilot(cur if field else complex(self._zwind[0]))
+        nu = (self._zvel - cur) * e  # u_r + i v_r: velocity through the water, body frame
         vr = nu.imag
         r = self._r
         # cross-flow drag by strips, and the rest of the linear sway damping
@@ -469,6 +522,12 @@ class Otter(VehicleModel):
         YN = w @ self._W  # (n, 2): (Y, −N) of the cross-flow drag
         N = -YN[:, 1]
         Y = c.a * r * nu.real - c.dY * vr - YN[:, 0]
+        Xb: Any = 0.0
+        extra = field or self._windm is not None
+        if extra:
+            Xb, Yb, Nb = self._extra_forces(e, nu, cur, s, field)
+            Y += Yb
+            N += Nb
         # propellers: force = gain · act with gain = k|n|, i.e. Fossen's k n|n|
         n_ = self._act
         gain = np.where(n_ > 0, c.k_pos, c.k_neg)
@@ -483,8 +542,63 @@ class Otter(VehicleModel):
         Y -= c.aI * gv - c.ak * gN
         # the body-frame force (thrust along the hull, the sway remainder) in the world frame;
         # the propellers' yaw moment is MuJoCo's (their actuators act on the yaw hinge)
-        self._zapp[:] = (T.sum(axis=1) + 1j * Y) / e
+        if extra:
+            self._zapp[:] = (T.sum(axis=1) + Xb + 1j * Y) / e
+        else:
+            self._zapp[:] = (T.sum(axis=1) + 1j * Y) / e
         self._fapp[:, 2] = N
+
+    # ------------------------------------------------------------------ varying water and air
+    def _prepare(self, world: "World", steps: int) -> None:
+        """Before an advance: the uniform current, the tide's factor and the wind at each step's
+        start (they depend on time only), and room for each boat's current per step."""
+        ts = world.data.time + self._dt * np.arange(steps)
+        if self._field is not None:
+            f = self._field
+            self._U = f.uniform_at(ts) @ np.array([1.0, 1j])
+            self._S = np.asarray(f.scale(ts), float) if not f.uniform else np.zeros(steps)
+            if len(self._buf_C) < steps:
+                self._buf_C = np.zeros((steps, self._n), complex)
+        if self._windm is not None:
+            self._Wt = self._windm.at(ts) @ np.array([1.0, 1j])
+
+    def _local_current(self, world: "World", s: int) -> np.ndarray:
+        """(n,) complex: the current at each boat's position at the start of step ``s``."""
+        f = self._field
+        assert f is not None
+        F = f.spatial(self._qpos[:, :2], float(world.data.time))
+        cur = self._U[s] + self._S[s] * (F[:, 0] + 1j * F[:, 1])
+        self._zcur[:] = cur
+        self._buf_C[s] = cur
+        return cur
+
+    def _extra_forces(self, e: np.ndarray, nu: np.ndarray, cur: Any, s: int,
+                      field: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Body-frame (X, Y, N) beyond the uniform-current model: each boat's own current (MuJoCo's
+        fluid forces were computed with ``opt.wind`` = 0: add what the local current changes in
+        them) and the wind on the above-water hull."""
+        n = self._n
+        X, Y, N = np.zeros(n), np.zeros(n), np.zeros(n)
+        if field:
+            a = self._c.a
+            nu0 = self._zvel * e  # ground velocity, body frame: what MuJoCo's fluid forces saw
+            stokes = self.hull.X_u * cur * e  # the pontoons' linear drag, −X_u (v − V_c) vs −X_u v
+            # the pontoons' virtual mass (sway): surge a v r and moment −a u v, at ν_r instead of ν
+            X += stokes.real + a * self._r * (nu.imag - nu0.imag)
+            Y += stokes.imag
+            N -= a * (nu.real * nu.imag - nu0.real * nu0.imag)
+        if self._windm is not None:
+            air = (self._Wt[s] - self._zvel) * e  # the air's velocity relative to the hull, body frame
+            fw = wind_force(self.windage, air)
+            X += fw[:, 0]
+            Y += fw[:, 1]
+            N += fw[:, 2]
+        return X, Y, N
+
+    def _observe(self, k: int, cur: Any) -> None:
+        """Every autopilot period (tick ``k``): the current observer's update."""
+        observe_current(self._obs, self._dt_ap, k, self._rot, self._zvel, self._r,
+                        self.hull.thrust(self._act).sum(axis=1), self._that, self._chat, self.hull)
 
     def _prune_contacts(self, world: "World", steps: int) -> None:
         """Before an advance of ``steps`` steps: hull–wall contacts on only for the boats that
@@ -502,9 +616,10 @@ class Otter(VehicleModel):
         # the broadphase filters bodies by the OR of their geoms' bits (compiled): keep it in step
         m.body_contype[self._bodies], m.body_conaffinity[self._bodies] = ct[:, 0] | ct[:, 1], ca[:, 0] | ca[:, 1]
 
-    def _autopilot(self) -> None:
+    def _autopilot(self, cur: Any) -> None:
+        known: Any = self._chat if self._mode == "estimated" else cur
         T = autopilot(self._gains, self._aphull, self._dt_ap, self._psi, self._rot, self._zvel, self._r,
-                      self._zcmd, complex(self._zwind[0]), self._state)
+                      self._zcmd, known, self._state)
         self._ctrl[:] = self.hull.shaft_speed(T)
 
     # ------------------------------------------------------------------ accounting
@@ -519,14 +634,21 @@ class Otter(VehicleModel):
         e = np.exp(-1j * psi)
         env = world.current
         cur: Any = complex(self._zwind[0])
-        if env is not None and not env.steady:
+        if self._field is not None:
+            cur = self._buf_C[:steps]
+        elif env is not None and not env.steady:
             cur = (env.current_at(log.t - dt) @ np.array([1.0, 1j]))[:, None]
         ur = ((vel[..., 0] + 1j * vel[..., 1] - cur) * e).real
         lr = self.hull.lever * vel[..., 2]
         up = np.stack([ur - lr, ur + lr], axis=-1)  # water-relative surge at the propellers (port +l)
-        energy = np.abs(T * up).sum(axis=0) * dt
+        per_step = np.abs(T * up)
+        energy = per_step.sum(axis=0) * dt
         impulse = np.abs(T).sum(axis=0) * dt
         ud = self._ud
+        hold = np.hypot(vel[..., 0], vel[..., 1]) < self.params.hold_speed  # (steps, n): holding station
+        e_step = per_step.sum(axis=2) * dt
+        ud[:, _EHOLD] += np.where(hold, e_step, 0.0).sum(axis=0)
+        ud[:, _EMOVE] += np.where(hold, 0.0, e_step).sum(axis=0)
         ud[:, _ENERGY:_ENERGY + 2] += energy
         ud[:, _IMPULSE:_IMPULSE + 2] += impulse
         world.energy.work += energy.sum(axis=1)
@@ -557,7 +679,24 @@ class Otter(VehicleModel):
             "boat_distance": ud[:, _DIST].copy(),
             "boat_tracking_error": ud[:, _TRACK].copy(),
             "boat_current": np.array(self._wind[:2]),
+            "boat_local_current": self.local_current(world),
+            "boat_wind": self.local_wind(world),
+            "boat_current_estimate": ud[:, _CHAT:_CHAT + 2].copy(),
+            "boat_hold_energy": ud[:, _EHOLD].copy(),
+            "boat_move_energy": ud[:, _EMOVE].copy(),
         }
+
+    def local_current(self, world: "World") -> np.ndarray:
+        """(n, 2) the current at each boat now (m/s, world frame)."""
+        if self._field is not None:
+            return self._field.at(self._qpos[:, :2], float(world.data.time))
+        return np.broadcast_to(np.array(self._wind[:2]), (self._n, 2)).copy()
+
+    def local_wind(self, world: "World") -> np.ndarray:
+        """(n, 2) the wind at each boat now (m/s at 10 m, world frame; uniform)."""
+        if self._windm is None:
+            return np.zeros((self._n, 2))
+        return np.broadcast_to(self._windm.at(float(world.data.time)), (self._n, 2)).copy()
 
     def summarize(self, m: Any) -> dict[str, Any]:
         N = len(m["t"]) - 1

@@ -53,8 +53,7 @@ import numpy as np
 from ..environment import OTTER_WINDAGE, Windage, wind_force
 from ..palette import agent_color
 from ..schema import key
-from .autopilot import (AutopilotGains, AutopilotHull, AutopilotState, CurrentObserver, autopilot,
-                        observe_current, ssa)
+from .autopilot import AutopilotGains, AutopilotHull, AutopilotState, CurrentObserver, autopilot, observe_current, ssa
 from .base import VehicleModel, register_vehicle
 
 if TYPE_CHECKING:

@@ -35,8 +35,12 @@ def test_vehicle_keys_are_validated_like_every_other_key():
         parse_scenario(_raw(heding=10.0), "x.toml")
     with pytest.raises(ScenarioError, match="agents.autopilot_rate.*positive"):
         parse_scenario(_raw(autopilot_rate=0.0), "x.toml")
-    with pytest.raises(ScenarioError, match="agents.current_feedforward.*true or false"):
+    with pytest.raises(ScenarioError, match="agents.current_feedforward.*estimated"):
         parse_scenario(_raw(current_feedforward="yes"), "x.toml")
+    # the boolean spelling from before issue 21: true = the oracle, false = off
+    assert parse_scenario(_raw(current_feedforward=True), "x.toml").agents.vehicle_params.current_feedforward == "true"
+    assert parse_scenario(_raw(current_feedforward=False), "x.toml").agents.vehicle_params.current_feedforward == "off"
+    assert parse_scenario(_raw(), "x.toml").agents.vehicle_params.current_feedforward == "estimated"
     raw = _raw(heading=10.0)
     raw["agents"]["vehicle"] = "holonomic"
     with pytest.raises(ScenarioError, match="agents.heading.*unknown key"):

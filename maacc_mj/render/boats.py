@@ -4,7 +4,9 @@ MuJoCo draws the hull itself, at true size, from the model's geoms (an Otter's t
 and deck, oriented by its yaw joint). At harbour scale a 2 m boat is a few pixels, so each
 boat also gets an outline chevron — an AIS-style symbol pointing along the heading, never
 smaller than :data:`ICON_PX` pixels — and the water current is drawn as an arrow in the
-upper-right corner of the harbour and written in the status line.
+upper-right corner of the harbour and written in the status line. A current that varies in
+space is drawn as arrows on the water (a grid over Ω, at the frame's time), and the wind as a
+yellow arrow in the upper-left corner (issue 21).
 """
 from __future__ import annotations
 
@@ -12,7 +14,8 @@ import math
 
 import numpy as np
 
-__all__ = ["ICON_PX", "chevron", "draw_boats", "draw_threats", "draw_current", "current_label"]
+__all__ = ["ICON_PX", "chevron", "draw_boats", "draw_threats", "draw_current", "current_label", "draw_field",
+           "draw_wind", "wind_label", "field_arrows"]
 
 #: the boat symbol's length on screen, at least (pixels)
 ICON_PX = 26.0
@@ -83,3 +86,70 @@ def current_label(current: np.ndarray) -> str:
         return "no current"
     ang = math.degrees(math.atan2(v[1], v[0])) % 360.0
     return f"current {speed:.2f} m/s {_ARROWS[int(round(ang / 45.0)) % 8]}{ang:.0f}°"
+
+
+#: arrows of a current field: about this many across the harbour, this long at the field's top speed (px)
+FIELD_ARROWS = 14
+FIELD_ARROW_PX = 34.0
+
+
+def field_arrows(field, t: float, workspace, n: int = FIELD_ARROWS) -> tuple[np.ndarray, np.ndarray, float]:
+    """Anchor points inside Ω (k, 2), the current there (k, 2) and the grid spacing (m)."""
+    verts = np.asarray(workspace.vertices, float)
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    step = float(max(hi - lo)) / n
+    xs = np.arange(lo[0] + 0.5 * step, hi[0], step)
+    ys = np.arange(lo[1] + 0.5 * step, hi[1], step)
+    X, Y = np.meshgrid(xs, ys)
+    q = np.stack([X.ravel(), Y.ravel()], -1)
+    q = q[workspace.contains(q, tol=1e-9)]
+    return q, field.at(q, float(t)), step
+
+
+def draw_field(batch, field, t: float, workspace, metres_per_px: float, line_px: float, vmax: float) -> None:
+    """Light-blue arrows of the current over the water, length ∝ speed (FIELD_ARROW_PX at ``vmax``)."""
+    q, V, step = field_arrows(field, t, workspace)
+    col = (0.55, 0.85, 1.0, 1.0)
+    scale = min(FIELD_ARROW_PX * metres_per_px, 0.9 * step) / max(vmax, 1e-9)
+    for p, v in zip(q, V):
+        sp = float(np.hypot(*v))
+        if sp < 1e-3:
+            continue
+        d = v / sp
+        L = sp * scale
+        a, b = p - 0.5 * L * d, p + 0.5 * L * d
+        nrm = np.array([-d[1], d[0]])
+        head = min(0.35 * L, 8 * metres_per_px)
+        batch.lines(np.array([a, b]), col, 1.4 * line_px, z=0.33)
+        batch.lines(np.array([b - head * d + 0.6 * head * nrm, b, b - head * d - 0.6 * head * nrm]), col,
+                    1.4 * line_px, z=0.33)
+
+
+def draw_wind(batch, wind: np.ndarray, workspace_vertices: np.ndarray, metres_per_px: float, line_px: float) -> None:
+    """A yellow arrow for the wind in the upper-left corner (60 px at 10 m/s)."""
+    v = np.asarray(wind, float)
+    speed = float(np.hypot(*v))
+    if speed < 1e-9:
+        return
+    verts = np.asarray(workspace_vertices, float)
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    L = min(160.0, 60.0 * speed / 10.0) * metres_per_px
+    d = v / speed
+    anchor = np.array([lo[0], hi[1]]) + np.array([1.0, -1.0]) * (0.5 * L + 25 * metres_per_px)
+    a, b = anchor - 0.5 * L * d, anchor + 0.5 * L * d
+    n = np.array([-d[1], d[0]])
+    head = 14 * metres_per_px
+    col = (1.0, 0.85, 0.2, 1.0)
+    batch.lines(np.array([a, b]), col, 2.5 * line_px, z=0.37)
+    batch.lines(np.array([b - head * d + 0.6 * head * n, b, b - head * d - 0.6 * head * n]), col, 2.5 * line_px,
+                z=0.37)
+
+
+def wind_label(wind: np.ndarray) -> str:
+    """``wind 8.5 m/s ↗20°`` (where it blows to), or nothing."""
+    v = np.asarray(wind, float)
+    speed = float(np.hypot(*v))
+    if speed < 5e-3:
+        return ""
+    ang = math.degrees(math.atan2(v[1], v[0])) % 360.0
+    return f"   wind {speed:.1f} m/s {_ARROWS[int(round(ang / 45.0)) % 8]}{ang:.0f}°"

@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 __all__ = ["plot_run", "plot_compare", "plot_energy_bars", "make_coverage_figure", "make_boat_figure",
+           "make_station_energy_figure",
            "make_snapshot_figure", "make_compare_figure", "make_energy_figure", "save_figure"]
 
 DPI = 110
@@ -173,6 +174,7 @@ RUN_FIGURES = {
     "snapshots": lambda s, m, sc: make_snapshot_figure(s, m, sc),
     "effects": _effects_figure,  # faults, comms, estimation (maacc_mj.render.effects)
     "boat_panels": lambda s, m, sc: make_boat_figure(s, m),  # a boat model's run (issue 9)
+    "station_energy": lambda s, m, sc: make_station_energy_figure(s, m, sc),  # issue 21
 }
 
 
@@ -183,6 +185,8 @@ def run_figures(metrics: Mapping[str, np.ndarray]) -> list[str]:
         names.append("effects")
     if "boat_thrust" in metrics:
         names.append("boat_panels")
+    if "boat_hold_energy" in metrics:
+        names.append("station_energy")
     return names
 
 
@@ -220,16 +224,75 @@ def make_boat_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarra
         axs[2].plot(t[1:], m["boat_tracking_error"][1:, i], color=c, lw=1.0)
         axs[3].plot(t, np.degrees(np.angle(np.exp(1j * m["boat_heading"][:, i]))), color=c, lw=1.0)
         axs[4].plot(t, m["boat_distance"][:, i], color=c, lw=1.5)
-    cur = m["boat_current"]
-    axs[5].plot(t, np.hypot(cur[:, 0], cur[:, 1]), color="k", lw=1.5)
+    if "boat_local_current" in m:  # each boat's own current (issue 21), the wind dashed
+        for i, c in enumerate(cols):
+            lc = m["boat_local_current"][:, i]
+            axs[5].plot(t, np.hypot(lc[:, 0], lc[:, 1]), color=c, lw=1.2)
+        wnd = m["boat_wind"][:, 0]
+        if np.any(wnd != 0):
+            ax_w = axs[5].twinx()
+            ax_w.plot(t, np.hypot(wnd[:, 0], wnd[:, 1]), color="k", lw=1.0, ls="--")
+            ax_w.set_ylabel("wind (m/s, --)", fontsize=9)
+    else:
+        cur = m["boat_current"]
+        axs[5].plot(t, np.hypot(cur[:, 0], cur[:, 1]), color="k", lw=1.5)
     titles = ["propeller thrust (N; port —, starboard --)", "thrust energy ∫|T u_rel| dt (kJ)",
               "tracking error ‖u_cmd − v‖ (m/s, period mean)", "heading (deg)",
-              "distance travelled (m)", "current speed (m/s)"]
+              "distance travelled (m)", "current speed at each boat (m/s)"]
     for a, title in zip(axs, titles):
         a.set_title(title, fontsize=10)
         a.set_xlabel("t (s)")
         a.grid(alpha=0.3)
     axs[1].legend(fontsize=8)
+    return fig
+
+
+def make_station_energy_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],
+                               scenario=None) -> Figure:
+    """Thrust energy holding station vs moving, per boat; the station-keeping power over the
+    harbour from the current and wind fields, weighted by the risk density φ(·, 0) (W per unit
+    of mean density: where holding station both matters and costs), and the thrust it takes."""
+    from matplotlib.patches import Polygon
+
+    from ..vehicles.station import station_map
+
+    sc = _scenario_from(summary, scenario)
+    m = metrics
+    N = len(m["t"]) - 1
+    hold, move = np.asarray(m["boat_hold_energy"][N]) / 1e3, np.asarray(m["boat_move_energy"][N]) / 1e3
+    n = len(hold)
+    fig = Figure(figsize=(15, 4.6), layout="constrained")
+    axs = fig.subplots(1, 3)
+    x = np.arange(n)
+    axs[0].bar(x, hold, color="tab:blue", label="holding station")
+    axs[0].bar(x, move, bottom=hold, color="tab:orange", label="moving")
+    axs[0].set_xticks(x, [f"{i + 1}" for i in x])
+    axs[0].set_xlabel("boat")
+    axs[0].set_title("thrust energy ∫|T u_rel| dt (kJ)", fontsize=10)
+    axs[0].legend(fontsize=8)
+    sm = station_map(sc)
+    X, Y = sm["X"], sm["Y"]
+    phi = sm["phi"]
+    weighted = sm["power"] * phi / np.nanmean(phi)
+    verts = np.asarray(sc.workspace.vertices, float)
+    ext = (X[0, 0], X[0, -1], Y[0, 0], Y[-1, 0])
+    for ax, img, title, cmap in ((axs[1], weighted, "station-keeping power × φ/φ̄ (W)", "magma"),
+                                 (axs[2], sm["thrust"], "station-keeping thrust |T_p| + |T_s| (N)", "viridis")):
+        im = ax.imshow(np.ma.masked_invalid(img), origin="lower", extent=ext, cmap=cmap, aspect="equal",
+                       interpolation="nearest")
+        fig.colorbar(im, ax=ax, shrink=0.85)
+        ax.add_patch(Polygon(verts, closed=True, fill=False, ec="k", lw=1.2))
+        ax.set_title(title, fontsize=10)
+    env = sc.environment
+    k = max(1, X.shape[0] // 15)
+    q = np.stack([X[::k, ::k].ravel(), Y[::k, ::k].ravel()], -1)
+    V = env.field().at(q, 0.0)
+    inside = sc.workspace.contains(q, tol=1e-9)
+    axs[2].quiver(q[inside, 0], q[inside, 1], V[inside, 0], V[inside, 1], color="w", width=0.004)
+    wind = " ".join(f"{w:g}" for w in env.wind)
+    axs[1].set_xlabel(f"density-weighted mean {sm['density_weighted_power']:.2f} W, mean {sm['mean_power']:.2f} W; "
+                      f"wind ({wind}) m/s", fontsize=8)
+    axs[2].set_xlabel("arrows: the current at t = 0; blank: cannot hold station", fontsize=8)
     return fig
 
 

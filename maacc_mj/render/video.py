@@ -401,12 +401,19 @@ class FrameRenderer:
         cents, _, _ = self.rec.control_at(t)
         r = sc.agents.radius
         if self._boats:
-            from .boats import draw_boats, draw_current, draw_threats
+            from .boats import draw_boats, draw_current, draw_field, draw_threats, draw_wind
 
             r = max(r, 9.0 * self._mpp)  # centroid markers a few pixels wide at any scale
             draw_boats(b, pos, self.index.headings(self._qpos), self._colors, self._mpp,
                        2.0 * sc.agents.radius, w)
-            draw_current(b, self._boat_row("boat_current", t), self._outline, self._mpp, w)
+            env = sc.environment
+            if env.has_field:  # a current that varies in space: arrows on the water
+                field = self._field_cache()
+                draw_field(b, field, t, sc.workspace, self._mpp, w, self._field_vmax)
+            else:
+                draw_current(b, self._boat_row("boat_current", t), self._outline, self._mpp, w)
+            if "boat_wind" in self.rec.boat:
+                draw_wind(b, np.asarray(self._boat_row("boat_wind", t))[0], self._outline, self._mpp, w)
             draw_threats(b, targets, self.rec.target_velocity_at(t), self._mpp, w)
         r *= self.opts.centroid_scale
         for i, c in enumerate(self._colors):
@@ -421,6 +428,18 @@ class FrameRenderer:
 
             add_video_overlays(b, self.rec, t, self._colors, w, believed=self.opts.believed_cells)
 
+    def _field_cache(self):
+        """The scenario's current field and its top speed over the arrows' grid (once)."""
+        if getattr(self, "_field", None) is None:
+            from .boats import field_arrows
+
+            sc = self.rec.scenario
+            self._field = sc.environment.field()
+            ts = np.linspace(0.0, sc.sim.duration, 5)
+            self._field_vmax = max(float(np.hypot(*field_arrows(self._field, t, sc.workspace)[1].T).max(initial=0.0))
+                                   for t in ts)
+        return self._field
+
     def _boat_row(self, key: str, t: float) -> np.ndarray:
         """A ``boat_*`` array at time t, linear between control instants."""
         a, tk = self.rec.boat[key], self.rec.t
@@ -430,14 +449,23 @@ class FrameRenderer:
         w = float(np.clip((t - tk[k]) / (tk[k + 1] - tk[k]), 0.0, 1.0))
         return (1 - w) * np.asarray(a[k]) + w * np.asarray(a[k + 1])
 
+    def _current_text(self, t: float) -> str:
+        from .boats import current_label
+
+        if self.rec.scenario.environment.has_field and "boat_local_current" in self.rec.boat:
+            sp = np.hypot(*np.asarray(self._boat_row("boat_local_current", t)).T)
+            return f"current at the boats {sp.min():.2f}-{sp.max():.2f} m/s"
+        return current_label(self._boat_row("boat_current", t))
+
     def status(self, t: float) -> str:
         _, hn, energy = self.rec.control_at(t)
         if self._boats:
-            from .boats import current_label
+            from .boats import current_label, wind_label
 
             kj = float(np.nansum(self._boat_row("boat_thrust_energy", t))) / 1e3
             return (f"t = {t:5.0f} s   {self.rec.controller}   H_norm {hn:.3f}   "
-                    f"thrust {kj:.1f} kJ   {current_label(self._boat_row('boat_current', t))}")
+                    f"thrust {kj:.1f} kJ   {self._current_text(t)}"
+                    f"{wind_label(self._boat_row('boat_wind', t)[0]) if 'boat_wind' in self.rec.boat else ''}")
         return (f"t = {t:6.1f} s   {self.rec.controller}   H_norm = {hn:.4f}   "
                 f"team energy = {energy:.3f}")
 

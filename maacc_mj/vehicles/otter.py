@@ -458,6 +458,7 @@ class Otter(VehicleModel):
                                     tau=self.params.current_filter, velocity_sigma=(loc.velocity_sigma if loc else 0.0),
                                     seed=int(world.scenario.sim.seed))
         self._mode = self.params.current_feedforward
+        self._scenario = world.scenario
 
     def containment_speed(self, physics_step: float) -> float:
         """No clamp on the commands: they are not the hull's speed (the autopilot asks the
@@ -710,4 +711,34 @@ class Otter(VehicleModel):
             "distance": np.asarray(m["boat_distance"][N]).tolist(),
             "mean_tracking_error": (np.mean(track, axis=0).tolist() if N > 0 else None),
             "final_heading_deg": np.degrees(ssa(np.asarray(m["boat_heading"][N]))).tolist(),
+            **self._summarize_environment(m, N),
         }}
+
+    def _summarize_environment(self, m: Any, N: int) -> dict[str, Any]:
+        """Issue 21's answers: thrust energy holding station vs moving, the current estimate's
+        error, the station-keeping cost over the harbour."""
+        out: dict[str, Any] = {"current_feedforward": self.params.current_feedforward}
+        if "boat_hold_energy" not in m:
+            return out
+        hold, move = np.asarray(m["boat_hold_energy"][N]), np.asarray(m["boat_move_energy"][N])
+        t = np.asarray(m["t"])
+        speed = np.hypot(*np.moveaxis(np.asarray(m["velocities"]), -1, 0))
+        est = np.asarray(m["boat_current_estimate"]) - np.asarray(m["boat_local_current"])
+        late = t >= min(30.0, 0.5 * t[-1])
+        out.update({
+            "hold_thrust_energy": hold.tolist(), "move_thrust_energy": move.tolist(),
+            "team_hold_thrust_energy": float(hold.sum()), "team_move_thrust_energy": float(move.sum()),
+            "hold_time_fraction": np.mean(speed[1:] < self.params.hold_speed, axis=0).tolist() if N > 0 else None,
+            # the estimator (whatever the feed-forward used): RMS of |V̂_c − V_c| from 30 s (or half-way) on
+            "current_estimate_rms_error": np.sqrt(np.mean(np.sum(est[late] ** 2, axis=-1), axis=0)).tolist(),
+        })
+        sc = getattr(self, "_scenario", None)
+        env = sc.environment if sc is not None else None
+        if env is not None and (env.has_current or env.has_field or env.wind != (0.0, 0.0)):
+            from .station import station_map
+
+            sm = station_map(sc, res=30, samples=4)
+            out["station_keeping"] = {"mean_power_W": sm["mean_power"],
+                                      "density_weighted_power_W": sm["density_weighted_power"],
+                                      "holdable_fraction": sm["holdable_fraction"]}
+        return out

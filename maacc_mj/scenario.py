@@ -619,6 +619,15 @@ def _check_density(source: str, p: Mapping[str, Any]) -> None:
 
 
 #: (Scenario fields it needs, check(source, parts)): run when those sections parsed
+def _distance_to_polygon(points: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    """(m,) distance from each point to the closed polygon's edges."""
+    a, b = verts, np.roll(verts, -1, axis=0)
+    d = b - a
+    t = np.clip(((points[:, None, :] - a[None]) * d[None]).sum(-1) / np.maximum((d * d).sum(-1), 1e-300), 0.0, 1.0)
+    near = a[None] + t[..., None] * d[None]
+    return np.sqrt(((points[:, None, :] - near) ** 2).sum(-1)).min(axis=1)
+
+
 def _check_environment(source: str, p: Mapping[str, Any]) -> None:
     """A current field covers the water, has no land (NaN) in it, and a boat can hold station
     in it (a warning when the field is faster than the Otter's top speed)."""
@@ -644,8 +653,7 @@ def _check_environment(source: str, p: Mapping[str, Any]) -> None:
             wet = ws.inside(nodes)
             # nodes within one grid cell of the shore may be land (the grid's resolution)
             cell = float(max(np.diff(g.x).max(), np.diff(g.y).max()))
-            A, b = ws.halfplanes()
-            depth = (b[None, :] - nodes @ A.T).min(axis=1)
+            depth = _distance_to_polygon(nodes, verts)
             bad = np.nonzero(wet & (depth > cell))[0]
             if len(bad):
                 q = nodes[bad[0]]

@@ -146,10 +146,10 @@ def draw_wind(batch, wind: np.ndarray, workspace_vertices: np.ndarray, metres_pe
 
 
 def wind_label(wind: np.ndarray) -> str:
-    """``wind 8.5 m/s ↗20°`` (where it blows to), or nothing."""
+    """``wind 8.5 m/s ↗20°`` (where it blows to), or "" when calm."""
     v = np.asarray(wind, float)
     speed = float(np.hypot(*v))
     if speed < 5e-3:
         return ""
     ang = math.degrees(math.atan2(v[1], v[0])) % 360.0
-    return f"   wind {speed:.1f} m/s {_ARROWS[int(round(ang / 45.0)) % 8]}{ang:.0f}°"
+    return f"wind {speed:.1f} m/s {_ARROWS[int(round(ang / 45.0)) % 8]}{ang:.0f}°"

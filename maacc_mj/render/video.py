@@ -449,23 +449,24 @@ class FrameRenderer:
         w = float(np.clip((t - tk[k]) / (tk[k + 1] - tk[k]), 0.0, 1.0))
         return (1 - w) * np.asarray(a[k]) + w * np.asarray(a[k + 1])
 
-    def _current_text(self, t: float) -> str:
-        from .boats import current_label
-
-        if self.rec.scenario.environment.has_field and "boat_local_current" in self.rec.boat:
-            sp = np.hypot(*np.asarray(self._boat_row("boat_local_current", t)).T)
-            return f"current at the boats {sp.min():.2f}-{sp.max():.2f} m/s"
-        return current_label(self._boat_row("boat_current", t))
-
     def status(self, t: float) -> str:
         _, hn, energy = self.rec.control_at(t)
         if self._boats:
             from .boats import current_label, wind_label
 
             kj = float(np.nansum(self._boat_row("boat_thrust_energy", t))) / 1e3
+            env = self.rec.scenario.environment
+            if env.has_field or "boat_wind" in self.rec.boat and np.any(self.rec.boat["boat_wind"]):
+                # varying water and air (issue 21): a shorter line with the current at the boats and the wind
+                if env.has_field and "boat_local_current" in self.rec.boat:
+                    sp = np.hypot(*np.asarray(self._boat_row("boat_local_current", t)).T)
+                    cur = f"current {sp.min():.2f}-{sp.max():.2f} m/s"
+                else:
+                    cur = current_label(self._boat_row("boat_current", t))
+                wind = wind_label(self._boat_row("boat_wind", t)[0]).strip() if "boat_wind" in self.rec.boat else ""
+                return f"t = {t:4.0f} s  {self.rec.controller}  H {hn:.3f}  {kj:.1f} kJ  {cur}  {wind}".rstrip()
             return (f"t = {t:5.0f} s   {self.rec.controller}   H_norm {hn:.3f}   "
-                    f"thrust {kj:.1f} kJ   {self._current_text(t)}"
-                    f"{wind_label(self._boat_row('boat_wind', t)[0]) if 'boat_wind' in self.rec.boat else ''}")
+                    f"thrust {kj:.1f} kJ   {current_label(self._boat_row('boat_current', t))}")
         return (f"t = {t:6.1f} s   {self.rec.controller}   H_norm = {hn:.4f}   "
                 f"team energy = {energy:.3f}")
 

@@ -38,14 +38,16 @@ def station_keeping(current: np.ndarray, wind: np.ndarray, hull: Any = None, win
 
         hull = OTTER
     V = np.asarray(current, float) @ np.array([1.0, 1j])
-    W = np.broadcast_to(np.asarray(wind, float), np.shape(current)) @ np.array([1.0, 1j])
+    one_wind = np.ndim(wind) == 1  # the same wind everywhere: its force depends on the heading only
+    W = np.asarray(wind, float) @ np.array([1.0, 1j])
     psi = 2 * np.pi * np.arange(n_headings) / n_headings
     e = np.exp(-1j * psi)[None, :]
     c = V[:, None] * e            # water velocity over the hull, body frame
     ur, vr = -c.real, -c.imag     # the hull's velocity through the water
-    Ycf, _ = hull.crossflow(vr, np.zeros_like(vr))
+    xs, k_strip = hull.strips  # the cross-flow drag at r = 0: every strip sees v_r (its moment cancels)
+    Ycf = -k_strip * len(xs) * np.abs(vr) * vr
     a = hull.added_mass[1] - hull.added_mass[0]  # Y_v̇ − X_u̇
-    fw = wind_force(windage, W[:, None] * e)
+    fw = wind_force(windage, (np.atleast_1d(W)[:, None] if not one_wind else W) * e)
     X = -hull.X_u * ur + fw[..., 0]
     Y = -hull.Y_v * vr + Ycf + fw[..., 1]
     N = -a * ur * vr + fw[..., 2]
@@ -65,7 +67,7 @@ def station_keeping(current: np.ndarray, wind: np.ndarray, hull: Any = None, win
     # ties (bow or stern into the flow: the same power) go to the bow, ahead thrust
     k = np.argmin(np.where(ok, P + 1e-9 * T + 1e-6 * (XT < 0), np.inf), axis=1)
     rows = np.arange(len(V))
-    still = (np.abs(V) == 0) & (np.abs(W) == 0)
+    still = (np.abs(V) == 0) & (np.abs(W) == 0)  # (m,), W broadcast
     power = np.where(still, 0.0, P[rows, k])
     thrust = np.where(still, 0.0, T[rows, k])
     heading = psi[k] + f[rows, k] * (2 * np.pi / n_headings)
@@ -90,11 +92,13 @@ def station_map(scenario: Any, res: int = 60, samples: int = 8) -> dict[str, Any
     wind = np.asarray(env.wind, float)
     P = np.zeros(len(qi))
     T = np.zeros(len(qi))
-    ts = np.linspace(0.0, scenario.sim.duration, samples)
+    ts = np.linspace(0.0, scenario.sim.duration, samples if not field.steady else 1)
     for t in ts:
-        cost = station_keeping(field.at(qi, float(t)), wind)
-        P += cost.power / len(ts)
-        T += cost.thrust / len(ts)
+        Vc = field.at(qi, float(t))
+        uniq, inv = np.unique(np.round(Vc, 12), axis=0, return_inverse=True)  # fields repeat themselves
+        cost = station_keeping(uniq, wind)
+        P += cost.power[inv.ravel()] / len(ts)
+        T += cost.thrust[inv.ravel()] / len(ts)
     tp, _ = targets_state(scenario.target_paths(), 0.0)
     phi = RiskDensity(scenario.density.phi0, scenario.density.beta, tp).phi(qi)
     finite = np.isfinite(P)

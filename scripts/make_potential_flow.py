@@ -117,7 +117,8 @@ def potential_flow(bounds, resolution: float, flow, obstacles) -> dict[str, np.n
             minus[0, :] = np.nan
         central = (plus - minus) / (2 * h)
         fwd, bwd = (plus - phi) / h, (phi - minus) / h
-        g = np.where(np.isfinite(central), central, np.where(np.isfinite(fwd), fwd, np.where(np.isfinite(bwd), bwd, 0.0)))
+        one_sided = np.where(np.isfinite(fwd), fwd, np.where(np.isfinite(bwd), bwd, 0.0))
+        g = np.where(np.isfinite(central), central, one_sided)
         return np.where(land, np.nan, g)
 
     u = gradient(1, x[1] - x[0])

@@ -33,10 +33,10 @@ class StationCost:
 def station_keeping(current: np.ndarray, wind: np.ndarray, hull: Any = None, windage: Windage = OTTER_WINDAGE,
                     n_headings: int = 360) -> StationCost:
     """The cost of holding station in currents ``current`` (m, 2) and winds ``wind`` (m, 2) or (2,)."""
-    if hull is None:
-        from .otter import OTTER
+    if hull is None:  # the Otter's (through the registry: otter.py imports this module)
+        from .base import get_vehicle
 
-        hull = OTTER
+        hull = get_vehicle("otter").hull  # type: ignore[attr-defined]
     V = np.asarray(current, float) @ np.array([1.0, 1j])
     one_wind = np.ndim(wind) == 1  # the same wind everywhere: its force depends on the heading only
     W = np.asarray(wind, float) @ np.array([1.0, 1j])

@@ -678,7 +678,8 @@ class Otter(VehicleModel):
             "boat_thrust_impulse": ud[:, _IMPULSE:_IMPULSE + 2].copy(),
             "boat_distance": ud[:, _DIST].copy(),
             "boat_tracking_error": ud[:, _TRACK].copy(),
-            "boat_current": np.array(self._wind[:2]),
+            "boat_current": (np.array(self._wind[:2]) if self._field is None
+                             else self._field.uniform_at(float(world.data.time))),
             "boat_local_current": self.local_current(world),
             "boat_wind": self.local_wind(world),
             "boat_current_estimate": ud[:, _CHAT:_CHAT + 2].copy(),

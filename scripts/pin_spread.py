@@ -94,8 +94,9 @@ def main() -> int:
     for arr, (d, tol, case, name) in sorted(by_array.items()):
         mark = "" if d <= tol else "   <-- beyond tolerance"
         print(f"{arr:24s} {d:14.3g} {tol:10.3g}  {case}; {name}{mark}")
-    special = ", ".join(sorted(TOLERANCES))
-    print(f"\n(deviations relative to each array's largest magnitude, except the absolute ones: {special})")
+    special = ", ".join(sorted(k for k, (kind, _) in TOLERANCES.items() if kind != "scale"))
+    print(f"\n(deviations relative to each array's largest magnitude, except the absolute ones: {special}, t, "
+          "trace_t; the learners' status by class and their iterations at LEARNED steps, tests/pinned.py)")
     return int(any(d > tol for d, tol, _, _ in by_array.values()))
 
 

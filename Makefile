@@ -5,7 +5,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test test-fast lint bench install sysdeps clean
+.PHONY: demo test test-fast lint bench docs install sysdeps clean
 
 $(STAMP): pyproject.toml
 	@bash scripts/sysdeps.sh
@@ -36,6 +36,10 @@ lint: $(STAMP)
 ## Every benchmark under benchmarks/ (figures go to docs/benchmarks.md by hand).
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VPY) $$b || exit 1; done
+
+## Recompute every figure README.md and docs/ publish and rewrite them (scripts/docs_numbers.py, ~3 min).
+docs: $(STAMP)
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VPY) scripts/docs_numbers.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -161,6 +161,10 @@ class ClosedLoop:
         #: who commands (the controller's name, for errors); set by :meth:`apply`
         self.commander = "command"
         self._speed_warned = False
+        #: how many (period, agent) commands this episode clamped to :attr:`speed_bound`, and
+        #: the time of the first (None: none was): ``summary.json``'s ``clamped``
+        self.clamped_commands = 0
+        self.first_clamp_t: float | None = None
 
     # ------------------------------------------------------------------ clock
     @property
@@ -196,6 +200,8 @@ class ClosedLoop:
             self.world.set_positions(np.asarray(positions, float).reshape(self.n, 2))
         self.k = 0
         self._speed_warned = False
+        self.clamped_commands = 0
+        self.first_clamp_t = None
         for h in self.hooks:
             if callable(getattr(h, "reset", None)):
                 h.reset(self)
@@ -224,9 +230,9 @@ class ClosedLoop:
         command as applied (no checks: see :meth:`apply`)."""
         for h in self._command_hooks:
             u = h.command(self, u)
-        return self.world.command(self._bounded(u))
+        return self.world.command(self._bounded(u, count=True))
 
-    def _bounded(self, u: np.ndarray) -> np.ndarray:
+    def _bounded(self, u: np.ndarray, count: bool = False) -> np.ndarray:
         """``u`` with every agent's speed at most :attr:`speed_bound` (the first clamp of an
         episode is reported with a :class:`~maacc_mj.guards.SpeedLimitWarning`)."""
         u = np.asarray(u, dtype=float).reshape(self.n, 2)
@@ -235,6 +241,10 @@ class ClosedLoop:
             raise ControllerError(self.commander, self.t, f"non-finite command {u[i].tolist()} after the "
                                   f"command hooks", agent=i)
         out, over = limit_speed(u, self.speed_bound)
+        if count and over.any():  # applied, not previewed
+            self.clamped_commands += int(over.sum())
+            if self.first_clamp_t is None:
+                self.first_clamp_t = self.t
         if over.any() and not self._speed_warned:
             self._speed_warned = True
             i = int(np.argmax(over))

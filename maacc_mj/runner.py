@@ -8,6 +8,7 @@ time), records every row and writes the results folder.
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -276,6 +277,9 @@ def run(
     wall = time.perf_counter() - t0
     metrics = rec.arrays()
     summary = make_summary(scenario, cname, cparams, seed, metrics, world, wall)
+    # a run whose commands were clamped to the walls' speed bound is not the law's own run
+    summary["clamped"] = {"commands": loop.clamped_commands, "first_t": loop.first_clamp_t,
+                          "speed_bound": loop.speed_bound if math.isfinite(loop.speed_bound) else None}
     for h in finishers:  # faults, comms, estimation: their arrays and answers (maacc_mj.effects)
         h.finish(loop, metrics, summary, rerun)
     result = RunResult(scenario, cname, cparams, seed, metrics, summary, wall, world=world)

@@ -1,0 +1,524 @@
+"""The figures README.md and docs/ publish, computed by the code (``make docs``).
+
+Every number in the documentation that a run can produce is a *figure* here: a function that
+runs what it needs and returns its values (plain floats), and a function that renders them
+as the markdown text the documents show between marker comments::
+
+    <!-- docs-numbers:NAME -->text written by this script<!-- /docs-numbers -->
+
+``python scripts/docs_numbers.py`` computes every figure, writes the values to
+``docs/numbers.json`` (with the versions and machine they were computed on) and rewrites
+every marked block from them. ``--only NAME`` recomputes some, ``--from-cache`` only
+re-renders the documents from ``docs/numbers.json``, ``--check`` recomputes and reports the
+figures that moved without writing anything (exit 1).
+
+``tests/test_docs_numbers.py`` checks that every block is exactly the rendering of the cached
+values (so a hand edit fails), and recomputes the cheap figures — and a representative subset
+of the expensive one, the gains study of docs/sweeps.md — against the cache within each
+figure's tolerance (:attr:`Figure.rtol`, :attr:`Figure.atol`). Timings are machine-dependent
+and are not figures: the documents say beside them which machine measured them.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import functools
+import json
+import math
+import platform
+import re
+import sys
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+CACHE = ROOT / "docs" / "numbers.json"
+DOCUMENTS = ("README.md", "docs/*.md")
+MARKER = re.compile(r"<!-- docs-numbers:([A-Za-z0-9_.-]+) -->(.*?)<!-- /docs-numbers -->", re.S)
+
+Values = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One published figure: ``compute() -> values``, ``render(values) -> markdown``.
+
+    ``rtol``/``atol``: how far a recomputation may be from the cached values (on every number
+    in them) and still be the published figure. ``why``: the reason for that tolerance.
+    ``cheap``: the test recomputes it (seconds); otherwise ``subset`` recomputes part of it
+    for real and the test compares that part."""
+
+    name: str
+    compute: Callable[[], Values]
+    render: Callable[[Values], str]
+    rtol: float = 1e-3
+    atol: float = 0.0
+    why: str = ("team energies of deterministic runs: the spread across BLAS kernels and CPUs is "
+                "≈ 1e-12 relative; published at 4 significant figures")
+    cheap: bool = True
+    subset: Callable[[], Values] | None = None
+
+
+FIGURES: dict[str, Figure] = {}
+
+
+def figure(name: str, render: Callable[[Values], str], **kw: Any) -> Callable[[Callable[[], Values]], Callable[[], Values]]:
+    def deco(fn: Callable[[], Values]) -> Callable[[], Values]:
+        FIGURES[name] = Figure(name, fn, render, **kw)
+        return fn
+    return deco
+
+
+# ------------------------------------------------------------------------------------ runs
+def _key(d: Mapping[str, Any] | None) -> str:
+    return json.dumps(dict(d or {}), sort_keys=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _run(scenario: str, controller: str, params: str = "{}", overrides: str = "{}") -> dict[str, Any]:
+    """One run's summary (memoised: figures that share a run share it)."""
+    import warnings
+
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a clamp is recorded in summary["clamped"]
+        r = run(load_scenario(scenario, json.loads(overrides)), controller,
+                params=json.loads(params) or None, progress=False)
+    return dict(r.summary)
+
+
+def energy(scenario: str, controller: str, params: Mapping[str, Any] | None = None,
+           overrides: Mapping[str, Any] | None = None) -> float:
+    return float(_run(scenario, controller, _key(params), _key(overrides))["team_energy"])
+
+
+THESIS = {"thesis_one_target_linear": ("linear_1_target", "one target, linear"),
+          "thesis_three_targets_linear": ("linear_3_targets", "three targets, linear"),
+          "thesis_one_target_oscillating": ("oscillating_1_target", "one target, oscillating")}
+
+
+def _f4(x: float) -> str:
+    return f"{x:.4f}"
+
+
+def sci(x: float, digits: int = 1) -> str:
+    """``6.0e-4``, not ``6.0e-04``."""
+    m, e = f"{x:.{digits}e}".split("e")
+    return f"{m}e{int(e)}"
+
+
+# ------------------------------------------------------------------ README: against the thesis
+def _thesis_table(v: Values) -> str:
+    head = ("| scenario | CORTES-CVT ours | thesis | PI, thesis model at J_ii = 0 | thesis PI | "
+            "NN (consistent model) | thesis NN |\n|---|---|---|---|---|---|---|\n")
+    rows = []
+    for sname, (_, label) in THESIS.items():
+        r = v[sname]
+        rows.append(f"| {label} | {_f4(r['cortes'])} | {r['cortes_thesis']} | {_f4(r['pi_thesis_j0'])} | "
+                    f"{r['pi_thesis']} | {_f4(r['nn_consistent'])} | {r['nn_thesis']} |")
+    return "\n" + head + "\n".join(rows) + "\n"
+
+
+@figure("thesis-energy-table", _thesis_table,
+        why="deterministic runs; the learners' gains are Riccati solutions to 1e-7, so their "
+            "energies move like the fixed laws' (≈ 1e-12 across machines); 4 significant figures")
+def thesis_energy_table() -> Values:
+    from maacc_mj.reports import thesis_tables
+
+    T = thesis_tables()["table_4_5_team_energy"]
+    out: Values = {}
+    for sname, (tk, _) in THESIS.items():
+        out[sname] = {"cortes": energy(sname, "cortes"),
+                      "pi_thesis_j0": energy(sname, "maacc_pi", {"error_model": "thesis_j0"}),
+                      "nn_consistent": energy(sname, "maacc_nn", {"error_model": "consistent"}),
+                      "cortes_thesis": T[tk]["cortes_cvt"], "pi_thesis": T[tk]["maacc_rl_pi"],
+                      "nn_thesis": T[tk]["maacc_rl_nn"]}
+    return out
+
+
+@figure("cortes-one-target", lambda v: _f4(v["energy"]))
+def cortes_one_target() -> Values:
+    return {"energy": energy("thesis_one_target_linear", "cortes")}
+
+
+@figure("cortes-one-target-short", lambda v: f"{v['energy']:.2f}")
+def cortes_one_target_short() -> Values:
+    return cortes_one_target()
+
+
+KV = {"agents.kv": 2000.0}
+KV_FINE = {"agents.kv": 2000.0, "sim.physics_step": 0.0005}
+
+
+def _kv_render(v: Values) -> str:
+    return (f"with a near-ideal actuator (`--set agents.kv=2000 --set sim.physics_step=0.0005`, "
+            f"τ = 0.5 ms; the finer step lets the walls hold the same speeds) the same run gives "
+            f"{_f4(v['fine'])} — at the default 5 ms step such a stiff actuator is held to "
+            f"{v['bound']:.2g} m/s, {v['clamped']} commands are clamped (a warning, and "
+            f"`summary.json`'s `clamped`) and the run gives {_f4(v['default_step'])} —")
+
+
+@figure("kv2000", _kv_render)
+def kv2000() -> Values:
+    s = _run("thesis_one_target_linear", "cortes", "{}", _key(KV))
+    return {"fine": energy("thesis_one_target_linear", "cortes", overrides=KV_FINE),
+            "default_step": float(s["team_energy"]), "clamped": int(s["clamped"]["commands"]),
+            "bound": float(s["clamped"]["speed_bound"])}
+
+
+def _learner_energy(name: str, scenario: str, controller: str, params: Mapping[str, Any], fmt: str = "{:.2f}") -> None:
+    def compute() -> Values:
+        return {"energy": energy(scenario, controller, params)}
+    FIGURES[name] = Figure(name, compute, lambda v: fmt.format(v["energy"]),
+                           why="a learner whose gains are Riccati solutions to ≤ 1e-7; 3 significant "
+                               "figures published")
+
+
+_learner_energy("pi-thesis-noguard", "thesis_one_target_linear", "maacc_pi",
+                {"error_model": "thesis", "require_ascent": False})
+_learner_energy("pi-thesis-j0", "thesis_one_target_linear", "maacc_pi", {"error_model": "thesis_j0"}, "{:.4f}")
+_learner_energy("pi-thesis-guard", "thesis_one_target_linear", "maacc_pi", {"error_model": "thesis"})
+_learner_energy("pi-consistent-noguard", "thesis_one_target_linear", "maacc_pi",
+                {"error_model": "consistent", "require_ascent": False})
+_learner_energy("pi-consistent-guard", "thesis_one_target_linear", "maacc_pi", {"error_model": "consistent"})
+_learner_energy("pi-consistent-noguard-osc", "thesis_one_target_oscillating", "maacc_pi",
+                {"error_model": "consistent", "require_ascent": False})
+_learner_energy("pi-consistent-guard-osc", "thesis_one_target_oscillating", "maacc_pi",
+                {"error_model": "consistent"})
+
+
+# ------------------------------------------------------------------------ docs/faults.md
+def _fault_scenario(agent: int, *, silent: bool, announce: bool = False, duration: float | None = None,
+                    reference: str | None = None) -> Any:
+    from maacc_mj.scenario import load_scenario, parse_scenario
+
+    raw = copy.deepcopy(dict(load_scenario("static_density").raw))
+    raw["faults"] = [{"at": 40.0, "agent": agent, "kind": "loss", **({"announce": True} if announce else {})}]
+    if silent or announce:
+        raw["execution"] = {"mode": "distributed", **({"reference": reference} if reference else {})}
+    if silent:
+        raw["comms"] = {"timeout": 3.0}
+    if duration is not None:
+        raw["sim"] = {**raw["sim"], "duration": duration}
+    return parse_scenario(raw, "static_density+loss")
+
+
+def _fault_run(agent: int, **kw: Any) -> Any:
+    from maacc_mj.runner import run
+
+    return run(_fault_scenario(agent, **kw), "lloyd", progress=False)
+
+
+def _row(label: str, r: Values) -> str:
+    return (f"| {label} | {sci(r['final'])} m | {r['recovery']:.0f} s | {r['error_recovery']:.0f} s | "
+            f"{r['loss']:.3f} s |")
+
+
+def _faults_table(v: Values) -> str:
+    return ("\n| who knows | final true max error | recovery (H within 1 %) | error < 0.01 m after | "
+            "coverage loss vs ideal |\n|---|---|---|---|---|\n"
+            + _row("centralized / announced", v["centralized"]) + "\n"
+            + _row("silent, 3 s timeout", v["silent"]) + "\n")
+
+
+@figure("faults-loss-table", _faults_table, rtol=1e-2, atol=1e-6,
+        why="final errors ~1e-3 m are differences of nearby positions (relative spread ≈ 1e-9); "
+            "times are whole control periods; published at 2–3 significant figures")
+def faults_loss_table() -> Values:
+    out: Values = {}
+    for label, kw in (("centralized", {"silent": False}), ("silent", {"silent": True})):
+        s = _fault_run(2, **kw).summary
+        e, (f,) = s["effects"], s["effects"]["faults"]
+        out[label] = {"final": e["true_final_max_error"], "recovery": f["recovery_time"],
+                      "error_recovery": f["error_recovery_time"], "loss": e["coverage_loss"]}
+    return out
+
+
+def _below_from(t: Any, err: Any, thr: float) -> float | None:
+    import numpy as np
+
+    above = np.flatnonzero(np.asarray(err) >= thr)
+    if len(above) == 0:
+        return float(t[0])
+    return float(t[above[-1] + 1]) if above[-1] + 1 < len(t) else None
+
+
+def _survivor_error(sc: Any, summary: Mapping[str, Any]) -> float:
+    """max ‖c̃ − p‖ of the survivors at their final positions, computed afresh (TIGHT_RTOL)."""
+    import numpy as np
+
+    from maacc_mj.loop import ClosedLoop
+    from maacc_mj.partition import TIGHT_RTOL, compute_coverage
+
+    live = np.array(summary["alive"])
+    p = np.array(summary["final_positions"])[live]
+    loop = ClosedLoop(sc)
+    cs = compute_coverage(p, sc.workspace, loop.density(*loop.world.targets(sc.sim.duration)),
+                          sensing=loop.sensing, rtol=TIGHT_RTOL)
+    return float(np.max(np.linalg.norm(cs.gen_centroids - p, axis=1)))
+
+
+def _faults_cvt(v: Values) -> str:
+    a2, a1 = v["agent2"], v["agent1"]
+    return (f"After a silent loss of agent 2 (`agent = 2`), the survivors end the 60 s run at "
+            f"max ‖c̃ − p‖ = {sci(a2['final'])} m, computed afresh on their final positions "
+            f"(below 5e-3 m from {a2['below_5e3']:.0f} s; tests/test_effects.py checks it); after "
+            f"the loss of agent 1 instead they are slower — {sci(a1['final'])} m at 60 s, below "
+            f"5e-3 m only from {a1['below_5e3']:.0f} s of a {a1['duration']:.0f} s run.")
+
+
+@figure("faults-survivor-cvt", _faults_cvt, rtol=1e-2, atol=1e-6,
+        why="errors of ~1e-3 m near a CVT, relative spread ≈ 1e-9; times are whole control periods")
+def faults_survivor_cvt() -> Values:
+    out: Values = {}
+    for agent in (2, 1):
+        sc = _fault_scenario(agent, silent=True, reference="none")
+        from maacc_mj.runner import run
+
+        s = run(sc, "lloyd", progress=False).summary
+        long = _fault_scenario(agent, silent=True, reference="none", duration=100.0)
+        r = run(long, "lloyd", progress=False)
+        out[f"agent{agent}"] = {"final": _survivor_error(sc, s), "duration": 100.0,
+                                "below_5e3": _below_from(r.metrics["t"], r.metrics["true_max_error"], 5e-3)}
+    return out
+
+
+@figure("faults-readme", lambda v: sci(v["silent"], 0), rtol=1e-2, atol=1e-6,
+        why="as faults-loss-table")
+def faults_readme() -> Values:
+    return {"silent": faults_loss_table()["silent"]["final"]}
+
+
+# ------------------------------------------------------------- docs/sweeps.md: the gains study
+GAINS = ROOT / "docs" / "study" / "gains.toml"
+GAIN_LABELS = {"thesis_one_target_linear": "one target, linear",
+               "thesis_three_targets_linear": "three targets, linear",
+               "thesis_one_target_oscillating": "one target, oscillating"}
+GAIN_KPS = ("0.25", "0.5", "1", "2")
+GAIN_CONTROLLERS = ("lloyd", "cortes", "tvd_d1", "maacc_pi")
+
+
+def _cells_from_csv(path: Path) -> Values:
+    cells: Values = {}
+    for r in csv.DictReader(open(path, newline="")):
+        st = r.get("settling_time_mean") or ""
+        n_st = int(r.get("settling_time_n") or 0)
+        cells[f"{r['scenario']}|{r['controller']}|{r['controller.kp']}"] = {
+            "energy": float(r["team_energy_mean"]), "energy_std": float(r["team_energy_std"] or 0.0),
+            # settled only when every seed settled; else "—"
+            "settling": float(st) if st and n_st == int(r["n"]) else None,
+            "final_error": float(r["final_max_error_mean"]), "n": int(r["n"])}
+    return cells
+
+
+def gains_study(out: Path | None = None, images: bool = False) -> Values:
+    """The whole study of docs/study/gains.toml (240 runs, ≈ 70 s serial on an idle core);
+    with ``images`` its two figures are copied to docs/images/ (the ones sweeps.md shows)."""
+    import shutil
+
+    from maacc_mj.cli import main as cli
+
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(out) if out else Path(tmp) / "gains"
+        code = cli(["sweep", "--file", str(GAINS), "--out", str(d), "--backend", "serial", "--quiet"]
+                   + (["--overwrite"] if d.exists() else []))
+        if code != 0:
+            raise RuntimeError(f"the gains study failed (exit {code})")
+        if images:
+            for src, dst in (("vs_kp.png", "sweep_gains_vs_kp.png"),
+                             ("energy_vs_coverage.png", "sweep_gains_energy_coverage.png")):
+                shutil.copyfile(d / "figures" / src, ROOT / "docs" / "images" / dst)
+        return {"cells": _cells_from_csv(d / "summary.csv")}
+
+
+def gains_subset() -> Values:
+    """Four of the study's cells for real, seed 0 only: a fixed law and the learner on two
+    scenarios at k_p = 1 (the fixed laws are deterministic and the learner's seed spread is
+    ≈ 1e-15, so seed 0 is the cell mean to well within the tolerance)."""
+    from maacc_mj.sweep.sweepfile import load_sweep_file
+
+    study = load_sweep_file(GAINS)
+    ov = dict(study.overrides)
+    cells: Values = {}
+    for sname in ("thesis_one_target_linear", "thesis_three_targets_linear"):
+        for c in ("lloyd", "maacc_pi"):
+            s = _run(sname, c, _key({"kp": 1.0}), _key(ov))
+            cells[f"{sname}|{c}|1"] = {"energy": float(s["team_energy"]), "settling": s["settling_time"]}
+    return {"cells": cells}
+
+
+def _gain_tables(v: Values) -> str:
+    out = []
+    for sname, label in GAIN_LABELS.items():
+        lines = [f"| {label} | k_p = 0.25 | 0.5 | 1 | 2 |", "|---|---|---|---|---|"]
+        for c in GAIN_CONTROLLERS:
+            cells = []
+            for kp in GAIN_KPS:
+                x = v["cells"][f"{sname}|{c}|{kp}"]
+                st = "—" if x["settling"] is None else f"{x['settling']:.0f}"
+                cells.append(f"{x['energy']:.2f} / {st}")
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+    return "\n" + "\n\n".join(out) + "\n"
+
+
+FIGURES["gains-tables"] = Figure(
+    "gains-tables", lambda: gains_study(), _gain_tables, rtol=1e-3, atol=1.0, cheap=False, subset=gains_subset,
+    why="energies of deterministic runs (≈ 1e-12 across machines) at 3 significant figures; "
+        "settling times are whole control periods and may move by one where the error grazes "
+        "the threshold (atol 1 s)")
+
+
+def _derived(name: str, fn: Callable[[Values], Values], render: Callable[[Values], str], **kw: Any) -> None:
+    """A figure derived from the gains study's cached cells (recomputed with it)."""
+    def compute() -> Values:
+        return fn(_GAINS_CACHE.get("v") or gains_study())
+    FIGURES[name] = Figure(name, compute, render, cheap=False, **kw)
+
+
+_GAINS_CACHE: dict[str, Values] = {}
+
+
+_derived("gains-lloyd-ratio",
+         lambda v: {"ratio": v["cells"]["thesis_one_target_linear|lloyd|2"]["energy"]
+                    / v["cells"]["thesis_one_target_linear|lloyd|0.25"]["energy"]},
+         lambda v: f"×{v['ratio']:.0f}")
+_derived("gains-pi-std",
+         lambda v: {"std": max(x["energy_std"] for k, x in v["cells"].items() if "|maacc_pi|" in k),
+                    "mean": v["cells"]["thesis_one_target_linear|maacc_pi|1"]["energy"]},
+         lambda v: (f"standard deviation at most {sci(v['std'], 0)} of {v['mean']:.2f}" if v["std"] > 0
+                    else f"standard deviation 0 of {v['mean']:.2f}"),
+         rtol=10.0, atol=1e-8, why="a round-off spread: only its order of magnitude matters (below 1e-8)")
+
+
+# ------------------------------------------------------------------------------- machinery
+def documents() -> list[Path]:
+    out: list[Path] = []
+    for pat in DOCUMENTS:
+        out += sorted(ROOT.glob(pat))
+    return out
+
+
+def markers() -> dict[str, list[tuple[Path, str]]]:
+    """{figure name: [(document, current text)]} of every marked block."""
+    found: dict[str, list[tuple[Path, str]]] = {}
+    for doc in documents():
+        for m in MARKER.finditer(doc.read_text(encoding="utf-8")):
+            found.setdefault(m.group(1), []).append((doc, m.group(2)))
+    return found
+
+
+def load_cache() -> dict[str, Any]:
+    return json.loads(CACHE.read_text(encoding="utf-8")) if CACHE.exists() else {"figures": {}}
+
+
+def rewrite(cache: Mapping[str, Any]) -> list[Path]:
+    """Rewrite every marked block from the cached values; returns the documents changed."""
+    changed = []
+    for doc in documents():
+        text = doc.read_text(encoding="utf-8")
+
+        def sub(m: re.Match[str]) -> str:
+            name = m.group(1)
+            if name not in FIGURES:
+                raise SystemExit(f"{doc.relative_to(ROOT)}: unknown figure {name!r}")
+            if name not in cache["figures"]:
+                raise SystemExit(f"{doc.relative_to(ROOT)}: figure {name!r} not computed yet (run without --from-cache)")
+            body = FIGURES[name].render(cache["figures"][name]["values"])
+            return f"<!-- docs-numbers:{name} -->{body}<!-- /docs-numbers -->"
+
+        new = MARKER.sub(sub, text)
+        if new != text:
+            doc.write_text(new, encoding="utf-8")
+            changed.append(doc)
+    return changed
+
+
+def differences(a: Any, b: Any, rtol: float, atol: float, path: str = "") -> list[str]:
+    """Where ``b`` is not ``a`` within |a − b| ≤ atol + rtol |a| (numbers), or equal (others)."""
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        out = [f"{path}/{k}: missing" for k in a if k not in b] + [f"{path}/{k}: extra" for k in b if k not in a]
+        for k in a:
+            if k in b:
+                out += differences(a[k], b[k], rtol, atol, f"{path}/{k}")
+        return out
+    if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None:
+        return [] if a == b else [f"{path}: {a!r} → {b!r}"]
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        ok = math.isclose(a, b, rel_tol=rtol, abs_tol=atol) or (math.isnan(a) and math.isnan(b))
+        return [] if ok else [f"{path}: {a!r} → {b!r}"]
+    return [] if a == b else [f"{path}: {a!r} → {b!r}"]
+
+
+def machine() -> dict[str, str]:
+    import mujoco
+    import numpy as np
+
+    from maacc_mj import __version__
+
+    return {"maacc_mj": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
+            "python": platform.python_version(), "machine": platform.machine(), "processor": _cpu()}
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], prog="docs_numbers.py")
+    ap.add_argument("--only", action="append", default=[], help="recompute only this figure (repeatable)")
+    ap.add_argument("--from-cache", action="store_true", help="only re-render the documents from docs/numbers.json")
+    ap.add_argument("--check", action="store_true", help="recompute and compare with docs/numbers.json; write nothing")
+    ap.add_argument("--gains-dir", default=None, help="run the gains study into this folder (kept)")
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(ROOT))
+    cache = load_cache()
+    names = args.only or list(FIGURES)
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        ap.error(f"unknown figure(s) {unknown}; known: {', '.join(FIGURES)}")
+    if not args.from_cache:
+        if any(not FIGURES[n].cheap for n in names):
+            print("gains study (240 runs) …", flush=True)
+            _GAINS_CACHE["v"] = gains_study(Path(args.gains_dir) if args.gains_dir else None,
+                                            images=not args.check)
+        moved = []
+        for n in names:
+            f = FIGURES[n]
+            print(f"{n} …", flush=True)
+            v = _GAINS_CACHE["v"] if n == "gains-tables" else f.compute()
+            old = cache["figures"].get(n, {}).get("values")
+            if old is not None:
+                d = differences(old, v, f.rtol, f.atol)
+                if d:
+                    moved.append(n)
+                    print(f"  moved: {'; '.join(d[:5])}{' …' if len(d) > 5 else ''}")
+            cache["figures"][n] = {"values": v, "rtol": f.rtol, "atol": f.atol, "why": f.why}
+        if args.check:
+            print(f"{len(moved)} figure(s) moved" + (f": {', '.join(moved)}" if moved else ""))
+            return 1 if moved else 0
+        cache["computed_on"] = machine()
+        CACHE.write_text(json.dumps(cache, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        print(f"wrote {CACHE.relative_to(ROOT)}")
+    for doc in rewrite(cache):
+        print(f"updated {doc.relative_to(ROOT)}")
+    missing = sorted(set(FIGURES) - set(markers()))
+    if missing:
+        print(f"note: figures not published anywhere: {', '.join(missing)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,4 +1,4 @@
-"""``harbour_1000`` end to end (issue 11): every controller for the scenario's 150 s, no video.
+"""``harbour_1000`` end to end: every controller for the scenario's 150 s, no video.
 
 For each controller: wall time of ``maacc_mj.runner.run``, and where it went — the physics
 (``World.advance``: MuJoCo steps plus the per-substep Python), the partition

@@ -1,5 +1,5 @@
 """Rendering speed: frames per second of render + encode at 640×480, and the wall time of
-``maacc-mj run thesis_one_target_linear --video`` (issue 4).
+``maacc-mj run thesis_one_target_linear --video``.
 
     python3 benchmarks/bench_render.py [--repeat 3] [--json out.json]
 

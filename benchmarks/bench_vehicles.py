@@ -1,4 +1,4 @@
-"""Cost of the Otter model against the holonomic one (issue 9's speed targets).
+"""Cost of the Otter model against the holonomic one (docs/vehicles.md's speed aims).
 
 1. The 5-Otter harbour run (``harbour_otter_static``, 300 s, Lloyd) against the same
    scenario with holonomic vehicles (same harbour, starts, physics step, speed limit): whole

@@ -1,4 +1,4 @@
-"""Benchmark the MuJoCo world at scale (issue 11, item 2): construction and the physics step.
+"""Benchmark the MuJoCo world at scale: construction and the physics step.
 
 1. **World build** at n = 512 / 1000 / 2000 agents in the thesis harbour: ``build_spec``
    (assembling the MjSpec), ``MjSpec.compile`` and the whole ``World(...)``, for the current

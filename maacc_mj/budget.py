@@ -1,5 +1,5 @@
 """What a scenario will cost, estimated before anything runs, and the refusal of what would
-exhaust memory (issue 14; SPEC §2 for the quadrature, §5 for the recorded series).
+exhaust memory (docs/errors.md; SPEC §2 for the quadrature, §5 for the recorded series).
 
 The estimate has four parts, each tied to the scenario keys that drive it:
 

@@ -1,4 +1,4 @@
-"""Contacts only where they can happen (issue 11): a broad phase for walls that scales.
+"""Contacts only where they can happen (docs/benchmarks.md, "World at scale"): a broad phase for walls that scales.
 
 MuJoCo pairs the world body (which holds the harbour's walls) with *every* body that can
 collide, at every physics step, and runs its mid-phase on each pair; hulls that may collide

@@ -1,4 +1,4 @@
-"""Execution on beliefs: every agent partitions Ω from what *it* knows (issue 10, item 1).
+"""Execution on beliefs: every agent partitions Ω from what *it* knows (docs/faults.md).
 
 ``[execution] mode = "centralized"`` (default) is the thesis's assumption: one partition of the
 measured positions, known to all at once. ``mode = "distributed"``: agent i computes its own

@@ -1,4 +1,4 @@
-"""Faults, communication and estimation in the closed loop: one :class:`Effects` hook (issue 10).
+"""Faults, communication and estimation in the closed loop: one :class:`Effects` hook (docs/faults.md).
 
 :func:`effect_hooks` gives the hook a scenario needs — none when every effect is off
 (``[execution] mode = "centralized"`` and no ``[comms]``, ``[[faults]]``, ``[localization]``,

@@ -1,4 +1,4 @@
-"""Noisy sensing and state estimation: ``[localization]`` and ``[tracking]`` (issue 10).
+"""Noisy sensing and state estimation: ``[localization]`` and ``[tracking]`` (docs/faults.md).
 
 ``[localization]``: each agent's own position (and velocity) comes from a GNSS-like sensor,
 p̂_i = p_i + b_i + w_i, w_i ~ N(0, σ² I) white per control instant (b_i a ``sensor_bias``

@@ -1,4 +1,4 @@
-"""Agent faults, ``[[faults]]``: loss, actuator, stuck, sensor_bias (issue 10).
+"""Agent faults, ``[[faults]]``: loss, actuator, stuck, sensor_bias (docs/faults.md).
 
 Each fault has ``at`` (s), ``agent`` (index) and ``kind``; it takes effect at the first control
 instant at or after ``at`` (agents act at control instants; commands are held for a period).

@@ -1,4 +1,4 @@
-"""The closed loop, once: reset → observe → command → advance (DESIGN.md, docs/architecture.md).
+"""The closed loop, once: reset → observe → command → advance (docs/architecture.md).
 
 :class:`ClosedLoop` owns a :class:`~maacc_mj.world.World` and the partition of SPEC §2–3 and
 steps them one control period at a time. Everything that runs the loop uses it: the runner

@@ -1,4 +1,4 @@
-"""Thesis-style tables and the reproduction report (issue 3; thesis Tables 4.1–4.5).
+"""Thesis-style tables and the reproduction report (thesis Tables 4.1–4.5).
 
 * :func:`learner_rows` / :func:`write_learner_tables` — for a run with a learner, per agent:
   the final learned P, the gain (PI: K with u = −K e; NN: L with u = L e), the final command

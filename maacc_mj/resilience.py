@@ -1,4 +1,4 @@
-"""Metrics that answer "how much coverage is lost, and for how long" (issue 10, item 5).
+"""Metrics that answer "how much coverage is lost, and for how long".
 
 * :func:`coverage_loss` — ∫ (H_norm,ref − H_norm) dt (trapezoidal on the control instants),
   the normalized coverage (thesis 2.13 over μ∫φ) the team did not achieve compared to a

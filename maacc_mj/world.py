@@ -1,4 +1,4 @@
-"""The MuJoCo world: harbour, walls, agents and targets, built with ``MjSpec`` (DESIGN.md).
+"""The MuJoCo world: harbour, walls, agents and targets, built with ``MjSpec`` (docs/architecture.md).
 
 The world knows MuJoCo and nothing about Voronoi cells. Like dm_control's ``Physics`` it
 offers named accessors (positions, velocities) and two verbs: :meth:`World.command` sets the
@@ -7,7 +7,7 @@ mocap bodies follow their scripted paths. What an agent *is* (its bodies, actuat
 control and energy accounting) is its vehicle model's business (:mod:`maacc_mj.vehicles`);
 where it lives in the model is :class:`~maacc_mj.vehicles.AgentIndex`.
 
-Facts this relies on (measured, DESIGN.md): planar bodies on slide joints, gravity off,
+Facts this relies on (measured; tests/test_world.py checks them): planar bodies on slide joints, gravity off,
 ``implicitfast``; read ``qpos``, not ``xpos`` (it lags a substep).
 """
 from __future__ import annotations
@@ -99,7 +99,7 @@ def build_spec(scenario, vehicle: VehicleModel | None = None) -> mujoco.MjSpec:
     water.size = [extent, extent, 0.1]
     water.pos = [center[0], center[1], 0.0]
 
-    # One box wall outside each edge (DESIGN.md): inner face on the edge, overlapping corners.
+    # One box wall outside each edge: inner face on the edge, overlapping corners.
     for k in range(len(verts)):
         a, b = verts[k], verts[(k + 1) % len(verts)]
         d = b - a

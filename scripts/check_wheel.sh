@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The installed package works on its own (issue 14, item 1): build the sdist and a wheel from it,
+# The installed package works on its own: build the sdist and a wheel from it,
 # install the wheel (not editable) into a fresh virtual environment, and from a temporary folder
 # — no source tree, no PYTHONPATH — run `maacc-mj list` and a short bundled scenario.
 #

@@ -1,4 +1,4 @@
-"""Write the bundled ``harbour_1000`` scenario (issue 11): 1000 agents moored near the quay.
+"""Write the bundled ``harbour_1000`` scenario: 1000 agents moored near the quay.
 
 The start positions are a jittered hexagonal grid along the harbour's south quay (the edge
 y = 0.05 and its two neighbours), filled row by row from the quay, in the thesis harbour

@@ -1,4 +1,4 @@
-"""The MuJoCo world: real physics, checked against what the model promises (DESIGN.md)."""
+"""The MuJoCo world: real physics, checked against what the model promises."""
 from __future__ import annotations
 
 import mujoco
@@ -65,7 +65,7 @@ def test_walls_keep_a_fast_agent_inside():
     log = w.advance(2.0)
     x = log.qpos[:, w.index.qpos_xy[0, 0]]
     r = w.scenario.agents.radius
-    assert x.min() > 0.05 + r - 0.02, x.min()  # ~1 cm overshoot at 2 m/s (DESIGN.md)
+    assert x.min() > 0.05 + r - 0.02, x.min()  # ~1 cm overshoot at 2 m/s (measured)
     assert w.positions()[0, 0] == pytest.approx(0.05 + r, abs=0.01)
 
 

@@ -1,4 +1,4 @@
-"""Choosing the off-screen OpenGL back-end for ``mujoco.Renderer`` (DESIGN.md).
+"""Choosing the off-screen OpenGL back-end for ``mujoco.Renderer``.
 
 :func:`ensure_backend` is called before any ``mujoco.Renderer`` is made. It
 

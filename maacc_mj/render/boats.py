@@ -1,4 +1,4 @@
-"""Boats in the video: what a vehicle with a heading adds to the frame (issue 9).
+"""Boats in the video: what a vehicle with a heading adds to the frame (docs/vehicles.md).
 
 MuJoCo draws the hull itself, at true size, from the model's geoms (an Otter's two pontoons
 and deck, oriented by its yaw joint). At harbour scale a 2 m boat is a few pixels, so each

@@ -1,4 +1,4 @@
-"""Overlays drawn over the MuJoCo scene: extra scene geoms and a text line (DESIGN.md).
+"""Overlays drawn over the MuJoCo scene: extra scene geoms and a text line.
 
 Geoms are appended to ``mujoco.MjvScene`` after ``update_scene`` (like mujoco_playground's
 ``modify_scene_fns``): harbour outline, Voronoi edges, centroids, agent trails, the targets'

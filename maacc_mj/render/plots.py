@@ -172,7 +172,7 @@ RUN_FIGURES = {
     "coverage_panels": lambda s, m, sc: make_coverage_figure(s, m),
     "snapshots": lambda s, m, sc: make_snapshot_figure(s, m, sc),
     "effects": _effects_figure,  # faults, comms, estimation (maacc_mj.render.effects)
-    "boat_panels": lambda s, m, sc: make_boat_figure(s, m),  # a boat model's run (issue 9)
+    "boat_panels": lambda s, m, sc: make_boat_figure(s, m),  # a boat model's run (docs/vehicles.md)
 }
 
 

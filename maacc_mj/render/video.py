@@ -1,4 +1,4 @@
-"""Headless videos of a run from its recorded MuJoCo states (issue 4).
+"""Headless videos of a run from its recorded MuJoCo states.
 
 One frame function, :meth:`FrameRenderer.frame`, turns a time ``t`` into an RGB array from
 the run's *recorded* states (``trace_qpos`` / ``trace_targets`` of ``metrics.npz``, linearly

@@ -1,4 +1,4 @@
-"""The holonomic vehicle: a planar disc whose velocity follows the command (DESIGN.md facts).
+"""The holonomic vehicle: a planar disc whose velocity follows the command (facts checked in tests/test_world.py).
 
 Slide x, slide y and a damped yaw hinge; one ``velocity`` actuator per axis under
 ``implicitfast``, so the velocity tracks the command with time constant ≈ mass/kv + dt.

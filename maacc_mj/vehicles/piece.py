@@ -1,4 +1,4 @@
-"""Many copies of an MJCF piece in a spec, fast (issue 11, "world at scale").
+"""Many copies of an MJCF piece in a spec, fast (docs/benchmarks.md, "World at scale").
 
 ``MjsFrame.attach_body`` costs time proportional to the spec it attaches into, so one attach
 per agent is O(n²) (0.5 / 2.3 / 15 s at n = 512 / 1000 / 2000 here). MuJoCo's own

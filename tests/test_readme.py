@@ -1,0 +1,61 @@
+"""README.md's code blocks are real: the scenario block is a file that loads, the shell lines
+parse with the CLI's own parser, and the pure-Python geometry example runs."""
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from maacc_mj.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+EXAMPLE = ROOT / "examples" / "scenario_example.toml"
+
+
+def blocks(lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", README, re.S)
+
+
+def test_the_scenario_block_is_the_example_file_and_it_loads(tmp_path):
+    text = EXAMPLE.read_text(encoding="utf-8")
+    assert text in blocks("toml"), "README's scenario block is not examples/scenario_example.toml"
+    assert load_scenario(EXAMPLE).name == "example-one-target"
+    # with its optional sections switched on, as the file says
+    full = tmp_path / "full.toml"
+    full.write_text(re.sub(r"(?m)^#~ ?", "", text), encoding="utf-8")
+    sc = load_scenario(full)
+    assert {"execution", "comms", "faults", "localization", "tracking"} <= set(sc.raw)
+
+
+def test_every_cli_line_of_the_readme_parses():
+    from maacc_mj.cli import build_parser
+
+    parser = build_parser()
+    lines = [ln.split("#", 1)[0].strip() for b in blocks("bash") + blocks("sh") for ln in b.splitlines()]
+    cmds = [ln for ln in lines if ln.startswith("maacc-mj ")]
+    assert len(cmds) >= 8
+    for cmd in cmds:
+        try:
+            parser.parse_args(shlex.split(cmd)[1:])
+        except SystemExit as exc:  # argparse's way of failing
+            pytest.fail(f"README: `{cmd}` does not parse ({exc})")
+
+
+def test_the_geometry_example_runs():
+    (code,) = [b for b in blocks("python") if "compute_coverage(" in b and "mm.Workspace" in b]
+    ns: dict = {}
+    exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the README's own example
+    assert ns["cov"].gen_centroids.shape == (5, 2)
+
+
+def test_no_references_to_documents_outside_the_repository():
+    """DESIGN.md and the internal tracker's issue numbers mean nothing to a reader of a clone."""
+    bad = re.compile(r"DESIGN\.md|\b[Ii]ssues? #?\d+")
+    paths = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "maacc_mj").rglob("*.py")),
+             *sorted((ROOT / "benchmarks").glob("*.py")), *sorted((ROOT / "scripts").glob("*"))]
+    hits = [f"{p.relative_to(ROOT)}:{i}" for p in paths if p.is_file()
+            for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if bad.search(line)]
+    assert not hits, hits

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from . import add_act_timeout_argument, add_scenario_arguments, parse_overrides
 
@@ -18,18 +19,81 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--allow-code", action="store_true",
                    help="trust the scenario file: let its [controller] name be module:Class code "
                         "(by default a file may name only registered controllers)")
-    p.add_argument("--out", default=None, help="results folder (default: runs/<scenario>-<controller>-s<seed>)")
+    p.add_argument("--out", default=None,
+                   help="results folder (default: runs/<scenario>-<controller>-s<seed>, then the --set "
+                        "overrides, e.g. -controller.kp=0.5, or a hash of them when long)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a results folder that holds a run of another scenario, override set or "
+                        "controller (by default refused; rerunning the same run replaces it)")
     p.add_argument("--video", action="store_true", help="render video.mp4 off-screen (MUJOCO_GL=egl or osmesa)")
     p.add_argument("--no-figures", action="store_true", help="skip the matplotlib figures")
     add_scenario_arguments(p)
     add_act_timeout_argument(p)
 
 
-def default_out(scenario, controller: str, seed: int) -> Path:
-    """``runs/<scenario>-<controller>-s<seed>``, one folder name whatever the names hold."""
+#: the longest overrides suffix written out in a default folder name; longer ones are hashed
+MAX_OVERRIDE_NAME = 48
+
+
+def override_suffix(overrides: dict | None) -> str:
+    """What ``--set`` changed, for a folder name: ``-controller.kp=0.5-sim.duration=30`` (sorted
+    keys), or ``-set-<8 hex digits of its SHA-256>`` when that would be long; ``""`` without."""
+    import hashlib
+    import json
+
+    if not overrides:
+        return ""
+    items = sorted(overrides.items())
+    text = "-".join(f"{k}={json.dumps(v, separators=(',', ':')).strip(chr(34))}" for k, v in items)
+    if len(text) <= MAX_OVERRIDE_NAME:
+        return "-" + text
+    digest = hashlib.sha256(json.dumps(items, sort_keys=True, default=str).encode()).hexdigest()[:8]
+    return f"-set-{digest}"
+
+
+def default_out(scenario, controller: str, seed: int, overrides: dict | None = None) -> Path:
+    """``runs/<scenario>-<controller>-s<seed>[<overrides>]``: runs that differ by ``--set`` get
+    folders of their own (:func:`override_suffix`), one folder name whatever the names hold."""
     from ..outputs import safe_component
 
-    return Path("runs") / safe_component(f"{scenario.name}-{controller}-s{seed}")
+    return Path("runs") / safe_component(f"{scenario.name}-{controller}-s{seed}{override_suffix(overrides)}")
+
+
+def _differing_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """The dotted keys (``sim.duration``, ``targets.0.start``) where two scenario dicts differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [k for key in sorted(set(a) | set(b), key=str)
+                for k in _differing_keys(a.get(key), b.get(key), f"{prefix}{key}.")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b) and any(isinstance(x, dict) for x in a):
+        return [k for i, (x, y) in enumerate(zip(a, b)) for k in _differing_keys(x, y, f"{prefix}{i}.")]
+    return [] if a == b else [prefix.rstrip(".")]
+
+
+def check_same_run(out: Path, scenario, controller: str) -> None:
+    """Refuse (:class:`~maacc_mj.errors.OutputError`) to replace a results folder whose run was
+    of another scenario definition (after overrides) or controller: that is a different
+    study's result, and replacing it loses it. The same run again replaces it."""
+    import json
+
+    from ..outputs import OutputError
+
+    f = Path(out) / "summary.json"
+    try:
+        old = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return  # no finished run there (check_out_dir has judged the folder)
+    new_def = json.loads(json.dumps(scenario.to_dict(), default=str))
+    what = []
+    if old.get("controller") != controller:
+        what.append(f"controller {old.get('controller')!r}, not {controller!r}")
+    old_def = dict(old.get("scenario_definition") or {})
+    if old_def != new_def:
+        keys = _differing_keys(old_def, new_def)
+        what.append(f"scenario {old.get('scenario')!r} with another {', '.join(keys[:4])}"
+                    + (f" (and {len(keys) - 4} more)" if len(keys) > 4 else ""))
+    if what:
+        raise OutputError(Path(out), f"holds a run of {'; '.join(what)}; give another --out, or --force "
+                                     f"to replace it")
 
 
 def _writer(module: str, func: str, what: str, scenario, wrote: list[Path]):
@@ -95,8 +159,10 @@ def _main(args: argparse.Namespace, figures) -> int:
     # user's own choice and may be module:Class; one read from the file must be registered
     chosen = args.controller or (str(overrides["controller.name"]) if "controller.name" in overrides else None)
     cname = chosen or scenario.controller.name
-    out = Path(args.out) if args.out else default_out(scenario, cname.replace(":", "."), seed)
+    out = Path(args.out) if args.out else default_out(scenario, cname.replace(":", "."), seed, overrides)
     check_out_dir(out)
+    if not args.force:
+        check_same_run(out, scenario, cname)
     if args.video:
         from ..render.backend import check_image_size
         from ..render.video import RenderOptions

@@ -53,12 +53,27 @@ def main(argv: list[str] | None = None) -> int:
         return _main(argv)
 
 
+def _import_from_here(args: argparse.Namespace) -> None:
+    """A ``module:Class`` controller typed on the command line (``--controller``,
+    ``--controllers``, ``--set controller.name=``) is looked for in the current folder first,
+    as ``python -m`` would: the current folder goes at the front of ``sys.path`` (the
+    ``maacc-mj`` script's own path does not hold it). Names read from files do not do this."""
+    named = [getattr(args, "controller", None) or "", getattr(args, "controllers", None) or ""]
+    named += [o.split("=", 1)[1] for o in getattr(args, "overrides", None) or []
+              if o.split("=", 1)[0].strip() == "controller.name" and "=" in o]
+    if any(":" in str(n) for n in named):
+        here = os.getcwd()
+        if here not in sys.path and "" not in sys.path:
+            sys.path.insert(0, here)
+
+
 def _main(argv: list[str] | None) -> int:
     from .controllers.base import ControllerError, ControllerNotFound
     from .errors import RunError
     from .scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
+    _import_from_here(args)
     from .render.backend import INSTALL_HINT, VALID, RenderUnavailable
 
     gl = os.environ.get("MUJOCO_GL", "").strip().lower()

@@ -36,7 +36,7 @@ from .estimation import TargetTracker, monte_carlo_nees, nees
 from .faults import FaultState
 from .resilience import RECOVERY_TOL, coverage_loss, cvt_optimum, recovery_time, stays_below
 
-__all__ = ["Effects", "effect_hooks", "effect_rng", "has_effects", "strip_effects", "EFFECT_SECTIONS"]
+__all__ = ["Effects", "effect_hooks", "effect_rng", "has_effects", "random_elements", "strip_effects", "EFFECT_SECTIONS"]
 
 #: the scenario sections that switch an effect on
 EFFECT_SECTIONS = ("execution", "comms", "faults", "localization", "tracking")
@@ -56,6 +56,24 @@ def has_effects(scenario: Any) -> bool:
     return bool((ex is not None and ex.mode != "centralized") or getattr(scenario, "comms", None) is not None
                 or getattr(scenario, "faults", ()) or getattr(scenario, "localization", None) is not None
                 or getattr(scenario, "tracking", None) is not None)
+
+
+def random_elements(scenario: Any) -> list[str]:
+    """The scenario's elements that draw from the run's seed (``comms.drop``, a random
+    ``comms.latency_distribution``, ``localization`` noise, ``tracking``); empty when a run of a
+    deterministic law is the same for every seed (a sweep over seeds then only replicates it)."""
+    out = []
+    c = getattr(scenario, "comms", None)
+    if c is not None and c.drop > 0:
+        out.append("comms.drop")
+    if c is not None and c.latency_distribution != "fixed" and c.latency > 0:
+        out.append("comms.latency_distribution")
+    loc = getattr(scenario, "localization", None)
+    if loc is not None and (loc.sigma > 0 or loc.velocity_sigma > 0):
+        out.append("localization")
+    if getattr(scenario, "tracking", None) is not None:
+        out.append("tracking")
+    return out
 
 
 def effect_hooks(scenario: Any) -> tuple:

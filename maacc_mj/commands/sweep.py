@@ -21,8 +21,8 @@ std, 95 % t interval over seeds, n, failures) and figures/. A failed run is a ro
 error; the sweep finishes the others and exits 1. --resume skips runs already complete.
 
 example:
-  maacc-mj sweep thesis_one_target_linear --controllers lloyd,cortes --seeds 0-19 \\
-      --grid controller.kp=0.25,0.5,1,2 --set sim.duration=60 --out runs/gains
+  maacc-mj sweep thesis_one_target_lossy_comms --controllers lloyd,cortes --seeds 0-7 \\
+      --grid comms.drop=0.1,0.3,0.5 --set sim.duration=60 --out runs/drops
 """
 ORDER = 40
 
@@ -167,6 +167,41 @@ def check_controllers(tasks, axes, parallel: int = 1) -> None:
                                     "--workers")
 
 
+#: built-in laws that do not use the seed: their runs of a scenario without random elements
+#: are identical for every seed (the learners' exploration and plug-ins' ``context.rng`` may)
+SEEDLESS = frozenset({"lloyd", "energy_efficient", "cortes", "tvd_c", "tvd_d1"})
+
+
+def warn_idle_seeds(tasks) -> list[str]:
+    """Warn (stderr) for every scenario swept over several seeds that has no random elements
+    (:func:`maacc_mj.effects.random_elements`) with a law that ignores the seed: those runs are
+    identical replicates and their intervals have zero width. Returns the messages."""
+    from ..effects import random_elements
+    from ..scenario import parse_scenario
+
+    import json
+
+    cells: dict[tuple[str, str, str], set[int]] = {}
+    raws: dict[str, Any] = {}
+    for t in tasks:
+        key = json.dumps(t.raw, sort_keys=True, default=str)
+        cells.setdefault((t.scenario, t.controller, key), set()).add(t.seed)
+        raws[key] = t.raw
+    idle: dict[str, set[str]] = {}
+    for (sname, cname, key), ss in cells.items():
+        if len(ss) > 1 and cname in SEEDLESS and not random_elements(parse_scenario(raws[key], sname)):
+            idle.setdefault(sname, set()).add(cname)
+    msgs = []
+    for sname, cnames in idle.items():
+        msgs.append(f"maacc-mj sweep: warning: {sname} has no random elements (no comms drops or random "
+                    f"latency, localization noise or tracking) and {', '.join(sorted(cnames))} ignore the seed: "
+                    f"their seeds are identical replicates (zero-width intervals). Sweep a parameter "
+                    f"(--grid) or add noise (docs/faults.md) for the seeds to matter.")
+    for m in msgs:
+        print(m, file=sys.stderr)
+    return msgs
+
+
 def main(args: argparse.Namespace) -> int:
     from ..schema import ScenarioError
     from ..sweep import report
@@ -186,6 +221,7 @@ def main(args: argparse.Namespace) -> int:
     local = plan["backend"] == "process" or (plan["backend"] == "ray" and not ex.get("address"))
     parallel = (ex.get("workers") or os.cpu_count() or 1) if local else 1
     check_controllers(tasks, plan["axes"], parallel)
+    warn_idle_seeds(tasks)
     backend: Any = plan["backend"]
     if backend == "ray":  # reach the cluster (or start the local instance) before writing anything
         from ..sweep.ray_backend import RayExecutor

@@ -8,16 +8,22 @@ export MUJOCO_GL ?= egl
 .PHONY: demo test test-fast lint bench docs install sysdeps clean
 
 $(STAMP): pyproject.toml
+	@echo "==> [1/4] system libraries for off-screen rendering (scripts/sysdeps.sh)"
 	@bash scripts/sysdeps.sh
-	$(PY) -m venv $(VENV)
-	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e '.[dev,ray]'
+	@echo "==> [2/4] creating $(VENV)/ with $(PY)"
+	@$(PY) -m venv $(VENV)
+	@echo "==> [3/4] upgrading pip"
+	@$(VPY) -m pip install -q --upgrade pip
+	@echo "==> [4/4] installing maacc-mj and its dependencies into $(VENV)/ (MuJoCo, NumPy, SciPy, Ray, ..., about a minute)"
+	@$(VPY) -m pip install -q -e '.[dev,ray]'
 	@touch $(STAMP)
+	@echo "==> installed; $(VENV)/bin/maacc-mj is ready"
 
 install: $(STAMP)
 
 ## Run the main job: the thesis's one-target scenario end to end, with video and figures.
 demo: $(STAMP)
+	@echo "==> running the thesis's one-target scenario with video and figures into runs/demo/ (about 10 s)"
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/maacc-mj run scenarios/thesis_one_target_linear.toml --video --out runs/demo
 
 ## Run the test suite (lint and type check first).

@@ -59,3 +59,20 @@ def test_no_references_to_documents_outside_the_repository():
     hits = [f"{p.relative_to(ROOT)}:{i}" for p in paths if p.is_file()
             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if bad.search(line)]
     assert not hits, hits
+
+
+def test_make_install_says_what_it_is_doing(tmp_path):
+    """``make demo`` on a fresh clone prints each installation step before it (it used to be
+    silent for over a minute)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    shutil.copy(ROOT / "Makefile", tmp_path / "Makefile")
+    (tmp_path / "pyproject.toml").write_text("")
+    out = subprocess.run(["make", "-n", "demo"], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    steps = [ln for ln in out.splitlines() if ln.startswith("echo")]
+    assert len(steps) >= 5, out
+    pip = out.index("pip install -q -e")
+    assert out.index("[4/4] installing maacc-mj") < pip < out.index("running the thesis's one-target scenario")

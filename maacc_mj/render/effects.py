@@ -118,7 +118,7 @@ def make_effects_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nda
     _fault_lines(ax, summary)
     loss = eff.get("coverage_loss")
     ax.set_title("normalized coverage" + (f" (loss {loss:.3g} s)" if loss is not None else ""))
-    ax.set_ylabel("H / H_max")
+    ax.set_ylabel(r"$H / H_{max}$")
     ax.legend(fontsize=8)
 
     ax = axs[0, 1]
@@ -128,7 +128,7 @@ def make_effects_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nda
                 label="believed")
     ax.axhline(sc.sim.error_threshold, color="0.5", lw=0.8, ls="-.")
     _fault_lines(ax, summary)
-    ax.set_title("max ‖c̃_i − p_i‖")
+    ax.set_title(r"$\max_i\|\tilde c_i - p_i\|$ (m)")
     ax.set_ylabel("m")
     ax.legend(fontsize=8)
 

@@ -55,10 +55,47 @@ def _scenario_from(summary: Mapping[str, Any], scenario=None):
 # ----------------------------------------------------------------------------- one run
 #: per-agent legends only for teams up to this size
 LEGEND_MAX_AGENTS = 12
+#: above this many agents a per-agent panel shows the team's distribution (median, 10–90 %
+#: band, min–max band) instead of one line per agent: a thousand lines are unreadable and slow
+LINES_MAX_AGENTS = 30
+
+
+def per_agent_lines(ax, t: np.ndarray, y: np.ndarray, cols: Sequence, *, lw: float = 1.4) -> None:
+    """One line per agent (``y`` is (T, n)) up to :data:`LINES_MAX_AGENTS`, else the team's
+    distribution over agents at every instant: median, 10–90 % band and min–max band."""
+    n = y.shape[1]
+    if n <= LINES_MAX_AGENTS:
+        for i in range(n):
+            ax.plot(t, y[:, i], color=cols[i], lw=lw, label=f"agent {i + 1}")
+        return
+    finite = np.where(np.isfinite(y), y, np.nan)
+    lo, p10, med, p90, hi = np.nanpercentile(finite, [0, 10, 50, 90, 100], axis=1)
+    ax.fill_between(t, lo, hi, color="C0", alpha=0.15, lw=0, label="min–max")
+    ax.fill_between(t, p10, p90, color="C0", alpha=0.35, lw=0, label="10–90 %")
+    ax.plot(t, med, color="C0", lw=1.6, label=f"median of {n} agents")
+    if np.nanmin(lo) > 0 and np.nanmax(hi) > 20 * np.nanmax(med):  # a long tail: log scale shows both
+        ax.set_yscale("log")
+
+
+def _clip_spike(ax, t: np.ndarray, y: np.ndarray, *, skip: int = 2, factor: float = 1.15) -> None:
+    """Keep a panel's scale for what follows its first ``skip`` rows (the t = 0 jump of a
+    control norm dwarfs the rest): a log scale when every value is positive, else the y range ends at ``factor`` × the later maximum when the
+    early peak is more than twice that, and the title says how high the peak went."""
+    if y.shape[0] <= skip + 1:
+        return
+    pos = y[np.isfinite(y)]
+    if pos.size and pos.min() > 0 and pos.max() / pos.min() > 30:  # all positive: a log scale shows both
+        ax.set_yscale("log")
+        return
+    early, late = np.nanmax(y[:skip]), np.nanmax(y[skip:])
+    if np.isfinite(early) and np.isfinite(late) and late > 0 and early > 2 * late:
+        ax.set_ylim(0.0, factor * late)
+        ax.set_title(f"{ax.get_title()} (t < {t[skip]:g} s: up to {early:.3g}, off scale)", y=1.0, fontsize=9)
 
 
 def make_coverage_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray]) -> Figure:
-    """Figure 4.2's time series: 2×3 panels, one line per agent where per-agent."""
+    """Figure 4.2's time series: 2×3 panels, one line per agent where per-agent (the team's
+    distribution above :data:`LINES_MAX_AGENTS` agents)."""
     t = metrics["t"]
     n = metrics["error_norm"].shape[1]
     cols = _colors(n)
@@ -66,30 +103,32 @@ def make_coverage_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
     fig.subplots_adjust(left=0.06, right=0.985, bottom=0.08, top=0.9, wspace=0.25, hspace=0.42)
     axs = fig.subplots(2, 3)
     N = len(t) - 1
+    # V and J add ‖e‖² (m²) and ‖u‖² per control step: Q = I, R = I s², so both are in m²
     per_agent = [
-        (axs[0, 0], metrics["error_norm"], "‖c_i − p_i‖ (m)", "error norm", slice(None)),
-        (axs[0, 1], metrics["command_norm"], "‖u_i‖ (m/s)", "control norm", slice(0, N)),
-        (axs[1, 0], metrics["value_V"], "V_i", "value function V", slice(None)),
-        (axs[1, 1], metrics["cost_J"], "J_i", "cost J", slice(None)),
-        (axs[1, 2], metrics["energy_cumulative"], "∫‖u_i‖² dt", "cumulative energy", slice(None)),
+        (axs[0, 0], metrics["error_norm"], r"$\|c_i - p_i\|$ (m)", "error norm", slice(None)),
+        (axs[0, 1], metrics["command_norm"], r"$\|u_i\|$ (m/s)", "control norm", slice(0, N)),
+        (axs[1, 0], metrics["value_V"], r"$V_i$ (m²; Q = I, R = I s²)", "value function V", slice(None)),
+        (axs[1, 1], metrics["cost_J"], r"$J_i$ (m²; Q = I, R = I s²)", "cost J", slice(None)),
+        (axs[1, 2], metrics["energy_cumulative"], r"$\int\|u_i\|^2 dt$ (m²/s)", "cumulative energy",
+         slice(None)),
     ]
     for ax, y, ylabel, title, sl in per_agent:
-        for i in range(n):
-            ax.plot(t[sl], y[sl, i], color=cols[i], lw=1.4, label=f"agent {i + 1}")
+        per_agent_lines(ax, t[sl], y[sl], cols)
         ax.set_ylabel(ylabel)
         ax.set_title(title, y=1.0)  # a fixed title height skips a tick-label layout pass
     axs[0, 0].set_yscale("log") if np.all(metrics["error_norm"] > 0) else None
-    if n <= LEGEND_MAX_AGENTS:  # a thousand legend entries cover the panels (harbour_1000)
-        axs[0, 0].legend(fontsize=8, ncol=2)
+    _clip_spike(axs[0, 1], t[:N], metrics["command_norm"][:N])
+    if n <= LEGEND_MAX_AGENTS or n > LINES_MAX_AGENTS:  # a thousand legend entries cover the panels
+        axs[0, 0].legend(fontsize=8, ncol=2 if n <= LEGEND_MAX_AGENTS else 1)
     ax = axs[0, 2]
     ax.plot(t, metrics["H_norm"], color="k", lw=1.6)
-    ax.set_ylabel("H / H_max")
-    ax.set_title("normalized coverage H_norm", y=1.0)
+    ax.set_ylabel(r"$H / H_{max}$")
+    ax.set_title(r"normalized coverage $H_{norm}$", y=1.0)
     for a in axs.flat:
         a.set_xlabel("t (s)")
         a.grid(alpha=0.3)
     fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')} "
-                 f"(team energy {summary.get('team_energy', float('nan')):.4g})")
+                 f"(team energy {summary.get('team_energy', float('nan')):.4g} m²/s)")
     return fig
 
 
@@ -111,6 +150,7 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
                          scenario=None, indices: Sequence[int] | None = None) -> Figure:
     """Configuration snapshots (start, middle, end by default): φ, cells, agents, centroids,
     targets with their (β_x, β_y) ellipse, and each agent's path so far."""
+    from matplotlib.collections import LineCollection, PolyCollection
     from matplotlib.patches import Ellipse, Polygon
 
     from ..voronoi import voronoi_cells
@@ -136,13 +176,22 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
             cells = voronoi_cells(P[k], sc.workspace)
         except ValueError:
             cells = []
-        for cell in cells:
-            if len(cell.vertices) >= 3:
-                ax.add_patch(Polygon(cell.vertices, closed=True, fill=False, ec="0.25", lw=0.9))
-        for i in range(n):
-            ax.plot(P[: k + 1, i, 0], P[: k + 1, i, 1], color=cols[i], lw=1.0, alpha=0.7)
-            ax.plot(*P[k, i], "o", color=cols[i], ms=7, mec="k", mew=0.6)
-            ax.plot(*C[k, i], "x", color=cols[i], ms=7, mew=2.0)
+        big = n > LINES_MAX_AGENTS  # one collection per kind, thin and small, not n artists
+        if big:
+            ax.add_collection(PolyCollection([c.vertices for c in cells if len(c.vertices) >= 3],
+                                             facecolors="none", edgecolors="0.25", linewidths=0.3))
+            ax.add_collection(LineCollection(np.transpose(P[: k + 1], (1, 0, 2)), colors=cols, linewidths=0.3,
+                                             alpha=0.5))
+            ax.scatter(P[k, :, 0], P[k, :, 1], s=4, c=cols, lw=0)
+            ax.scatter(C[k, :, 0], C[k, :, 1], s=3, c="k", marker="x", lw=0.4)
+        else:
+            for cell in cells:
+                if len(cell.vertices) >= 3:
+                    ax.add_patch(Polygon(cell.vertices, closed=True, fill=False, ec="0.25", lw=0.9))
+            for i in range(n):
+                ax.plot(P[: k + 1, i, 0], P[: k + 1, i, 1], color=cols[i], lw=1.0, alpha=0.7)
+                ax.plot(*P[k, i], "o", color=cols[i], ms=7, mec="k", mew=0.6)
+                ax.plot(*C[k, i], "x", color=cols[i], ms=7, mew=2.0)
         for h in range(T.shape[1]):
             if not np.isfinite(T[k, h]).all():  # a target not detected yet ([tracking])
                 continue
@@ -153,7 +202,7 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
         pad = 0.05
         ax.set_xlim(verts[:, 0].min() - pad, verts[:, 0].max() + pad)
         ax.set_ylim(verts[:, 1].min() - pad, verts[:, 1].max() + pad)
-        ax.set_title(f"t = {t[k]:.0f} s, H_norm = {metrics['H_norm'][k]:.3f}", y=1.0)
+        ax.set_title(f"t = {t[k]:.0f} s, $H_{{norm}}$ = {metrics['H_norm'][k]:.3f}", y=1.0)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
     fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')}: "
@@ -218,12 +267,12 @@ def make_boat_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarra
         axs[0].plot(t, m["boat_thrust"][:, i, 1], color=c, lw=1.0, ls="--")
         axs[1].plot(t, m["boat_thrust_energy"][:, i].sum(axis=1) / 1e3, color=c, lw=1.5, label=f"boat {i + 1}")
         axs[2].plot(t[1:], m["boat_tracking_error"][1:, i], color=c, lw=1.0)
-        axs[3].plot(t, np.degrees(np.angle(np.exp(1j * m["boat_heading"][:, i]))), color=c, lw=1.0)
+        axs[3].plot(t, np.degrees(np.unwrap(m["boat_heading"][:, i])), color=c, lw=1.0)  # no ±180° jumps
         axs[4].plot(t, m["boat_distance"][:, i], color=c, lw=1.5)
     cur = m["boat_current"]
     axs[5].plot(t, np.hypot(cur[:, 0], cur[:, 1]), color="k", lw=1.5)
     titles = ["propeller thrust (N; port —, starboard --)", "thrust energy ∫|T u_rel| dt (kJ)",
-              "tracking error ‖u_cmd − v‖ (m/s, period mean)", "heading (deg)",
+              "tracking error ‖u_cmd − v‖ (m/s, period mean)", "heading, unwrapped (deg)",
               "distance travelled (m)", "current speed (m/s)"]
     for a, title in zip(axs, titles):
         a.set_title(title, fontsize=10)
@@ -249,9 +298,9 @@ def make_compare_figure(runs: Sequence[tuple[str, Mapping[str, Any], Mapping[str
         axs[0].plot(t, m["error_norm"].max(axis=1), color=c, lw=1.5, label=label)
         axs[1].plot(t[:N], m["command_norm"][:N].mean(axis=1), color=c, lw=1.5, label=label)
         axs[2].plot(t, m["H_norm"], color=c, lw=1.5, label=label)
-    axs[0].set_title("max error norm max_i ‖c_i − p_i‖ (m)")
-    axs[1].set_title("mean control norm ‖u_i‖ (m/s)")
-    axs[2].set_title("normalized coverage H_norm")
+    axs[0].set_title(r"max error norm $\max_i\|c_i - p_i\|$ (m)")
+    axs[1].set_title(r"mean control norm $\|u_i\|$ (m/s)")
+    axs[2].set_title(r"normalized coverage $H_{norm}$")
     if all(np.all(m["error_norm"] > 0) for _, _, m in runs):
         axs[0].set_yscale("log")
     for a in axs:
@@ -323,7 +372,7 @@ def make_energy_figure(table) -> Figure:
     for c in range(C):
         ax.bar(x + (c - (C - 1) / 2) * w, E[c], w, color=cyc[c % len(cyc)], label=names[c])
     ax.set_xticks(x, [f"agent {i + 1}" for i in range(n)])
-    ax.set_ylabel("energy Σ∫‖u_i‖² dt")
+    ax.set_ylabel(r"energy $\int\|u_i\|^2 dt$ (m²/s)")
     ax.set_title("energy per agent")
     ax.legend(fontsize=8)
     tot = np.nansum(E, axis=1)

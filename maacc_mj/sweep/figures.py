@@ -17,8 +17,16 @@ import numpy as np
 from .spec import _slug, param_label
 from .stats import mean_ci
 
-FIG_METRICS = (("team_energy", "team energy Σ∫‖u‖²dt"), ("final_max_error", "final max ‖c − p‖ (m)"),
-               ("H_norm_final", "H_norm(T)"), ("settling_time", "settling time (s)"))
+FIG_METRICS = (("team_energy", r"team energy $\sum_i\int\|u_i\|^2dt$ (m²/s)"),
+               ("final_max_error", r"final $\max_i\|c_i - p_i\|$ (m)"),
+               ("H_norm_final", r"$H_{norm}(T)$"), ("settling_time", "settling time (s)"))
+
+
+def _legend_row(fig, handles, labels) -> None:
+    """The controllers' legend as one row under the title, so it covers neither the title nor
+    a panel (the figure's top is kept free for both by the callers' layout rect)."""
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.3 / fig.get_figheight()), ncol=min(len(labels), 6),
+               fontsize=8, frameon=False)
 
 
 def _ok(records: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
@@ -120,12 +128,13 @@ def _against(path: Path, ok: Sequence[Mapping[str, Any]], k: str | None, others:
                       rotation=0 if numeric else 30, fontsize=7)
         ax.set_xlabel(param_label(k) if k else "controller", fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="upper right", fontsize=8, frameon=False)
     what = f"against {param_label(k)}" if k else "by controller"
     note = f" (pooled over {', '.join(param_label(o) for o in others)})" if others else ""
-    fig.suptitle(f"Sweep metrics {what}{note}: mean and 95 % t interval over seeds", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 0.9 if handles else 1, 0.97))
+    fig.suptitle(f"Sweep metrics {what}{note}: mean and 95 % t interval over seeds", fontsize=10, y=1.0 - 0.05 / fig.get_figheight(), va="top")
+    top = 1.0 - 0.55 / fig.get_figheight()  # title and legend row above the panels
+    if handles:
+        _legend_row(fig, handles, labels)
+    fig.tight_layout(rect=(0, 0, 1, top))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -155,14 +164,14 @@ def _scatter(path: Path, ok: Sequence[Mapping[str, Any]]) -> Path:
             means = np.array([np.mean(v, axis=0) for v in cells.values()])
             ax.scatter(means[:, 0], means[:, 1], s=40, facecolors="none", edgecolors=colors[c], lw=1.2)
         ax.set_title(sc, fontsize=9)
-        ax.set_xlabel("coverage: H_norm(T)", fontsize=8)
+        ax.set_xlabel(r"coverage: $H_{norm}(T)$", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("team energy Σ∫‖u‖²dt", fontsize=8)
+    axes[0, 0].set_ylabel(FIG_METRICS[0][1], fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper right", fontsize=8, frameon=False)
-    fig.suptitle("Energy against coverage: every run (dots) and each cell's mean (rings)", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 0.88, 0.95))
+    fig.suptitle("Energy against coverage: every run (dots) and each cell's mean (rings)", fontsize=10, y=1.0 - 0.05 / fig.get_figheight(), va="top")
+    _legend_row(fig, handles, labels)
+    fig.tight_layout(rect=(0, 0, 1, 1.0 - 0.55 / fig.get_figheight()))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

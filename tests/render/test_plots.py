@@ -55,12 +55,12 @@ def test_coverage_panels_every_axes_has_data(runs, tmp_path):
     axes = fig.axes
     assert len(axes) == 6
     titles = [a.get_title() for a in axes]
-    for want in ("error norm", "control norm", "normalized coverage H_norm", "value function V",
+    for want in ("error norm", "control norm", "normalized coverage $H_{norm}$", "value function V",
                  "cost J", "cumulative energy"):
         assert want in titles
     for ax in axes:
         lines = ax.get_lines()
-        assert len(lines) >= (1 if "H_norm" in ax.get_title() else n), ax.get_title()
+        assert len(lines) >= (1 if "H_{norm}" in ax.get_title() else n), ax.get_title()
         assert all(np.isfinite(np.asarray(ln.get_ydata(), float)).any() for ln in lines)
         assert panel_std(png, fig, ax) > 5.0, ax.get_title()
 

@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
                     progress=False if args.quiet else None, act_timeout=args.act_timeout)
             tables = sorted(p.name for p in sub.glob("learner_table.*"))
             s = r.summary
-            print(f"{name}: team energy {s['team_energy']:.4f}, final max error {s['final_max_error']:.2e} m, "
+            print(f"{name}: team energy {s['team_energy']:.4f} m²/s, final max error {s['final_max_error']:.2e} m, "
                   f"{r.wall_time:.2f} s wall" + (f"; wrote {', '.join(tables)}" if tables else ""))
             runs.append((name, s))
             subs.append(sub)

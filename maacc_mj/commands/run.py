@@ -187,7 +187,9 @@ def _main(args: argparse.Namespace, figures) -> int:
                  extra_writers=[w for w in writers if w is not None], trust_code=args.allow_code,
                  act_timeout=args.act_timeout)
     s = result.summary
-    print(f"{s['scenario']} / {s['controller']} (seed {seed}): team energy {s['team_energy']:.4f}, "
+    boat = s.get("boat") or {}
+    thrust = (f" (thrust energy {boat['team_thrust_energy']:.4g} J)" if "team_thrust_energy" in boat else "")
+    print(f"{s['scenario']} / {s['controller']} (seed {seed}): team energy {s['team_energy']:.4f} m²/s{thrust}, "
           f"final max error {s['final_max_error']:.2e} m, H_norm(T) {s['H_norm_final']:.4f}, "
           f"{result.wall_time:.2f} s wall")
     eff = s.get("effects")

@@ -1,10 +1,11 @@
 """Boats in the video: what a vehicle with a heading adds to the frame (docs/vehicles.md).
 
 MuJoCo draws the hull itself, at true size, from the model's geoms (an Otter's two pontoons
-and deck, oriented by its yaw joint). At harbour scale a 2 m boat is a few pixels, so each
-boat also gets an outline chevron — an AIS-style symbol pointing along the heading, never
-smaller than :data:`ICON_PX` pixels — and the water current is drawn as an arrow in the
-upper-right corner of the harbour and written in the status line.
+and deck, oriented by its yaw joint). Whenever the hull is at least :data:`HULL_MIN_PX`
+pixels long it is outlined at true size in the boat's colour (so it reads on any water);
+only a hull smaller than that — a 2 m boat in a kilometre harbour — gets an AIS-style
+chevron instead, pointing along the heading, :data:`ICON_PX` pixels long. The water current
+is drawn as an arrow in the upper-right corner of the harbour and written in the status line.
 """
 from __future__ import annotations
 
@@ -12,12 +13,15 @@ import math
 
 import numpy as np
 
-__all__ = ["ICON_PX", "chevron", "draw_boats", "draw_threats", "draw_current", "current_label"]
+__all__ = ["HULL_MIN_PX", "ICON_PX", "chevron", "hull_outline", "draw_boats", "draw_threats", "draw_current",
+           "current_label"]
 
-#: the boat symbol's length on screen, at least (pixels)
+#: a hull at least this many pixels long is drawn at true size; a smaller one as a symbol
+HULL_MIN_PX = 5.0
+#: the boat symbol's length on screen (pixels), for hulls below HULL_MIN_PX
 ICON_PX = 26.0
-#: and at least this many hull lengths
-ICON_HULLS = 1.6
+#: beam / length of the true-size outline (the Otter: 1.04 m over its 2 m pontoons)
+BEAM_RATIO = 0.52
 
 
 def chevron(position: np.ndarray, heading: float, length: float) -> np.ndarray:
@@ -29,14 +33,37 @@ def chevron(position: np.ndarray, heading: float, length: float) -> np.ndarray:
     return np.asarray(position, float)[None] + body @ R.T
 
 
+def hull_outline(position: np.ndarray, heading: float, length: float, beam: float) -> np.ndarray:
+    """Closed outline (6, 2) of a hull's footprint at true size: square stern, bow tapering
+    over its last 15 % to the point at +length/2 along ``heading``."""
+    c, s = math.cos(heading), math.sin(heading)
+    L, B = 0.5 * length, 0.5 * beam
+    body = np.array([[L, 0.0], [0.7 * L, B], [-L, B], [-L, -B], [0.7 * L, -B], [L, 0.0]])
+    return np.asarray(position, float)[None] + body @ np.array([[c, -s], [s, c]]).T
+
+
+def boat_style(metres_per_px: float, hull_length: float) -> str:
+    """``"hull"`` (true size) when the hull is at least :data:`HULL_MIN_PX` pixels long, else
+    ``"symbol"``."""
+    return "hull" if hull_length / metres_per_px >= HULL_MIN_PX else "symbol"
+
+
 def draw_boats(batch, positions: np.ndarray, headings: np.ndarray, colors, metres_per_px: float,
-               hull_length: float, line_px: float) -> None:
-    """One chevron per boat (in its colour, with a white halo so it reads on any water)."""
-    L = max(ICON_PX * metres_per_px, ICON_HULLS * hull_length)
+               hull_length: float, line_px: float) -> str:
+    """Each boat in its colour with a dark halo: its true-size outline, or (hull below
+    :data:`HULL_MIN_PX` pixels) a chevron symbol. Returns :func:`boat_style`."""
+    style = boat_style(metres_per_px, hull_length)
+    hull_px = hull_length / metres_per_px
+    # lines no wider than a sixth of the hull, so a small hull is an outline, not a blob
+    lw = line_px if style == "symbol" else min(line_px, max(0.6, hull_px / 12.0))
     for p, h, col in zip(positions, headings, colors):
-        pts = chevron(p, float(h), L)
-        batch.lines(pts, (0.05, 0.05, 0.05, 1.0), 3.6 * line_px, z=0.35)
-        batch.lines(pts, (col[0], col[1], col[2], 1.0), 2.2 * line_px, z=0.36)
+        if style == "hull":
+            pts = hull_outline(p, float(h), hull_length, BEAM_RATIO * hull_length)
+        else:
+            pts = chevron(p, float(h), ICON_PX * metres_per_px)
+        batch.lines(pts, (0.05, 0.05, 0.05, 1.0), 3.6 * lw, z=0.35)
+        batch.lines(pts, (col[0], col[1], col[2], 1.0), 2.2 * lw, z=0.36)
+    return style
 
 
 def draw_threats(batch, positions: np.ndarray, velocities: np.ndarray, metres_per_px: float,

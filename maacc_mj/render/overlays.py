@@ -8,6 +8,7 @@ status line into the RGB array with Pillow (only a strip at the top is touched).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -173,3 +174,77 @@ class TextOverlay:
                                 fill=(255, 255, 255), font=_font(self.size))
         rgb[:h] = np.asarray(im)
         return rgb
+
+
+def nice_length(target: float) -> float:
+    """The 1, 2 or 5 × 10^k at or below ``target`` (> 0): a scale bar's length."""
+    k = math.floor(math.log10(target))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10 ** k <= target * (1 + 1e-9):
+            return m * 10 ** k
+    return 10 ** k
+
+
+def _length_label(m: float) -> str:
+    if m >= 1000:
+        return f"{m / 1000:g} km"
+    if m >= 1:
+        return f"{m:g} m"
+    if m >= 0.01:
+        return f"{m * 100:g} cm"
+    return f"{m * 1000:g} mm"
+
+
+def draw_scale_bar(rgb: np.ndarray, metres_per_px: float, font_px: int) -> float:
+    """A scale bar (about a fifth of the width, a round length) at the bottom left, in place;
+    returns its length in metres."""
+    from PIL import Image, ImageDraw
+
+    h, w = rgb.shape[:2]
+    length = nice_length(0.2 * w * metres_per_px)
+    px = int(round(length / metres_per_px))
+    size = max(8, int(font_px * 0.7))
+    x0, y1 = int(0.4 * font_px), h - int(0.5 * font_px)
+    im = Image.fromarray(rgb)
+    d = ImageDraw.Draw(im)
+    bar = max(2, size // 4)
+    d.rectangle([x0 - 1, y1 - bar - 1, x0 + px + 1, y1 + 1], fill=(0, 0, 0))
+    d.rectangle([x0, y1 - bar, x0 + px, y1], fill=(255, 255, 255))
+    label = _length_label(length)
+    d.text((x0 + 1, y1 - bar - size - 3), label, fill=(0, 0, 0), font=_font(size))
+    d.text((x0, y1 - bar - size - 4), label, fill=(255, 255, 255), font=_font(size))
+    rgb[...] = np.asarray(im)
+    return length
+
+
+def draw_legend(rgb: np.ndarray, items, font_px: int) -> tuple[int, int, int, int]:
+    """A small legend box at the bottom right, in place: ``items`` = (kind, label, rgb) with
+    kind ``dot``, ``ring`` or ``line``. Returns its box (x0, y0, x1, y1) in pixels."""
+    from PIL import Image, ImageDraw
+
+    h, w = rgb.shape[:2]
+    size = max(8, int(font_px * 0.6))
+    font = _font(size)
+    row = int(size * 1.35)
+    im = Image.fromarray(rgb)
+    d = ImageDraw.Draw(im)
+    text_w = max(int(d.textlength(label, font=font)) for _, label, _ in items)
+    box_w, box_h = size * 2 + text_w + size, row * len(items) + size // 2
+    x1, y1 = w - int(0.4 * font_px), h - int(0.4 * font_px)
+    x0, y0 = x1 - box_w, y1 - box_h
+    overlay = Image.new("RGBA", im.size, (0, 0, 0, 0))
+    ImageDraw.Draw(overlay).rectangle([x0, y0, x1, y1], fill=(20, 20, 20, 150))
+    im = Image.alpha_composite(im.convert("RGBA"), overlay).convert("RGB")
+    d = ImageDraw.Draw(im)
+    for k, (kind, label, col) in enumerate(items):
+        cy = y0 + size // 4 + k * row + row // 2
+        cx, r = x0 + size, max(2, size // 3)
+        if kind == "dot":
+            d.ellipse([cx - r, cy - r, cx + r, cy + r], fill=tuple(col))
+        elif kind == "ring":
+            d.ellipse([cx - r, cy - r, cx + r, cy + r], outline=tuple(col), width=max(1, r // 2))
+        else:
+            d.line([cx - size // 2, cy, cx + size // 2, cy], fill=tuple(col), width=max(1, size // 6))
+        d.text((x0 + 2 * size, cy - size // 2 - 1), label, fill=(255, 255, 255), font=font)
+    rgb[...] = np.asarray(im)
+    return x0, y0, x1, y1

@@ -37,6 +37,9 @@ __all__ = ["RenderOptions", "Recording", "FrameRenderer", "render_run", "iter_fr
            "frame_times", "RenderUnavailable", "RenderWarning", "warn_trace_rate"]
 
 CAMERAS = ("top", "oblique")
+#: the oblique view's sky (MuJoCo's gradient skybox): zenith and horizon colours
+SKY_TOP = (0.42, 0.58, 0.78)
+SKY_HORIZON = (0.86, 0.90, 0.94)
 
 
 _SPEC = RenderSpec()
@@ -275,6 +278,9 @@ def _render_spec(scenario, opts: RenderOptions):
         mat.reflectance = 0.0
         mat.emission = 1.0  # texture colours shown as they are, independent of the light
         spec.geom("water").material = "risk"
+    # a sky above the horizon, so the oblique view does not end in a black void
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=SKY_TOP, rgb2=SKY_HORIZON, width=64, height=64)
     return spec, top_fovy
 
 
@@ -316,6 +322,8 @@ class FrameRenderer:
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                      mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG):
             scn.flags[flag] = False
+        # the top view sees only water; the oblique one sees the horizon: a sky behind it
+        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = opts.camera == "oblique"
         self.camera = opts.camera
         self.vopt = mujoco.MjvOption()
         verts = np.asarray(sc.workspace.vertices, float)
@@ -342,8 +350,23 @@ class FrameRenderer:
         self._boats = "boat_heading" in recording.boat
         self._mpp = float(m.cam_fovy[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top")]) / opts.height
         self._qpos = np.zeros(m.nq)
+        markers = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"target{h}/marker") for h in range(len(sc.targets))]
+        #: a target's marker is drawn this far inside Ω at least (a target stopped at the wall)
+        self._marker_r = max([float(m.geom_size[g][0]) for g in markers if g >= 0], default=0.0)
 
     # ------------------------------------------------------------------ pieces
+    def marker_positions(self, targets: np.ndarray) -> np.ndarray:
+        """Where the targets' markers are drawn: the targets, moved inside Ω by the marker's
+        radius where they are nearer the boundary (a target stopped at the wall keeps its
+        whole marker on the water; the density and its ellipse stay at the true position)."""
+        if len(targets) == 0 or self._marker_r <= 0:
+            return targets
+        ws = self.rec.scenario.workspace
+        try:
+            return ws.project_inside(targets, margin=self._marker_r)
+        except ValueError:  # a workspace thinner than the marker
+            return targets
+
     def set_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Put the recorded state at t into ``data``; return (agent positions, targets)."""
         qpos, targets = self.rec.state_at(t)
@@ -351,7 +374,7 @@ class FrameRenderer:
         d = self.data
         d.qpos[:] = qpos
         if len(self.index.mocap):
-            d.mocap_pos[self.index.mocap, :2] = targets
+            d.mocap_pos[self.index.mocap, :2] = self.marker_positions(targets)
         self._mj.mj_kinematics(self.model, d)
         self._mj.mj_camlight(self.model, d)  # cameras and lights: not part of mj_kinematics
         return self.index.positions(qpos), targets
@@ -407,11 +430,13 @@ class FrameRenderer:
             draw_boats(b, pos, self.index.headings(self._qpos), self._colors, self._mpp,
                        2.0 * sc.agents.radius, w)
             draw_current(b, self._boat_row("boat_current", t), self._outline, self._mpp, w)
-            draw_threats(b, targets, self.rec.target_velocity_at(t), self._mpp, w)
+            draw_threats(b, self.marker_positions(targets), self.rec.target_velocity_at(t), self._mpp, w)
         r *= self.opts.centroid_scale
         for i, c in enumerate(self._colors):
             if (self.opts.trail_seconds or 0.0) > 0:
-                b.lines(self._trail(i, t, pos[i]), (c[0], c[1], c[2], 1.0), 1.5 * w, z=0.002)
+                # boats: thinner than the true-size hull they lead to
+                b.lines(self._trail(i, t, pos[i]), (c[0], c[1], c[2], 1.0), (0.6 if self._boats else 1.5) * w,
+                        z=0.002)
             if not live[i] or r <= 0:
                 continue
             b.disc(cents[i], 0.45 * r, (1.0, 1.0, 1.0, 1.0), z=0.005)
@@ -436,10 +461,10 @@ class FrameRenderer:
             from .boats import current_label
 
             kj = float(np.nansum(self._boat_row("boat_thrust_energy", t))) / 1e3
-            return (f"t = {t:5.0f} s   {self.rec.controller}   H_norm {hn:.3f}   "
-                    f"thrust {kj:.1f} kJ   {current_label(self._boat_row('boat_current', t))}")
+            return (f"t = {t:.0f} s  {self.rec.controller}  H_norm {hn:.3f}  "
+                    f"thrust energy {kj:.1f} kJ  {current_label(self._boat_row('boat_current', t))}")
         return (f"t = {t:6.1f} s   {self.rec.controller}   H_norm = {hn:.4f}   "
-                f"team energy = {energy:.3f}")
+                f"team energy = {energy:.3f} m²/s")
 
     # ------------------------------------------------------------------ the frame function
     def scene_rgb(self, t: float, heat: np.ndarray | None = None) -> np.ndarray:
@@ -465,7 +490,25 @@ class FrameRenderer:
         """Add the text line (in place) — the part that may run in another thread."""
         if self.text is not None:
             self.text.draw(rgb, self.status(t))
+            from .overlays import draw_legend, draw_scale_bar
+
+            if self.camera == "top":  # orthographic: one scale for the whole frame
+                draw_scale_bar(rgb, self._mpp, self.text.size)
+            draw_legend(rgb, self._legend_items(), self.text.size)
         return rgb
+
+    def _legend_items(self) -> list[tuple[str, str, tuple]]:
+        """(kind, label, rgb) rows of the frame's small legend."""
+        items: list[tuple[str, str, tuple]] = [("dot", "agent" if not self._boats else "boat", (240, 200, 60)),
+                                               ("ring", "centroid", (255, 255, 255)),
+                                               ("line", "Voronoi cell", (242, 242, 242)),
+                                               ("ring", "risk ellipse (β)", (230, 38, 38))]
+        if self._boats:
+            from .boats import boat_style
+
+            style = boat_style(self._mpp, 2.0 * self.rec.scenario.agents.radius)
+            items[0] = ("dot", "boat, true size" if style == "hull" else "boat (symbol, not to scale)", (240, 200, 60))
+        return items
 
     def frame(self, t: float) -> np.ndarray:
         """The complete frame at time t: (height, width, 3) uint8."""

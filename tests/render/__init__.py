@@ -1,4 +1,4 @@
-"""Render tests: off-screen MuJoCo videos and matplotlib figures (issue 4)."""
+"""Render tests: off-screen MuJoCo videos and matplotlib figures."""
 from __future__ import annotations
 
 import pytest

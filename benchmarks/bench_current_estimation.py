@@ -1,4 +1,4 @@
-"""Station keeping and coverage with each ``current_feedforward`` setting (issue 21).
+"""Station keeping and coverage with each ``current_feedforward`` setting.
 
     PYTHONPATH=. python benchmarks/bench_current_estimation.py
 

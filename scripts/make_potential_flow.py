@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """A current field that respects the land: potential flow around obstacles, as an .npz grid
-for ``[environment] current_field`` (issue 21). Deterministic: the same input gives the same
+for ``[environment] current_field`` (docs/vehicles.md). Deterministic: the same input gives the same
 bytes.
 
     python scripts/make_potential_flow.py scripts/pier_harbour_flow.json -o pier_harbour_current.npz

@@ -262,7 +262,7 @@ class OtterParams:
 
     @staticmethod
     def upgrade(table: Any) -> dict[str, Any]:
-        """Before issue 21 ``current_feedforward`` was a boolean: true → "true", false → "off"."""
+        """``current_feedforward`` used to be a boolean: true → "true", false → "off"."""
         out = dict(table)
         v = out.get("current_feedforward")
         if isinstance(v, bool):
@@ -716,7 +716,7 @@ class Otter(VehicleModel):
         }}
 
     def _summarize_environment(self, m: Any, N: int) -> dict[str, Any]:
-        """Issue 21's answers: thrust energy holding station vs moving, the current estimate's
+        """Varying water and air: thrust energy holding station vs moving, the current estimate's
         error, the station-keeping cost over the harbour."""
         out: dict[str, Any] = {"current_feedforward": self.params.current_feedforward}
         if "boat_hold_energy" not in m:

@@ -1,5 +1,5 @@
 """What it costs an Otter to hold station at a point: the steady thrust against the current
-and the wind there, and its power (MuJoCo-free; the map of docs/vehicles.md, issue 21).
+and the wind there, and its power (MuJoCo-free; the map of docs/vehicles.md).
 
 A boat at rest over ground at p sees the water at ν_r = −R(ψ)ᵀ V_c(p) and the air at
 R(ψ)ᵀ W. Its hull forces there are the model's (surge X_u u_r, sway Y_v v_r and the cross-flow

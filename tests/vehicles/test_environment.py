@@ -256,3 +256,29 @@ def test_current_field_files_are_validated(tmp_path):
         warnings.simplefilter("error")
         with pytest.raises(ScenarioError, match="environment.kind.*must be one of"):
             parse_scenario(_raw({"kind": "whirlpool"}), src)
+
+
+@pytest.mark.physics
+def test_holonomic_agents_ignore_current_fields_and_wind():
+    raw = _raw({}, positions=((0.0, 0.0), (30.0, 10.0)), duration=5.0)
+    raw["agents"] = {"positions": [[0.0, 0.0], [30.0, 10.0]], "radius": 1.0}
+    still = World(parse_scenario(raw, "<test>"))
+    raw["environment"] = {"kind": "vortex", "speed": 0.5, "radius": 20.0, "wind": [10.0, 0.0], "wind_gusts": 0.0026}
+    windy = World(parse_scenario(raw, "<test>"))
+    assert windy.field is None and windy.wind is None
+    out = []
+    for w in (still, windy):
+        w.command(np.array([[0.5, 0.0], [0.0, -0.3]]))
+        out.append(w.advance(5.0).qpos)
+    np.testing.assert_array_equal(out[0], out[1])
+
+
+@pytest.mark.physics
+def test_gusty_runs_are_seeded():
+    def track(seed):
+        w = _world({"wind": [8.0, 0.0], "wind_gusts": 0.0026, "wind_seed": seed}, duration=20.0)
+        return _coast(w, 20.0).qpos
+
+    a, b, c = track(0), track(0), track(1)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 1e-3

@@ -259,7 +259,7 @@ class CurrentField:
 # ----------------------------------------------------------------------------- wind
 @dataclass(frozen=True)
 class Windage:
-    """Above-water projected areas and Fossen's (2021, §10.1, eq. 10.10–10.12 style) wind
+    """Above-water projected areas and Fossen's (2021, §10.1; symmetric-hull approximation) wind
     coefficients of a hull: C_X = −c_x cos γ, C_Y = c_y sin γ, C_N = c_n sin 2γ, γ the wind's
     angle of attack (0: from ahead)."""
 

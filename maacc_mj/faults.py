@@ -107,6 +107,11 @@ def check_faults(source: str, parts: Mapping[str, Any]) -> None:
                                 f"agent {f.agent} is already lost at t = {lost_at[f.agent]} s")
         if f.kind == "loss":
             lost_at[f.agent] = f.at
+            if len(lost_at) == n_agents:
+                raise ScenarioError(source, f"faults[{i}]",
+                                    f"loses the last agent: all {n_agents} agents are lost by t = {f.at} s, "
+                                    f"after which nothing covers Ω (no partition, no coverage); keep at least "
+                                    f"one agent without a loss in [[faults]]")
 
 
 class FaultState:

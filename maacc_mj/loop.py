@@ -49,6 +49,7 @@ from .guards import (
 )
 from .partition import CoverageState, compute_coverage
 from .scenario import Scenario
+from .ties import separate_generators
 from .world import StepLog, World
 
 __all__ = ["ClosedLoop", "LoopHook", "StepResult", "check_command", "readonly_observation"]
@@ -181,7 +182,9 @@ class ClosedLoop:
         """The coverage quantities of SPEC §2–3 for ``positions`` and ``density`` at ``t`` in
         this run's workspace, sensing and accuracy (``[sim] partition_rtol``): every partition
         of a run goes through here."""
-        return compute_coverage(positions, self.scenario.workspace, density, sensing=self.sensing, t=t,
+        ws = self.scenario.workspace
+        # coincident / near-coincident generators: the tie rule (maacc_mj.ties; untouched otherwise)
+        return compute_coverage(separate_generators(positions, ws), ws, density, sensing=self.sensing, t=t,
                                 rtol=self.scenario.sim.partition_rtol)
 
     def coverage(self, positions: np.ndarray, t: float) -> CoverageState:

@@ -1,0 +1,78 @@
+"""The tie rule for coincident or near-coincident generators (issue 23, class 1).
+
+A Voronoi partition is not defined for two generators at one point, and two generators a
+hair apart give cells of no area and Jacobians ∝ 1/distance. Such generators do occur in
+valid runs: in distributed execution with ``predict = "velocity"`` two extrapolated beliefs
+beyond Ω are projected onto the same vertex; hulls that do not collide can sit on each other.
+
+Rule (:func:`separate_generators`, applied by :meth:`maacc_mj.loop.ClosedLoop.partition` to
+every partition of a run — believed and true): generators closer than
+ε = :data:`SEPARATION_REL` × the workspace's size (``Workspace.diameter_scale``; 2.95 µm on the
+thesis harbour) are separated deterministically before partitioning. The lowest index of a
+cluster stays; the one of rank r among those within ε of it (r = number of lower indices
+within ε) is moved 2 r ε towards the centroid of Ω (convex, so it stays inside). This is
+repeated (at most :data:`MAX_PASSES` times) until no two are closer than ε. When no two
+generators are closer than ε the positions are returned untouched (the same array): a normal
+run — every pinned thesis result — is bit for bit what it was.
+
+The partition's ``positions`` are then the separated ones; what is recorded as the agents'
+positions is what they are (or believe).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SEPARATION_REL", "MAX_PASSES", "close_pairs", "separate_generators"]
+
+#: generators closer than this × the workspace's size are separated
+SEPARATION_REL = 1e-6
+#: passes of the rule (a cluster of k generators needs one; chains rarely two)
+MAX_PASSES = 8
+#: all pairs with NumPy up to this many generators, a k-d tree above
+_ALL_PAIRS_MAX = 256
+
+
+def close_pairs(p: np.ndarray, eps: float) -> np.ndarray:
+    """(m, 2) index pairs i < j with ‖p_i − p_j‖ < eps, sorted."""
+    n = len(p)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    if n <= _ALL_PAIRS_MAX:
+        d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=-1)
+        i, j = np.nonzero(np.triu(d2 < eps * eps, k=1))
+        return np.stack([i, j], axis=1).astype(np.intp)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(p).query_pairs(eps, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros((0, 2), dtype=np.intp)
+    pairs = np.sort(pairs, axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp)
+
+
+def separate_generators(positions: np.ndarray, workspace: Any, rel: float = SEPARATION_REL) -> np.ndarray:
+    """``positions`` with the tie rule of the module docstring applied (the same object when
+    no two are closer than ``rel`` × the workspace's size; non-finite input is returned as is,
+    for the partition to report)."""
+    p = np.asarray(positions)
+    if p.ndim != 2 or p.shape[1:] != (2,) or len(p) < 2 or not np.isfinite(p).all():
+        return positions
+    eps = rel * float(workspace.diameter_scale)
+    pairs = close_pairs(np.asarray(p, float), eps)
+    if len(pairs) == 0:
+        return positions
+    q = np.array(p, dtype=float)
+    centre = np.asarray(workspace.centroid, float)
+    for _ in range(MAX_PASSES):
+        rank = np.bincount(pairs[:, 1], minlength=len(q))  # lower indices within ε
+        for j in np.flatnonzero(rank):
+            d = centre - q[j]
+            norm = float(np.hypot(*d))
+            u = d / norm if norm > 4.0 * eps * rank[j] else np.array([1.0, 0.0])
+            q[j] = q[j] + 2.0 * eps * rank[j] * u
+        pairs = close_pairs(q, eps)
+        if len(pairs) == 0:
+            break
+    return q

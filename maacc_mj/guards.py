@@ -227,16 +227,17 @@ class ActTimeLimit:
     """
 
     def __init__(self, seconds: float | None):
-        if seconds is not None and not (float(seconds) > 0 and np.isfinite(float(seconds))):
-            raise ValueError(f"act time limit must be a positive number of seconds, got {seconds!r}")
-        self.seconds = None if seconds is None else float(seconds)
+        if seconds is not None and not (float(seconds) >= 0 and np.isfinite(float(seconds))):
+            raise ValueError(f"act time limit must be a non-negative number of seconds (0: off), got {seconds!r}")
+        self.seconds = None if seconds is None or float(seconds) == 0 else float(seconds)
         self._mode: str | None = None
         self._prev: Any = None
 
     def __enter__(self) -> "ActTimeLimit":
         if self.seconds is None:
             return self
-        if hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread():
+        if (hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+                and _sigalrm_free()):
             self._prev = signal.signal(signal.SIGALRM, self._on_alarm)
             self._mode = "signal"
         else:
@@ -287,6 +288,18 @@ class ActTimeLimit:
                 pending = state["fired"] and ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(tid), None)
             if pending:  # fired but not delivered yet: deliver it here, deterministically
                 raise ActTimeout(seconds)
+
+
+def _sigalrm_free() -> bool:
+    """Nobody else uses ``SIGALRM`` now (no handler of theirs, no timer of theirs armed): the
+    limit — on by default — may borrow it; otherwise it uses the watchdog thread, so it never
+    cancels a caller's own alarm (a test runner's timeout, say)."""
+    try:
+        handler = signal.getsignal(signal.SIGALRM)
+        armed = signal.getitimer(signal.ITIMER_REAL)[0] > 0
+    except (AttributeError, ValueError, OSError):
+        return False
+    return handler in (signal.SIG_DFL, signal.SIG_IGN, None) and not armed
 
 
 def warn_speed_limited(controller: str, t: float, agent: int, speed: float, bound: float) -> None:

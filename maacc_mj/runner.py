@@ -8,6 +8,7 @@ time), records every row and writes the results folder.
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -155,6 +156,21 @@ def controller_act(ctrl: Any, cname: str, obs: Observation, limit: ActTimeLimit 
         raise ControllerError(cname, obs.t, f"act() raised {_describe(exc)}") from exc
 
 
+def act_time_limit(scenario: Scenario, act_timeout: Any = None) -> ActTimeLimit:
+    """The run's :class:`~maacc_mj.guards.ActTimeLimit`: ``act_timeout`` (s; 0 = off) or, when
+    None, the scenario's ``sim.act_timeout``; a bad value is a :class:`ScenarioError` naming it."""
+    if act_timeout is None:
+        return ActTimeLimit(getattr(scenario.sim, "act_timeout", None))
+    if isinstance(act_timeout, bool) or not isinstance(act_timeout, (int, float)):
+        raise ScenarioError(scenario.source, "act_timeout (--act-timeout)",
+                            f"must be a number of seconds (0: no limit), got {type(act_timeout).__name__} "
+                            f"{act_timeout!r}")
+    if not (math.isfinite(act_timeout) and act_timeout >= 0):
+        raise ScenarioError(scenario.source, "act_timeout (--act-timeout)",
+                            f"must be a finite, non-negative number of seconds (0: no limit), got {act_timeout!r}")
+    return ActTimeLimit(float(act_timeout))
+
+
 def _reference_runner(controller: Any, ctrl: Any, params: Mapping[str, Any] | None, seed: int,
                       trust_code: bool):
     """How to run a reference (the same controller and seed on another scenario) for the
@@ -203,12 +219,13 @@ def run(
     A scenario file is data: its ``[controller] name`` may only be a registered controller,
     unless ``trust_code=True`` lets it name ``module:Class`` code (``controller`` given here
     is the caller's own choice and may always be ``module:Class``; docs/errors.md).
-    ``act_timeout`` (s) bounds each ``act()`` call's wall-clock time (off by default).
+    ``act_timeout`` (s) bounds each ``act()`` call's wall-clock time: None takes the
+    scenario's ``sim.act_timeout`` (60 s by default), 0 switches the limit off.
     """
     seed = scenario.sim.seed if seed is None else int(seed)
     if seed < 0:
         raise ScenarioError(scenario.source, "seed", f"must be a non-negative integer, got {seed}")
-    limit = ActTimeLimit(act_timeout)
+    limit = act_time_limit(scenario, act_timeout)
     ctrl, cname, cparams = resolve_controller(scenario, controller, params, trust_code=trust_code)
     kind = getattr(ctrl, "centroid", "generalized")
     if kind not in CENTROID_KINDS:

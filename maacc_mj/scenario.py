@@ -113,6 +113,8 @@ class SimSpec:
     error_threshold: float = key("number", 0.01, positive=True, doc="m, settling metrics")
     max_memory_gb: float | None = key("number_or_none", None, positive=True,
                                       doc="GB a run may use (maacc_mj.budget); default half the available")
+    act_timeout: float = key("number", 60.0, nonneg=True,
+                             doc="s of wall clock a controller's act() may take per call; 0 = no limit")
     partition_rtol: float = key("number", DEFAULT_RTOL, positive=True,
                                 doc=f"relative tolerance of the coverage integrals (maacc_mj.partition), "
                                     f"{RTOL_RANGE[0]:g} … {RTOL_RANGE[1]:g}")

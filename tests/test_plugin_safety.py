@@ -282,16 +282,40 @@ def test_act_time_limit_in_a_worker_thread(short):
     assert isinstance(box.get("exc"), ControllerError) and "time limit" in str(box["exc"])
 
 
-def test_act_time_limit_is_off_by_default_and_checked(short, tmp_path, capsys):
+def test_act_time_limit_is_on_by_default_zero_is_off_and_checked(short, tmp_path, capsys):
+    """Issue 23: a hung act() must not hang a run forever unattended: sim.act_timeout = 60 s by
+    default (the option and the argument override it; 0 switches it off)."""
     import signal
 
-    run(short, Recorder(), progress=False)
+    assert short.sim.act_timeout == 60.0
+    base = run(short, Recorder(), progress=False)
     assert signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, signal.default_int_handler, None)
-    r = run(short, Recorder(), act_timeout=5.0, progress=False)  # generous: same numbers
-    np.testing.assert_array_equal(r.metrics["positions"], run(short, Recorder(), progress=False).metrics["positions"])
     assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
-    with pytest.raises(ValueError, match="positive number of seconds"):
-        run(short, Recorder(), act_timeout=0.0, progress=False)
+    for limit in (5.0, 0.0):  # generous or off: same numbers
+        r = run(short, Recorder(), act_timeout=limit, progress=False)
+        np.testing.assert_array_equal(r.metrics["positions"], base.metrics["positions"])
+    with pytest.raises(ControllerError, match="time limit of 0.3 s"):
+        run(short.with_overrides({"sim.act_timeout": 0.3}), Hangs("spin"), progress=False)
+    for bad in (-1.0, float("nan"), "5"):
+        with pytest.raises(ScenarioError, match=r"act_timeout \(--act-timeout\)"):
+            run(short, Recorder(), act_timeout=bad, progress=False)
+    with pytest.raises(ScenarioError, match="sim.act_timeout: must be non-negative"):
+        short.with_overrides({"sim.act_timeout": -1})
     code = cli.main(["run", "static_density", "--set", "sim.duration=2", "--act-timeout", "-1",
                      "--out", str(tmp_path / "o"), "--quiet", "--no-figures"])
-    assert code == 2 and "positive number of seconds" in capsys.readouterr().err
+    assert code == 2 and "--act-timeout" in capsys.readouterr().err
+
+
+def test_default_act_time_limit_leaves_a_callers_alarm_alone(short):
+    """The default limit borrows SIGALRM only when nobody else uses it (else a watchdog thread)."""
+    import signal
+
+    fired = []
+    prev = signal.signal(signal.SIGALRM, lambda *a: fired.append(1))
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 30.0)
+        run(short, Recorder(), progress=False)
+        assert signal.getitimer(signal.ITIMER_REAL)[0] > 0   # the caller's timer still runs
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, prev)

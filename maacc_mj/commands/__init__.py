@@ -18,7 +18,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 def add_act_timeout_argument(p: argparse.ArgumentParser) -> None:
     """``--act-timeout``: the per-step time limit of a controller's act() (runner.run's act_timeout)."""
     p.add_argument("--act-timeout", type=float, default=None, metavar="SECONDS",
-                   help="stop a controller whose act() takes longer than this (wall clock; default: no limit)")
+                   help="stop a controller whose act() takes longer than this (wall clock; 0: no limit; "
+                        "default: the scenario's sim.act_timeout, 60 s)")
 
 
 def integer_at_least(minimum: int):

@@ -36,7 +36,8 @@ import numpy as np
 
 from .schema import ScenarioError
 
-__all__ = ["Estimate", "estimate", "check", "available_memory", "memory_limit", "quadrature_points"]
+__all__ = ["Estimate", "estimate", "check", "available_memory", "memory_limit", "quadrature_points",
+           "time_parts", "time_limit", "DEFAULT_MAX_TIME"]
 
 #: default limit: this fraction of the memory available when the run starts
 AVAILABLE_FRACTION = 0.5
@@ -68,14 +69,24 @@ class Estimate:
     recorder_bytes: int
     trace_bytes: int
     physics_bytes: int
+    tracking_bytes: int = 0   # the filter's Monte Carlo replays (tracking.consistency_runs)
+    #: seconds of computing, a lower bound per part (see :func:`time_parts`)
+    seconds: tuple[tuple[str, float, str], ...] = ()
 
     @property
     def total_bytes(self) -> int:
-        return self.coverage_bytes + self.recorder_bytes + self.trace_bytes + self.physics_bytes
+        return self.coverage_bytes + self.recorder_bytes + self.trace_bytes + self.physics_bytes + self.tracking_bytes
+
+    @property
+    def total_seconds(self) -> float:
+        return float(sum(s for _, s, _ in self.seconds))
 
     def parts(self) -> dict[str, int]:
-        return {"coverage": self.coverage_bytes, "recorder": self.recorder_bytes,
-                "trace": self.trace_bytes, "physics": self.physics_bytes}
+        out = {"coverage": self.coverage_bytes, "recorder": self.recorder_bytes,
+               "trace": self.trace_bytes, "physics": self.physics_bytes}
+        if self.tracking_bytes:
+            out["tracking"] = self.tracking_bytes
+        return out
 
 
 def quadrature_points(positions: np.ndarray, workspace: Any, density: Any, sensing: Any,
@@ -138,11 +149,84 @@ def estimate(scenario) -> Estimate:
     row = BYTES_PER_ROW + BYTES_PER_ROW_AGENT * n + BYTES_PER_ROW_TARGET * L
     trace_item = 2 * (112 + 8 * nq) + 2 * (112 + 16 * max(L, 0))  # list of arrays, then a copy
     step = 8 * 2 * (1 + 2 * L + 2 * nq + 2 * n)  # t, targets, qpos, qvel, forces; temporaries
+    tracking = getattr(scenario, "tracking", None)
+    runs = tracking.consistency_runs if tracking is not None else 0
     return Estimate(
         area_points=area, edge_points=edge, near_fraction=near / area if area else 0.0,
         control_steps=N, trace_samples=samples, substeps=substeps,
         coverage_bytes=area * BYTES_PER_AREA_POINT + edge * BYTES_PER_EDGE_POINT,
-        recorder_bytes=(N + 1) * row, trace_bytes=samples * trace_item, physics_bytes=substeps * step)
+        recorder_bytes=(N + 1) * row, trace_bytes=samples * trace_item, physics_bytes=substeps * step,
+        tracking_bytes=runs * (N + 1) * max(L, 1) * 8 * 2,
+        seconds=time_parts(scenario, area + edge))
+
+
+# --------------------------------------------------------------------------- time
+#: lower bounds of the wall-clock cost of one unit of work (s; measured on a 2-core Intel Xeon
+#: and an AMD EPYC, then divided by about 3, so the estimate refuses only what surely takes longer)
+SECONDS_PER_PARTITION = 5e-4
+SECONDS_PER_QUADRATURE_POINT = 2e-7
+SECONDS_PER_PHYSICS_STEP = 2e-6
+SECONDS_PER_AGENT_STEP = 2e-6
+SECONDS_PER_MEASUREMENT = 5e-5        # one tracking instant (every target, every agent)
+SECONDS_PER_DETECTION_PAIR = 1e-6     # ... per (agent, target) pair
+#: the default of ``sim.max_time`` (s)
+DEFAULT_MAX_TIME = 3600.0
+
+
+def time_parts(scenario, quadrature_points: int) -> tuple[tuple[str, float, str], ...]:
+    """(key, seconds, what) for each part of a run's computing that a key scales: the
+    partitions (``sim.duration`` / ``sim.control_period``; ×(n + 1) in distributed execution
+    with a lossy radio, every agent partitioning its own beliefs), the physics
+    (``sim.physics_step``), the tracker's measurement instants (``tracking.rate``) and its Monte
+    Carlo replays (``tracking.consistency_runs``); ×2 with a reference run (``[execution]
+    reference``). Lower bounds (:data:`SECONDS_PER_PARTITION` ...)."""
+    sim, n, L = scenario.sim, scenario.agents.n, len(scenario.targets)
+    N = sim.n_control_steps
+    ex = getattr(scenario, "execution", None)
+    effects = bool((ex is not None and ex.mode != "centralized") or getattr(scenario, "comms", None) is not None
+                   or getattr(scenario, "faults", ()) or getattr(scenario, "localization", None) is not None
+                   or getattr(scenario, "tracking", None) is not None)   # effects.has_effects
+    comms = getattr(scenario, "comms", None)
+    lossy = comms is not None and (comms.drop > 0 or comms.latency > 0 or comms.range is not None
+                                   or comms.period is not None or comms.timeout is not None)
+    per_step = (n + 1) if (ex is not None and ex.mode == "distributed" and lossy) else (2 if effects else 1)
+    again = 2.0 if effects and ex is not None and ex.reference != "none" else 1.0
+    part = (N + 1) * per_step * (SECONDS_PER_PARTITION + quadrature_points * SECONDS_PER_QUADRATURE_POINT) * again
+    steps = float(N) * sim.substeps
+    phys = steps * (SECONDS_PER_PHYSICS_STEP + n * SECONDS_PER_AGENT_STEP) * again
+    out = [("sim.duration", part, f"{(N + 1) * per_step:.3g} partitions ({N + 1:.3g} control instants × "
+            f"{per_step}) of {quadrature_points:.3g} quadrature points; shorten sim.duration or lengthen "
+            f"sim.control_period"),
+           ("sim.physics_step", phys, f"{steps:.3g} physics steps of {n} agents (sim.duration / "
+            f"sim.physics_step = {sim.duration:g} / {sim.physics_step:g}); raise sim.physics_step or "
+            f"shorten sim.duration")]
+    tracking = getattr(scenario, "tracking", None)
+    if tracking is not None:
+        instants = sim.duration * tracking.rate + 1.0
+        one = instants * (SECONDS_PER_MEASUREMENT + n * L * SECONDS_PER_DETECTION_PAIR)
+        out.append(("tracking.rate", one * again, f"{instants:.3g} measurement instants (tracking.rate = "
+                    f"{tracking.rate:g} Hz over {sim.duration:g} s); lower tracking.rate"))
+        if tracking.consistency_runs:
+            out.append(("tracking.consistency_runs", one * tracking.consistency_runs,
+                        f"{tracking.consistency_runs} Monte Carlo replays of {instants:.3g} measurement "
+                        f"instants each; lower tracking.consistency_runs (50-100 make the χ² test)"))
+    return tuple(out)
+
+
+def time_limit(scenario) -> tuple[float | None, str]:
+    """(seconds, where the limit comes from): ``sim.max_time``; None = no limit (0)."""
+    s = getattr(scenario.sim, "max_time", DEFAULT_MAX_TIME)
+    if s is None or s == 0:
+        return None, "sim.max_time = 0 (no limit)"
+    return float(s), f"sim.max_time = {s:g} s"
+
+
+def _duration(s: float) -> str:
+    if s >= 7200:
+        return f"{s / 3600:.3g} h"
+    if s >= 120:
+        return f"{s / 60:.3g} min"
+    return f"{s:.3g} s"
 
 
 def available_memory() -> int | None:
@@ -187,6 +271,10 @@ def _advice(scenario, est: Estimate, part: str) -> tuple[str, str]:
         return "sensing.lambda", (f"{pts}, resolving the sensing function's width 1/√(2λ) = "
                                   f"{1 / math.sqrt(2 * scenario.sensing.lam):.3g} m across Ω; "
                                   f"lower sensing.lambda (or use a smaller workspace)")
+    if part == "tracking":
+        return "tracking.consistency_runs", (f"the filter's {scenario.tracking.consistency_runs} Monte Carlo "
+                                             f"replays (their NEES at every instant); lower "
+                                             f"tracking.consistency_runs")
     if part == "recorder":
         return "sim.duration", (f"{est.control_steps + 1:.3g} recorded control steps "
                                 f"(sim.duration / sim.control_period = {sim.duration:g} / "
@@ -214,4 +302,14 @@ def check(scenario, est: Estimate | None = None) -> Estimate:
         raise ScenarioError(scenario.source, key,
                             f"the run would need about {_gb(est.total_bytes)} of memory, more than the "
                             f"limit of {_gb(limit)} ({why}): {_gb(parts[part])} for {what}")
+    tlimit, twhy = time_limit(scenario)
+    if tlimit is not None and est.seconds and est.total_seconds > tlimit:
+        key, secs, what = max(est.seconds, key=lambda x: x[1])
+        alone = [p for p in est.seconds if p[0] == "tracking.rate" and p[1] > tlimit]
+        if alone:  # the measurement instants alone are too many: the rate is the culprit, not the replays
+            key, secs, what = alone[0]
+        raise ScenarioError(scenario.source, key,
+                            f"the run would take at least {_duration(est.total_seconds)} of computing, more "
+                            f"than the limit of {_duration(tlimit)} ({twhy}; set it higher, or 0 for no "
+                            f"limit): {_duration(secs)} for {what}")
     return est

@@ -40,25 +40,34 @@ __all__ = ["LocalizationSpec", "TrackingSpec", "ConstantVelocityKF", "TargetTrac
            "monte_carlo_nees"]
 
 
+#: validated range of the noise keys: squares, covariances and Δ³ q products stay far from
+#: overflow (above) and from a singular measurement covariance (below)
+MAX_NOISE = 1e9
+MIN_SIGMA = 1e-6
+
+
 @dataclass(frozen=True)
 class LocalizationSpec:
     """``[localization]``: the agents' own-position sensor."""
 
-    sigma: float = key("number", 0.0, nonneg=True, doc="m, std of the position noise per axis")
-    velocity_sigma: float = key("number", 0.0, nonneg=True, doc="m/s, std of the velocity noise per axis")
+    sigma: float = key("number", 0.0, nonneg=True, maximum=MAX_NOISE, doc="m, std of the position noise per axis")
+    velocity_sigma: float = key("number", 0.0, nonneg=True, maximum=MAX_NOISE,
+                                doc="m/s, std of the velocity noise per axis")
 
 
 @dataclass(frozen=True)
 class TrackingSpec:
     """``[tracking]``: noisy detections of the targets and the Kalman filter tracking them."""
 
-    sigma: float = key("number", 0.05, positive=True, doc="m, std of a position measurement per axis")
+    sigma: float = key("number", 0.05, positive=True, maximum=MAX_NOISE, smallest=MIN_SIGMA,
+                       doc="m, std of a position measurement per axis")
     range: float | None = key("number_or_none", None, positive=True, doc="m, detection range; none = unlimited")
     detection_probability: float = key("number", 1.0, positive=True)
     rate: float = key("number", 1.0, positive=True, doc="Hz, measurement instants")
-    process_noise: float = key("number", 1e-6, nonneg=True, doc="m²/s³, white-acceleration PSD q")
-    initial_velocity_sigma: float = key("number", 0.05, positive=True, doc="m/s, std of a new track's velocity")
-    consistency_runs: int = key("integer", 0, nonneg=True,
+    process_noise: float = key("number", 1e-6, nonneg=True, maximum=MAX_NOISE, doc="m²/s³, white-acceleration PSD q")
+    initial_velocity_sigma: float = key("number", 0.05, positive=True, maximum=MAX_NOISE, smallest=MIN_SIGMA,
+                                        doc="m/s, std of a new track's velocity")
+    consistency_runs: int = key("integer", 0, nonneg=True,  # its cost: maacc_mj.budget (sim.max_time)
                                 doc="Monte Carlo replays of the filter for its NEES test (0: none)")
 
 

@@ -182,6 +182,10 @@ def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], con
     name = _warning_names().get(kind, "warning") if kind is not None else "warning"
     detail = caught[0].strip() if caught else f"{name} (info {int(world.data.warning[kind].lastinfo)})"
     agent = _warning_agent(world, kind) if kind is not None else None
+    keys = getattr(getattr(world, "vehicle", None), "instability_keys", ())
+    if keys:  # the cause the user can change (issue 23): the model's keys that make it unstable
+        detail = (f"{detail} (the {getattr(world.vehicle, 'name', 'vehicle')} simulation became unstable; "
+                  f"check {', '.join(keys)})")
     raise PhysicsError(source, controller, t, name, detail, agent)
 
 
@@ -213,6 +217,10 @@ def _warning_agent(world: Any, kind: int) -> int | None:
 
 # --------------------------------------------------------------------------- act() time limit
 
+#: the longest act() time limit (s; a timer's range); 0 switches the limit off
+MAX_ACT_TIMEOUT = 1e6
+
+
 class ActTimeLimit:
     """A wall-clock limit for each ``act()`` call; ``seconds=None`` switches it off (free).
 
@@ -229,6 +237,8 @@ class ActTimeLimit:
     def __init__(self, seconds: float | None):
         if seconds is not None and not (float(seconds) >= 0 and np.isfinite(float(seconds))):
             raise ValueError(f"act time limit must be a non-negative number of seconds (0: off), got {seconds!r}")
+        if seconds is not None and float(seconds) > MAX_ACT_TIMEOUT:
+            raise ValueError(f"act time limit must be at most {MAX_ACT_TIMEOUT:g} s (0: off), got {seconds!r}")
         self.seconds = None if seconds is None or float(seconds) == 0 else float(seconds)
         self._mode: str | None = None
         self._prev: Any = None

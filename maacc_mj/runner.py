@@ -30,7 +30,7 @@ from .controllers.base import (
     make_controller,
 )
 from .errors import RunError
-from .guards import ActTimeLimit, ActTimeout
+from .guards import MAX_ACT_TIMEOUT, ActTimeLimit, ActTimeout
 from .loop import ClosedLoop
 from .metrics import Recorder, make_summary
 from .plant import PlantProbe
@@ -151,7 +151,7 @@ def controller_act(ctrl: Any, cname: str, obs: Observation, limit: ActTimeLimit 
     except ActTimeout:
         seconds = limit.seconds if limit is not None else None
         raise ControllerError(cname, obs.t, f"act() did not return within its time limit of {seconds:g} s "
-                              f"(act_timeout / --act-timeout)") from None
+                              f"(sim.act_timeout / --act-timeout; 0 = no limit)") from None
     except (Exception, SystemExit) as exc:
         raise ControllerError(cname, obs.t, f"act() raised {_describe(exc)}") from exc
 
@@ -165,9 +165,9 @@ def act_time_limit(scenario: Scenario, act_timeout: Any = None) -> ActTimeLimit:
         raise ScenarioError(scenario.source, "act_timeout (--act-timeout)",
                             f"must be a number of seconds (0: no limit), got {type(act_timeout).__name__} "
                             f"{act_timeout!r}")
-    if not (math.isfinite(act_timeout) and act_timeout >= 0):
+    if not (math.isfinite(act_timeout) and 0 <= act_timeout <= MAX_ACT_TIMEOUT):
         raise ScenarioError(scenario.source, "act_timeout (--act-timeout)",
-                            f"must be a finite, non-negative number of seconds (0: no limit), got {act_timeout!r}")
+                            f"must be a number of seconds in [0, {MAX_ACT_TIMEOUT:g}] (0: no limit), got {act_timeout!r}")
     return ActTimeLimit(float(act_timeout))
 
 

@@ -113,7 +113,9 @@ class SimSpec:
     error_threshold: float = key("number", 0.01, positive=True, doc="m, settling metrics")
     max_memory_gb: float | None = key("number_or_none", None, positive=True,
                                       doc="GB a run may use (maacc_mj.budget); default half the available")
-    act_timeout: float = key("number", 60.0, nonneg=True,
+    max_time: float = key("number", 3600.0, nonneg=True,
+                          doc="s of computing a run may take (maacc_mj.budget's estimate, a lower bound); 0 = no limit")
+    act_timeout: float = key("number", 60.0, nonneg=True, maximum=1e6,
                              doc="s of wall clock a controller's act() may take per call; 0 = no limit")
     partition_rtol: float = key("number", DEFAULT_RTOL, positive=True,
                                 doc=f"relative tolerance of the coverage integrals (maacc_mj.partition), "

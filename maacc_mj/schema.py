@@ -117,6 +117,8 @@ class Key:
     choices: tuple[str, ...] = ()  # strings
     nonempty: bool = False         # points: at least one
     doc: str = ""
+    maximum: float | None = None   # numbers: |v| ≤ maximum (a validated range; issue 23)
+    smallest: float | None = None  # numbers: v = 0 or |v| ≥ smallest
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -252,15 +254,27 @@ class TableReader:
             raise self.err(k, f"must be a list of [x, y] pairs, got {type(v).__name__}")
         return tuple(self.point(k, p, label=f"{k}[{i}]") for i, p in enumerate(v))
 
+    def check_range(self, name: str, v: float, k: Key) -> None:
+        """A number's validated range (:attr:`Key.maximum`, :attr:`Key.smallest`)."""
+        if k.maximum is not None and abs(v) > k.maximum:
+            sign = "" if (k.positive or k.nonneg) else "in absolute value "
+            raise self.err(name, f"must be at most {k.maximum:g} {sign}(its validated range), got {v:g}"
+                           + (f" ({k.doc})" if k.doc else ""))
+        if k.smallest is not None and v != 0 and abs(v) < k.smallest:
+            raise self.err(name, f"must be {'0 or ' if not k.positive else ''}at least {k.smallest:g} "
+                           f"(its validated range), got {v:g}" + (f" ({k.doc})" if k.doc else ""))
+
     # -------------------------------------------------------------- declared keys
     def read_key(self, name: str, f: dataclasses.Field, k: Key) -> Any:
         """One declared key's value (the field's default when absent)."""
         required = f.default is MISSING
         default: Any = None if required else f.default
-        if k.kind == "number":
-            return self.number(name, default, positive=k.positive, nonneg=k.nonneg, required=required)
-        if k.kind == "number_or_none":
-            return self.number(name, None, positive=k.positive, nonneg=k.nonneg)
+        if k.kind in ("number", "number_or_none"):
+            v = self.number(name, default if k.kind == "number" else None, positive=k.positive,
+                            nonneg=k.nonneg, required=required and k.kind == "number")
+            if v is not None and self.has(name):
+                self.check_range(name, v, k)
+            return v
         if k.kind == "integer":
             return self.integer(name, default, positive=k.positive, nonneg=k.nonneg)
         if k.kind == "string":

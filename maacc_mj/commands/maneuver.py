@@ -3,11 +3,24 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 
 NAME = "maneuver"
 HELP = "open-loop manoeuvre of one vehicle (constant thrusts): steady surge, sway, yaw rate, turning radius"
 ORDER = 60
+
+
+#: the strongest current accepted (m/s): tidal races reach about 5 m/s
+MAX_CURRENT = 10.0
+#: beyond these a manoeuvre's result is an unstable integration, not a vehicle (m/s through
+#: the water; rad/s)
+PLAUSIBLE_SPEED = 20.0
+PLAUSIBLE_YAW_RATE = 10.0
+#: lower bounds of a physics step's cost (s) and upper bound of its memory (bytes: the log of
+#: qpos, qvel, forces, thrusts and the derived series, with copies)
+SECONDS_PER_STEP = 5e-6
+BYTES_PER_STEP = 8 * 96
 
 
 def _pair(text: str) -> tuple[float, float]:
@@ -40,13 +53,31 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(str(exc.args[0])) from None
     if "thrust" not in vcls.command_kinds:
         raise ValueError(f"vehicle {args.vehicle!r} has no thrusters (commands: {', '.join(vcls.command_kinds)})")
-    if args.duration <= 0 or args.physics_step <= 0:
-        raise ValueError("--duration and --physics-step must be positive")
-    steps = args.duration / args.physics_step
-    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-        raise ValueError(f"--duration {args.duration} is not a whole number of physics steps of {args.physics_step} s")
-    mv = open_loop(args.vehicle, args.thrust, args.duration, args.current, heading=math.radians(args.heading),
-                   physics_step=args.physics_step)
+    import numpy as np
+
+    check_options(args)
+    out = check_out(Path(args.out)) if args.out else None   # before simulating
+    from ..guards import PhysicsError
+
+    try:
+        mv = open_loop(args.vehicle, args.thrust, args.duration, args.current, heading=math.radians(args.heading),
+                       physics_step=args.physics_step)
+    except PhysicsError as exc:
+        raise ValueError(f"maneuver: the simulation became unstable ({exc.warning}: {exc.detail.split(' (the ')[0]}); "
+                         f"check --physics-step (now {args.physics_step:g} s), --current, --heading and "
+                         f"--thrust") from None
+    arrays = mv.as_arrays()
+    bad = [k for k, a in arrays.items() if not np.isfinite(a).all()]
+    if bad:
+        raise ValueError(f"maneuver: the simulation produced non-finite {', '.join(bad)}; check --physics-step, "
+                         f"--current, --heading and --thrust")
+    speed = float(np.max(np.hypot(mv.surge, mv.sway))) - math.hypot(*args.current)
+    yaw = float(np.max(np.abs(mv.yaw_rate)))
+    if speed > PLAUSIBLE_SPEED or yaw > PLAUSIBLE_YAW_RATE:
+        raise ValueError(f"maneuver: the simulation is unstable: it reached {speed:.3g} m/s through the water and "
+                         f"{math.degrees(yaw):.3g} deg/s of yaw (a surface vehicle stays below {PLAUSIBLE_SPEED:g} m/s "
+                         f"and {math.degrees(PLAUSIBLE_YAW_RATE):.0f} deg/s); lower --physics-step (now "
+                         f"{args.physics_step:g} s), or check --current, --heading and --thrust")
     st = mv.steady()
     print(f"{args.vehicle}: thrust port {args.thrust[0]:g} N, starboard {args.thrust[1]:g} N, current "
           f"({args.current[0]:g}, {args.current[1]:g}) m/s, {args.duration:g} s")
@@ -54,10 +85,62 @@ def main(args: argparse.Namespace) -> int:
           f"yaw rate {st['yaw_rate_deg']:.2f} deg/s, turning radius "
           + ("inf (straight)" if math.isinf(st["turning_radius"]) else f"{st['turning_radius']:.2f} m"))
     print(f"  end: x {mv.x[-1]:.2f} m, y {mv.y[-1]:.2f} m, heading {math.degrees(mv.heading[-1]):.1f} deg")
-    if args.out:
-        for path in write_maneuver(mv, Path(args.out)):
+    if out is not None:
+        for path in write_maneuver(mv, out):
             print(f"  wrote {path}")
     return 0
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Every option in its range, and the run's cost within the budget — before simulating
+    (ValueError naming the option)."""
+    from ..budget import DEFAULT_MAX_TIME, AVAILABLE_FRACTION, available_memory
+
+    for opt, v in (("--duration", args.duration), ("--physics-step", args.physics_step),
+                   ("--heading", args.heading)):
+        if not math.isfinite(v):
+            raise ValueError(f"{opt} must be a finite number, got {v}")
+    if args.duration <= 0:
+        raise ValueError(f"--duration must be positive, got {args.duration:g}")
+    if args.physics_step <= 0:
+        raise ValueError(f"--physics-step must be positive, got {args.physics_step:g}")
+    if abs(args.heading) > 360.0:
+        raise ValueError(f"--heading must be in [-360, 360] deg, got {args.heading:g}")
+    if math.hypot(*args.current) > MAX_CURRENT:
+        raise ValueError(f"--current {args.current[0]:g},{args.current[1]:g} is {math.hypot(*args.current):.3g} m/s, "
+                         f"faster than any real current (at most {MAX_CURRENT:g} m/s accepted)")
+    if args.physics_step > args.duration:
+        raise ValueError(f"--physics-step {args.physics_step:g} s is longer than --duration {args.duration:g} s")
+    steps = args.duration / args.physics_step
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise ValueError(f"--duration {args.duration:g} is not a whole number of physics steps of "
+                         f"{args.physics_step:g} s (--physics-step)")
+    avail = available_memory()
+    need = steps * BYTES_PER_STEP
+    if avail is not None and need > AVAILABLE_FRACTION * avail:
+        raise ValueError(f"--duration {args.duration:g} s: {steps:.3g} physics steps would need about "
+                         f"{need / 1e9:.3g} GB of memory, more than {AVAILABLE_FRACTION:.0%} of the "
+                         f"{avail / 1e9:.3g} GB available; shorten --duration or raise --physics-step")
+    if steps * SECONDS_PER_STEP > DEFAULT_MAX_TIME:
+        raise ValueError(f"--duration {args.duration:g} s: {steps:.3g} physics steps would take at least "
+                         f"{steps * SECONDS_PER_STEP / 3600:.3g} h (more than {DEFAULT_MAX_TIME / 3600:g} h); "
+                         f"shorten --duration or raise --physics-step")
+
+
+#: the files ``--out`` receives
+OUT_FILES = ("maneuver.csv", "maneuver.npz", "track.png")
+
+
+def check_out(out: Path) -> Path:
+    """``--out`` can receive :data:`OUT_FILES` (an OutputError naming the path otherwise)."""
+    from ..outputs import OutputError, check_out_file
+
+    if os.path.lexists(out) and not out.is_dir():
+        raise OutputError(out, "--out exists and is not a folder (maneuver writes "
+                          f"{', '.join(OUT_FILES)} into a folder)")
+    for name in OUT_FILES:
+        check_out_file(out / name)
+    return out
 
 
 def write_maneuver(mv, out: Path) -> list[Path]:

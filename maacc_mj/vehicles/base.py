@@ -51,6 +51,9 @@ class VehicleModel:
     #: True if the model drifts with ``[environment] current`` (the world then sets MuJoCo's
     #: ``opt.wind``, the velocity of the medium, to it every step)
     feels_current: ClassVar[bool] = False
+    #: the scenario keys that make this model's simulation unstable when too large (named by
+    #: :class:`~maacc_mj.guards.PhysicsError`)
+    instability_keys: ClassVar[tuple[str, ...]] = ("sim.physics_step",)
 
     def __init__(self, params: Any, agents: Any):
         self.params, self.agents = params, agents

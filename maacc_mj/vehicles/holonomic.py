@@ -39,6 +39,7 @@ class Holonomic(VehicleModel):
     mjcf: ClassVar[str] = "agent.xml"
     actuator_names: ClassVar[tuple[str, ...]] = ("vx", "vy")
     physics_step: ClassVar[float] = 0.005  # the thesis tables' step
+    instability_keys: ClassVar[tuple[str, ...]] = ("sim.physics_step", "agents.kv", "agents.mass")
     params: HolonomicParams
 
     def configure_agent(self, agent: "PieceCopy", i: int) -> None:

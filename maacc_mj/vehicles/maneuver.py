@@ -73,6 +73,7 @@ def open_loop(vehicle: str = "otter", thrust: tuple[float, float] = (60.0, 60.0)
     """Hold ``thrust`` = (port, starboard) N for ``duration`` s from rest at heading ``heading``
     (rad), in a uniform ``current`` (m/s, world frame). ``physics_step`` (s) must divide
     ``duration``; ``vehicle_params`` are extra ``[agents]`` keys of the vehicle model."""
+    from ..guards import mujoco_warnings, raise_mujoco_warnings, warning_counts
     from ..world import World
 
     sc = _scenario(vehicle, float(duration), (float(current[0]), float(current[1])), float(heading),
@@ -82,7 +83,10 @@ def open_loop(vehicle: str = "otter", thrust: tuple[float, float] = (60.0, 60.0)
     w.command(np.asarray(thrust, float).reshape(1, 2))
     ix, d = w.index, w.data
     q0, v0 = d.qpos.copy(), d.qvel.copy()
-    log = w.advance(duration)
+    before = warning_counts(d)
+    with mujoco_warnings() as caught:   # never MuJoCo's raw message (or MUJOCO_LOG.TXT): an error
+        log = w.advance(duration)
+    raise_mujoco_warnings(w, before, caught, "open loop", 0.0, sc.source)
     assert log.qvel is not None
     qpos, qvel = np.vstack([q0[None], log.qpos]), np.vstack([v0[None], log.qvel])
     t = np.concatenate([[0.0], log.t])

@@ -167,7 +167,8 @@ def act_time_limit(scenario: Scenario, act_timeout: Any = None) -> ActTimeLimit:
                             f"{act_timeout!r}")
     if not (math.isfinite(act_timeout) and 0 <= act_timeout <= MAX_ACT_TIMEOUT):
         raise ScenarioError(scenario.source, "act_timeout (--act-timeout)",
-                            f"must be a number of seconds in [0, {MAX_ACT_TIMEOUT:g}] (0: no limit), got {act_timeout!r}")
+                            f"must be a number of seconds in [0, {MAX_ACT_TIMEOUT:g}] (0: no limit), "
+                            f"got {act_timeout!r}")
     return ActTimeLimit(float(act_timeout))
 
 

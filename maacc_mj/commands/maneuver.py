@@ -94,7 +94,7 @@ def main(args: argparse.Namespace) -> int:
 def check_options(args: argparse.Namespace) -> None:
     """Every option in its range, and the run's cost within the budget — before simulating
     (ValueError naming the option)."""
-    from ..budget import DEFAULT_MAX_TIME, AVAILABLE_FRACTION, available_memory
+    from ..budget import AVAILABLE_FRACTION, DEFAULT_MAX_TIME, available_memory
 
     for opt, v in (("--duration", args.duration), ("--physics-step", args.physics_step),
                    ("--heading", args.heading)):

@@ -241,9 +241,12 @@ class OtterParams:
     autopilot_rate: float = key("number", 10.0, positive=True, doc="Hz, low-level control rate")
     heading_gain: float = key("number", 1.0, positive=True, doc="1/s, yaw-rate command per rad of heading error")
     max_yaw_rate: float = key("number", 17.0, positive=True, doc="deg/s, yaw-rate command limit")
-    yaw_rate_gain: float = key("number", 150.0, nonneg=True, maximum=1e9, smallest=1e-9, doc="N m s, yaw-rate feedback")
-    surge_gain: float = key("number", 200.0, nonneg=True, maximum=1e9, smallest=1e-9, doc="N s/m, surge-speed feedback")
-    integral_gain: float = key("number", 0.2, nonneg=True, maximum=1e9, smallest=1e-9, doc="1/s, ground-velocity integral")
+    yaw_rate_gain: float = key("number", 150.0, nonneg=True, maximum=1e9, smallest=1e-9,
+                              doc="N m s, yaw-rate feedback")
+    surge_gain: float = key("number", 200.0, nonneg=True, maximum=1e9, smallest=1e-9,
+                              doc="N s/m, surge-speed feedback")
+    integral_gain: float = key("number", 0.2, nonneg=True, maximum=1e9, smallest=1e-9,
+                              doc="1/s, ground-velocity integral")
     deadband: float = key("number", 0.05, nonneg=True, doc="m/s: slower commands hold the heading")
     reverse_speed: float = key("number", 0.3, nonneg=True,
                                doc="m/s: slower commands behind the boat are met going astern")

@@ -325,4 +325,35 @@ def load_run(run_dir: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
     except (zipfile.BadZipFile, ValueError, EOFError, KeyError, OSError) as exc:
         raise OutputError(d / "metrics.npz", f"is damaged (not a readable NumPy archive: {exc}); "
                           f"run the scenario again") from None
+    _validate_loaded(d, summary, metrics)
     return summary, metrics
+
+
+#: what :func:`load_run` requires of a results folder's files (issue 23: validated on load,
+#: so a damaged or half-written folder is one message naming the file, not a later KeyError)
+SUMMARY_KEYS: dict[str, type | tuple[type, ...]] = {"scenario": str, "controller": str, "seed": int,
+                                                    "scenario_definition": dict}
+METRIC_KEYS = ("t", "positions", "H_norm")
+
+
+def _validate_loaded(d: Path, summary: dict[str, Any], metrics: dict[str, np.ndarray]) -> None:
+    for k, kind in SUMMARY_KEYS.items():
+        if k not in summary:
+            raise OutputError(d / "summary.json", f"is incomplete: it has no {k!r} (a run's summary.json has "
+                              f"{', '.join(SUMMARY_KEYS)}); run the scenario again")
+        if not isinstance(summary[k], kind) or isinstance(summary[k], bool):
+            raise OutputError(d / "summary.json", f"is damaged: {k!r} is a {type(summary[k]).__name__}, "
+                              f"not a {getattr(kind, '__name__', kind)}")
+    missing = [k for k in METRIC_KEYS if k not in metrics]
+    if missing:
+        raise OutputError(d / "metrics.npz", f"is incomplete: it has no {', '.join(missing)} (a run's "
+                          f"metrics.npz has at least {', '.join(METRIC_KEYS)}); run the scenario again")
+    t, p, h = (np.asarray(metrics[k]) for k in METRIC_KEYS)
+    if t.ndim != 1 or not np.issubdtype(t.dtype, np.number) or not np.isfinite(t).all() or (np.diff(t) < 0).any():
+        raise OutputError(d / "metrics.npz", f"is damaged: 't' is not a finite, increasing series of times "
+                          f"(shape {t.shape}, dtype {t.dtype})")
+    if p.ndim != 3 or p.shape[0] != len(t) or p.shape[2] != 2:
+        raise OutputError(d / "metrics.npz", f"is damaged: 'positions' has shape {p.shape}, not "
+                          f"({len(t)}, n, 2) like 't'")
+    if h.shape != t.shape:
+        raise OutputError(d / "metrics.npz", f"is damaged: 'H_norm' has shape {h.shape}, not {t.shape} like 't'")

@@ -116,6 +116,14 @@ def _check_out(out: Path, resume: bool, overwrite: bool) -> None:
             if not parent.is_dir():
                 raise ScenarioError("<command line>", "--out", f"{parent} is a file, not a folder")
             break
+    if out.is_dir():  # the sweep's own files must be writable files, checked before any run
+        for name in (MANIFEST, "sweep.csv", "sweep.md", "summary.csv", "summary.md"):
+            if (out / name).is_dir():
+                raise ScenarioError("<command line>", "--out", f"{out / name} is a folder; the sweep writes its "
+                                    f"table there (move it away or choose another --out)")
+        if (out / "figures").exists() and not (out / "figures").is_dir():
+            raise ScenarioError("<command line>", "--out", f"{out / 'figures'} is a file; the sweep writes its "
+                                "figures into that folder")
     if out.is_dir() and not (resume or overwrite):
         held = (out / MANIFEST).exists() or any((d / "summary.json").exists() for d in out.iterdir() if d.is_dir())
         if held:

@@ -22,6 +22,7 @@ from gymnasium import spaces
 
 from ..loop import ClosedLoop
 from ..scenario import as_scenario
+from . import checks
 from .rendering import Renderer, RenderingMixin
 from .rewards import as_reward_fn
 from .starts import random_start
@@ -136,6 +137,10 @@ class CoverageEnv(RenderingMixin, gym.Env):
                  render_backend: str = "auto", render_size: tuple[int, int] = (480, 480)):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        max_speed = checks.positive_number("max_speed", max_speed, none_ok=True)
+        init_noise = checks.nonneg_number("init_noise", init_noise)
+        centroid = checks.choice("centroid", centroid, ("generalized", "plain"))
+        render_size = checks.render_size(render_size)
         self.scenario = as_scenario(scenario, overrides)
         self.loop = ClosedLoop(self.scenario)
         self.reward_fn, self.reward_config = as_reward_fn(reward)
@@ -175,7 +180,7 @@ class CoverageEnv(RenderingMixin, gym.Env):
         super().reset(seed=seed)
         options = options or {}
         if "positions" in options:
-            p0 = np.asarray(options["positions"], float)
+            p0 = checks.positions(self.loop, options["positions"])
         else:
             p0 = random_start(self.loop, self.np_random, self.init_noise)
         obs = self.loop.reset(p0)
@@ -189,7 +194,7 @@ class CoverageEnv(RenderingMixin, gym.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError("step() after the episode ended; call reset()")
-        u = np.clip(np.asarray(action, float).reshape(self.loop.n, 2), -self.u_max, self.u_max)
+        u = np.clip(checks.action("action", action, (self.loop.n, 2)), -self.u_max, self.u_max)
         res = self.loop.step(u, name="CoverageEnv action")
         dt = self.loop.dt
         self._energy += float((res.applied ** 2).sum() * dt)

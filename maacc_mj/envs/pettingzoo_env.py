@@ -22,6 +22,7 @@ from pettingzoo import ParallelEnv
 
 from ..loop import ClosedLoop
 from ..scenario import as_scenario
+from . import checks
 from .gym_env import DEFAULT_U_MAX
 from .rendering import Renderer, RenderingMixin
 from .rewards import as_reward_fn
@@ -115,6 +116,12 @@ class CoverageParallelEnv(RenderingMixin, ParallelEnv):
                  render_backend: str = "auto", render_size: tuple[int, int] = (480, 480)):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        max_speed = checks.positive_number("max_speed", max_speed, none_ok=True)
+        init_noise = checks.nonneg_number("init_noise", init_noise)
+        centroid = checks.choice("centroid", centroid, ("generalized", "plain"))
+        render_size = checks.render_size(render_size)
+        max_neighbors = checks.optional_int("max_neighbors", max_neighbors, 0)
+        max_cycles = checks.optional_int("max_cycles", max_cycles, 1)
         self.scenario = as_scenario(scenario, overrides)
         self.loop = ClosedLoop(self.scenario)
         n = self.loop.n
@@ -204,7 +211,7 @@ class CoverageParallelEnv(RenderingMixin, ParallelEnv):
                 self.observation_spaces[a].seed(int(seed) + i)
         options = options or {}
         if "positions" in options:
-            p0 = np.asarray(options["positions"], float)
+            p0 = checks.positions(self.loop, options["positions"])
         else:
             p0 = random_start(self.loop, self._rng, self.init_noise)
         obs = self.loop.reset(p0)
@@ -225,7 +232,7 @@ class CoverageParallelEnv(RenderingMixin, ParallelEnv):
             if a not in self._index:
                 raise KeyError(f"unknown agent {a!r}; agents are "
                                f"{self.possible_agents[0]} … {self.possible_agents[-1]}")
-            u[self._index[a]] = np.clip(np.asarray(act, float).reshape(2), -self.u_max, self.u_max)
+            u[self._index[a]] = np.clip(checks.action(f"actions[{a!r}]", act, (2,)), -self.u_max, self.u_max)
         res = self.loop.step(u, name="CoverageParallelEnv actions")
         dt = self.loop.dt
         self._energy += float((res.applied ** 2).sum() * dt)

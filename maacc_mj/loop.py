@@ -248,6 +248,8 @@ class ClosedLoop:
         """The command the vehicle would apply for ``u`` (speed bound and vehicle limits),
         without applying it (the last row's "applied" command)."""
         ctrl = self.world.data.ctrl.copy()
+        for h in self._command_hooks:   # faults too: the last row is what would have been applied
+            u = h.command(self, u)
         try:
             return np.array(self.world.command(self._bounded(u)), dtype=float)
         finally:

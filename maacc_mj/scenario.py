@@ -542,6 +542,28 @@ def _check_density(source: str, p: Mapping[str, Any]) -> None:
                             f"reliably (1e{OVERFLOW_LOG10:.0f}); use smaller values or units")
 
 
+def _check_vehicle(source: str, p: Mapping[str, Any]) -> None:
+    """The vehicle model's own checks across sections (``VehicleModel.check_scenario``: an
+    autopilot's rate against the physics step, say)."""
+    check = getattr(get_vehicle(p["agents"].vehicle), "check_scenario", None)
+    if check is not None:
+        check(source, p)
+
+
+def _check_tide(source: str, p: Mapping[str, Any]) -> None:
+    """A tidal current is sampled every physics step: a period shorter than a few steps
+    aliases it (to ≈ 0 at one step per period) — refused (issue 23)."""
+    env, h = p["environment"], p["sim"].physics_step
+    if not env.steady and env.current_period < TIDE_MIN_STEPS * h:
+        raise ScenarioError(source, "environment.current_period",
+                            f"{env.current_period:g} s is shorter than {TIDE_MIN_STEPS} physics steps of {h:g} s "
+                            f"(sim.physics_step): the tidal current would be sampled too coarsely to be a "
+                            f"sinusoid (aliased to about 0 at one step per period)")
+
+
+#: physics steps a tidal period needs at least
+TIDE_MIN_STEPS = 4
+
 #: (Scenario fields it needs, check(source, parts)): run when those sections parsed
 CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], ...] = (
     (("workspace", "agents"), _check_agents_inside),
@@ -550,6 +572,8 @@ CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], 
     (("comms", "execution", "sim"), check_comms),
     (("faults", "agents", "sim"), check_faults),
     (("tracking", "targets"), check_tracking),
+    (("agents", "sim"), _check_vehicle),
+    (("environment", "sim"), _check_tide),
 )
 
 

@@ -55,6 +55,8 @@ def _scenario(vehicle: str, duration: float, current: tuple[float, float], headi
     agents: dict[str, Any] = {"positions": [[0.0, 0.0]], "vehicle": vehicle}
     if vehicle == "otter":
         agents["heading"] = math.degrees(heading)
+        # thrusts are held: the autopilot does not run; its rate only has to be a valid one
+        agents["autopilot_rate"] = 1.0 / (physics_step * max(1, round(0.1 / physics_step)))
     agents.update(vehicle_params or {})
     raw = {
         "name": f"open-loop-{vehicle}",

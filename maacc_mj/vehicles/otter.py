@@ -289,6 +289,27 @@ class Otter(VehicleModel):
     command_kinds: ClassVar[tuple[str, ...]] = ("velocity", "thrust")
     feels_current: ClassVar[bool] = True
     instability_keys: ClassVar[tuple[str, ...]] = ("sim.physics_step", "environment.current", "agents.heading")
+
+    @staticmethod
+    def check_scenario(source: str, parts: Any) -> None:
+        """The autopilot runs every k physics steps, k = round(1 / (autopilot_rate · h)): a rate
+        above the physics rate is refused; one that is not a whole number of steps is said
+        (the rate it actually runs at)."""
+        import warnings
+
+        from ..schema import ScenarioError, ScenarioWarning
+
+        rate, h = parts["agents"].vehicle_params.autopilot_rate, parts["sim"].physics_step
+        ratio = 1.0 / (rate * h)
+        if ratio < 1.0 - 1e-9:
+            raise ScenarioError(source, "agents.autopilot_rate",
+                                f"{rate:g} Hz is above the physics rate 1 / sim.physics_step = {1.0 / h:g} Hz: the "
+                                f"autopilot runs at most once per physics step; lower it or reduce sim.physics_step")
+        k = max(1, round(ratio))
+        if abs(ratio - k) > 1e-9 * ratio:
+            warnings.warn(f"{source}: agents.autopilot_rate: {rate:g} Hz is not a whole number of physics steps of "
+                          f"{h:g} s; the autopilot runs every {k} steps, at {1.0 / (k * h):g} Hz",
+                          ScenarioWarning, stacklevel=2)
     #: the hull's numbers (Fossen's Otter)
     hull: ClassVar[OtterHull] = OTTER
     params: OtterParams

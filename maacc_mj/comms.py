@@ -12,7 +12,8 @@ position and velocity and the time stamp). Each (sender, receiver) pair is one m
   instants, so a message is used from the first control instant at or after its arrival.
 
 A receiver keeps, per sender, the newest message it has received (older ones arriving late
-are ignored); it forgets a sender whose newest message is older than ``timeout``. The age of
+are ignored); it forgets a sender whose newest message is older than ``timeout`` (default: 10 broadcast
+periods + 4 mean latencies, :meth:`CommsSpec.effective_timeout`; 0 = never). The age of
 agent i's information about j is t − (stamp of that message).
 
 The random numbers come from generators of their own (:func:`maacc_mj.effects.effect_rng`),
@@ -34,6 +35,9 @@ __all__ = ["CommsSpec", "Network", "parse_comms", "check_comms", "DELIVERY_EPS"]
 
 #: a message arriving within this many seconds after a control instant counts as arrived
 DELIVERY_EPS = 1e-9
+#: the default timeout: this many broadcast periods plus this many mean latencies
+TIMEOUT_PERIODS = 10
+TIMEOUT_LATENCIES = 4
 
 
 @dataclass(frozen=True)
@@ -47,13 +51,24 @@ class CommsSpec:
     drop: float = key("number", 0.0, nonneg=True, doc="probability that a message is lost")
     period: float | None = key("number_or_none", None, positive=True,
                                doc="s between broadcasts; none = every control period")
-    timeout: float | None = key("number_or_none", None, positive=True,
-                                doc="s after which an unheard agent is forgotten; none = never")
+    timeout: float | None = key("number_or_none", None, nonneg=True,
+                                doc="s after which an unheard agent is forgotten; default "
+                                    "10 broadcast periods + 4 mean latencies; 0 = never")
     known_start: bool = key("boolean", True, doc="every agent knows the others' start positions at t = 0")
 
     def period_steps(self, control_period: float) -> int:
         """Control periods between broadcasts."""
         return 1 if self.period is None else int(round(self.period / control_period))
+
+    def effective_timeout(self, control_period: float) -> float | None:
+        """The timeout in force (s; None = never): ``timeout`` if given (0 = never), else
+        :data:`TIMEOUT_PERIODS` broadcast periods + :data:`TIMEOUT_LATENCIES` mean latencies —
+        finite, so a silent loss is noticed (issue 23), and long enough that a live sender is
+        rarely forgotten (at 50 % drops, 2^-10 ≈ 0.1 % of windows lose every message)."""
+        if self.timeout is not None:
+            return None if self.timeout == 0 else float(self.timeout)
+        period = self.period_steps(control_period) * control_period
+        return TIMEOUT_PERIODS * period + TIMEOUT_LATENCIES * self.latency
 
 
 def parse_comms(source: str, raw: Mapping[str, Any]) -> CommsSpec | None:
@@ -110,6 +125,7 @@ class Network:
         self.spec, self.n, self.dt, self.workspace = spec, n, control_period, workspace
         self.rng_drop, self.rng_latency = rng_drop, rng_latency
         self.every = spec.period_steps(control_period)
+        self.timeout = spec.effective_timeout(control_period)
         self.queue: list[_Message] = []
         self._seq = 0
         self.known = np.zeros((n, n), dtype=bool)
@@ -177,8 +193,8 @@ class Network:
                 self.stamp[m.receiver, m.sender] = m.stamp
                 self.pos[m.receiver, m.sender] = m.position
                 self.vel[m.receiver, m.sender] = m.velocity
-        if self.spec.timeout is not None:
-            stale = self.known & (t - self.stamp > self.spec.timeout + DELIVERY_EPS)
+        if self.timeout is not None:
+            stale = self.known & (t - self.stamp > self.timeout + DELIVERY_EPS)
             self.known[stale] = False
         return c
 

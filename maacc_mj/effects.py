@@ -32,7 +32,7 @@ import numpy as np
 from .comms import Network
 from .controllers.base import Observation
 from .distributed import Belief, PartitionCache, believed_coverage
-from .estimation import TargetTracker, monte_carlo_nees, nees
+from .estimation import TargetTracker, monte_carlo_nees, nees, nees_bounds
 from .faults import FaultState
 from .resilience import RECOVERY_TOL, coverage_loss, cvt_optimum, recovery_time, stays_below
 
@@ -293,36 +293,63 @@ class Effects:
 
     def _fault_metrics(self, loop: Any, t: np.ndarray, eff: dict[str, Any]) -> None:
         """Per fault: when it took effect, the new optimum (the generalized CVT of the live
-        agents nearest where they end the segment, traced back row by row) and the recovery
-        times (H_norm within 1 % of it; max true error below ``sim.error_threshold``)."""
+        agents nearest where they end the segment, traced back row by row; stuck agents held
+        where they are), and what recovered and when (:func:`_recovery`)."""
         sc, r = self.scenario, self.rows
         out = []
         starts = sorted({tt for _, tt in self.faults.activated})
         kk = [int(np.argmin(np.abs(t - s))) for s in starts]
         optimum = np.full(len(t), np.nan)
+        thr = sc.sim.error_threshold
         for seg, k0 in enumerate(kk):
             k1 = kk[seg + 1] - 1 if seg + 1 < len(kk) else len(t) - 1
             live = r["alive"][k0]
+            stuck = np.zeros(self.n, dtype=bool)
+            for f, tt in self.faults.activated:
+                if f.kind == "stuck" and tt <= starts[seg]:
+                    stuck[f.agent] = True
+            fixed = stuck[live]
             tp, tv = r["true_targets"], r["true_target_velocities"]
             static = bool(np.all(tv[k0:k1 + 1] == 0) and np.all(tp[k0:k1 + 1] == tp[k0]))
             p = r["true_positions"][k1][live]
             for k in range(k1, k0 - 1, -1):
                 dens = loop.density(tp[k], tv[k])
                 cov = lambda q, dens=dens, k=k: loop.partition(q, dens, float(t[k]))
+                p = p.copy()
+                p[fixed] = r["true_positions"][k][live][fixed]   # a stuck agent is where it is
                 p, cs, _ = cvt_optimum(p, cov, tol=1e-9 if k == k1 else 1e-7,
-                                       max_iter=2000 if k == k1 else 200)
+                                       max_iter=2000 if k == k1 else 200, fixed=fixed)
                 optimum[k] = cs.H_norm
                 if static:
                     optimum[k0:k1 + 1] = cs.H_norm
                     break
-            rec = recovery_time(t[k0:k1 + 1], r["H_norm_true"][k0:k1 + 1], optimum[k0:k1 + 1], RECOVERY_TOL)
-            err_t = stays_below(t[k0:k1 + 1], r["true_max_error"][k0:k1 + 1], sc.sim.error_threshold)
+            seg_t = t[k0:k1 + 1]
+            rec, why = _recovery(seg_t, r["H_norm_true"][k0:k1 + 1], optimum[k0:k1 + 1])
+            err_t = stays_below(seg_t, r["true_max_error"][k0:k1 + 1], thr)
+            free = r["alive"][k0:k1 + 1] & ~stuck[None, :]
+            ten = np.where(free, r["true_error_norm"][k0:k1 + 1], -np.inf)
+            with np.errstate(all="ignore"):
+                free_max = np.where(free.any(axis=1), ten.max(axis=1), 0.0)
+            true_t = stays_below(seg_t, free_max, thr)
             for f, tt in self.faults.activated:
                 if tt == starts[seg]:
-                    out.append({"kind": f.kind, "agent": f.agent, "at": f.at, "took_effect": float(tt),
-                                "optimum_H_norm": float(optimum[k1]), "H_norm_at_fault": float(r["H_norm_true"][k0]),
-                                "recovery_time": rec, "error_recovery_time": None if err_t is None else err_t - tt,
-                                "segment_end": float(t[k1])})
+                    entry = {"kind": f.kind, "agent": f.agent, "at": f.at, "took_effect": float(tt),
+                             "optimum_H_norm": float(optimum[k1]), "H_norm_at_fault": float(r["H_norm_true"][k0]),
+                             "recovery_time": rec, "error_recovery_time": None if err_t is None else err_t - tt,
+                             "true_error_recovery_time": None if true_t is None else true_t - tt,
+                             "segment_end": float(t[k1])}
+                    if why is not None:
+                        entry["recovery_time_reason"] = why
+                    if true_t is None:
+                        j = int(np.argmax(ten[-1]))
+                        entry["true_error_recovery_reason"] = (
+                            f"the largest true error of the free live agents is {free_max[-1]:.3g} m (agent {j}) at "
+                            f"the end of the segment, above sim.error_threshold = {thr:g} m"
+                            + (f" (agent {f.agent} believes its position {np.hypot(*f.params.offset):.3g} m from "
+                               "where it is)" if f.kind == "sensor_bias" else ""))
+                    if stuck.any():
+                        entry["held_fixed"] = np.flatnonzero(stuck).tolist()
+                    out.append(entry)
         r["H_norm_optimum"] = optimum
         eff["faults"] = out
         if kk:
@@ -383,8 +410,34 @@ class Effects:
         self.rows["target_anees_monte_carlo"] = res.pop("per_instant_anees")
         lo, hi = res["bounds_95"]
         res["bounds_95"] = [lo, hi]
-        res["consistent"] = res["anees_mean"] is not None and bool(lo <= res["anees_mean"] <= hi)
+        # the time average of the M-run averages is an average of M·N NEES values: its interval is
+        # χ²(M·N·dof)/(M·N) (the per-instant one, χ²(M·dof)/M, is for each instant; issue 23)
+        if res["anees_mean"] is not None:
+            a_lo, a_hi = nees_bounds(4, res["runs"] * res["instants"])
+            res["bounds_95_time_average"] = [a_lo, a_hi]
+            res["consistent"] = bool(a_lo <= res["anees_mean"] <= a_hi)
+        else:
+            res["bounds_95_time_average"] = None
+            res["consistent"] = False
         return res
+
+
+def _recovery(t: np.ndarray, h: np.ndarray, optimum: np.ndarray) -> tuple[float | None, str | None]:
+    """(H-based recovery time, None) or (None, why it is undefined): H_norm never left its
+    1 % band around the optimum (the fault does not show in the coverage; a 0.0 would say
+    "recovered at once"), or it is not back in the band by the end of the segment."""
+    with np.errstate(all="ignore"):
+        off = np.abs(np.asarray(h, float) - optimum) / np.abs(optimum)
+    if not np.isfinite(off).all():
+        return None, "the optimum could not be computed for every row of the segment"
+    if np.all(off <= RECOVERY_TOL + 1e-15):
+        return None, (f"H_norm never left its {RECOVERY_TOL:.0%} band around the optimum: the fault does not "
+                      f"show in the coverage (see true_error_recovery_time)")
+    rec = recovery_time(t, h, optimum, RECOVERY_TOL)
+    if rec is None:
+        return None, (f"H_norm is not back within {RECOVERY_TOL:.0%} of the optimum by the end of the segment "
+                      f"(t = {float(t[-1]):g} s)")
+    return rec, None
 
 
 def _inside(ws: Any, g: np.ndarray) -> np.ndarray:

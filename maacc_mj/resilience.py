@@ -33,18 +33,21 @@ def coverage_loss(t: np.ndarray, reference: np.ndarray, actual: np.ndarray) -> f
 
 
 def cvt_optimum(positions: np.ndarray, coverage: Callable[[np.ndarray], Any], *,
-                tol: float = 1e-9, max_iter: int = 2000, project: Callable | None = None):
+                tol: float = 1e-9, max_iter: int = 2000, project: Callable | None = None,
+                fixed: np.ndarray | None = None):
     """Lloyd's iteration from ``positions`` to a generalized CVT: (positions, CoverageState,
     iterations). ``coverage(p)`` returns the CoverageState of p (a fixed density);
-    stops when max ‖c̃_i − p_i‖ < ``tol``."""
+    stops when max ‖c̃_i − p_i‖ < ``tol`` over the free agents. ``fixed`` (bool per agent):
+    agents held where they are (a stuck vehicle): the optimum of the others given them."""
     p = np.array(positions, float)
+    free = np.ones(len(p), dtype=bool) if fixed is None else ~np.asarray(fixed, dtype=bool)
     cs = coverage(p)
     it = 0
     while it < max_iter:
         e = np.asarray(cs.gen_centroids) - p
-        if np.max(np.linalg.norm(e, axis=1)) < tol:
+        if not free.any() or np.max(np.linalg.norm(e[free], axis=1)) < tol:
             break
-        p = np.array(cs.gen_centroids, float)
+        p = np.where(free[:, None], np.asarray(cs.gen_centroids, float), p)
         if project is not None:
             p = project(p)
         cs = coverage(p)

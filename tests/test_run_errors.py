@@ -36,7 +36,9 @@ def no_world(monkeypatch):
     monkeypatch.setattr(world_mod.World, "__init__", never)
 
 
-def test_agents_that_meet_during_a_run_are_named_with_time_and_controller(monkeypatch):
+def test_agents_that_meet_during_a_run_do_not_end_it(monkeypatch):
+    """Issue 23: coincident generators (believed or true) never end a run; the partition
+    separates them by the tie rule of maacc_mj.ties (this test asserted a RunError before)."""
     sc = parse_scenario(square(), "meet.toml")
     real = world_mod.World.positions
     calls = [0]
@@ -49,11 +51,10 @@ def test_agents_that_meet_during_a_run_are_named_with_time_and_controller(monkey
         return p
 
     monkeypatch.setattr(world_mod.World, "positions", positions)
-    with pytest.raises(RunError) as info:
-        run(sc, "lloyd", progress=False)
-    e = info.value
-    assert (e.source, e.controller, e.t, e.agents) == ("meet.toml", "lloyd", 2.0, (1, 3))
-    assert str(e).startswith("meet.toml: run with controller 'lloyd' at t = 2.000 s (agents 1 and 3): ")
+    r = run(sc, "lloyd", progress=False)
+    m = r.metrics
+    assert np.array_equal(m["positions"][2, 3], m["positions"][2, 1])   # recorded where they are
+    assert np.isfinite(m["H_norm"]).all() and (m["masses"] > 0).all()
 
 
 def test_cells_without_risk_are_named_not_blamed_on_the_controller():

@@ -181,6 +181,24 @@ class ControllerOptional(Protocol):
         """Diagnostics of the last ``act`` (arrays of fixed shape across steps)."""
 
 
+def real_param(name: str, v: Any, *, positive: bool = False, nonneg: bool = False,
+               none_ok: bool = False) -> float | None:
+    """A controller's numeric parameter, checked, never converted from another kind (a string
+    ``"0.5"`` or ``true`` is refused; issue 23): TypeError/ValueError naming ``name``."""
+    if v is None and none_ok:
+        return None
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a number, got {type(v).__name__} {v!r}")
+    f = float(v)
+    if not np.isfinite(f):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    if positive and f <= 0:
+        raise ValueError(f"{name} must be positive, got {v!r}")
+    if nonneg and f < 0:
+        raise ValueError(f"{name} must be ≥ 0, got {v!r}")
+    return f
+
+
 class BaseController:
     """Convenience base: stores the centroid kind and gain, gives ``name`` and empty ``info``."""
 
@@ -190,7 +208,7 @@ class BaseController:
         if centroid not in CENTROID_KINDS:
             raise ValueError(f"centroid must be one of {CENTROID_KINDS}, got {centroid!r}")
         self.centroid = centroid
-        self.kp = float(kp)
+        self.kp = float(real_param("kp", kp, positive=True))  # type: ignore[arg-type]
         self.context: ControllerContext | None = None
 
     def reset(self, context: ControllerContext) -> None:

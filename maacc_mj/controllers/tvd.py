@@ -5,7 +5,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .base import BaseController, Observation
+from .base import BaseController, Observation, real_param
 
 #: I − J of at most this many rows (n ≤ 32 agents) gets its σ_min from a dense SVD (exact,
 #: and cheaper than Lanczos there); larger ones from Lanczos through the LU (:func:`sigma_min_lu`)
@@ -68,10 +68,8 @@ class TVDC(BaseController):
     def __init__(self, *, kp: float = 1.0, centroid: str = "generalized", u_max: float | None = 0.5,
                  fold_threshold: float = 0.25):
         super().__init__(centroid=centroid, kp=kp)
-        self.u_max = None if u_max is None else float(u_max)
-        if not float(fold_threshold) >= 0:
-            raise ValueError(f"fold_threshold must be ≥ 0, got {fold_threshold}")
-        self.fold_threshold = float(fold_threshold)
+        self.u_max = real_param("u_max", u_max, positive=True, none_ok=True)
+        self.fold_threshold = float(real_param("fold_threshold", fold_threshold, nonneg=True))  # type: ignore[arg-type]
         self._sigma = np.nan
         self._amp = np.nan
         self._n = 0
@@ -155,7 +153,7 @@ class TVDD1(BaseController):
 
     def __init__(self, *, kp: float = 1.0, centroid: str = "generalized", u_max: float | None = 0.5):
         super().__init__(centroid=centroid, kp=kp)
-        self.u_max = None if u_max is None else float(u_max)
+        self.u_max = real_param("u_max", u_max, positive=True, none_ok=True)
 
     def act(self, obs: Observation) -> np.ndarray:
         cs = obs.coverage.centroid_set(self.centroid)

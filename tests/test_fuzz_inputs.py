@@ -149,10 +149,185 @@ def check_case(kind: str, dotted: str, bad: str, fault_kind: str = "") -> str:
     return "ran"
 
 
+@pytest.fixture(autouse=True)
+def _quick_optimum(monkeypatch):
+    """The faults' optimum (Lloyd's iteration to 1e-9 m, up to 2000 partitions) is a metric,
+    not input handling: a few iterations here keep every case a fraction of a second."""
+    from maacc_mj import effects, resilience
+
+    def quick(p, cov, *, tol=1e-9, max_iter=2000, **kw):
+        return resilience.cvt_optimum(p, cov, tol=tol, max_iter=min(max_iter, 3), **kw)
+
+    monkeypatch.setattr(effects, "cvt_optimum", quick)
+
+
 @pytest.mark.parametrize("kind,dotted,bad,fault_kind", CASES,
                          ids=[f"{d}={b}" + (f"[{f}]" if f else "") for _, d, b, f in CASES])
 def test_scenario_key(kind, dotted, bad, fault_kind):
     check_case(kind, dotted, bad, fault_kind)
+
+
+# ------------------------------------------------------------------ controller parameters
+
+CONTROLLER_PARAMS = [(c, p) for c in ("lloyd", "cortes", "tvd_d1", "tvd_c") for p in ("kp", "u_max")
+                     if not (p == "u_max" and c in ("lloyd", "cortes"))] + [("tvd_c", "fold_threshold")]
+
+
+@pytest.mark.parametrize("bad", ["string", "bool", "list", "table", "nan", "inf", "negative", "empty", "huge"])
+@pytest.mark.parametrize("controller,param", CONTROLLER_PARAMS)
+def test_controller_parameter(controller, param, bad):
+    raw = _base("execution")
+    raw.pop("comms")
+    raw["execution"] = {"reference": "none"}
+    raw["controller"] = {"name": controller, param: BAD[bad]}
+    try:
+        sc = parse_scenario(raw, "fuzz.toml")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)   # no raw NumPy overflow
+            r = runner.run(sc, progress=False)
+    except OUR_ERRORS as exc:
+        assert param in str(exc), str(exc)
+        return
+    raise AssertionError(f"{controller}: {param} = {BAD[bad]!r} was accepted ({r.params})")
+
+
+# ------------------------------------------------------------------ maneuver's options
+
+MANEUVER_OPTIONS = ("--thrust", "--duration", "--current", "--heading", "--physics-step")
+MANEUVER_BAD = ("x", "nan", "inf", "-inf", "-1", "0", "1e300", "", "1,2,3", "1e-300", "1e9,1e9", "100,0")
+
+
+@pytest.mark.parametrize("value", MANEUVER_BAD)
+@pytest.mark.parametrize("option", MANEUVER_OPTIONS)
+def test_maneuver_option(option, value, capsys, tmp_path, monkeypatch):
+    from maacc_mj import cli
+
+    monkeypatch.chdir(tmp_path)
+    args = {"--thrust": "60,30", "--duration": "1", "--physics-step": "0.05"}
+    args[option] = value
+    argv = ["maneuver", "otter", *[x for kv in args.items() for x in kv]]
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:          # argparse: exit 2 with the option named
+        code = exc.code
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err and not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    if code == 0:
+        assert "steady" in out.out and "nan" not in out.out.lower().replace("turning radius inf", "")
+        return
+    assert code == 2 and option in out.err, (argv, out.err)
+
+
+# ------------------------------------------------------------------ the environments' arguments
+
+ENV_ARGS = {"max_speed": ("string", "bool", "nan", "inf", "negative", "zero", "huge", "list"),
+            "init_noise": ("string", "bool", "nan", "inf", "negative", "list"),
+            "centroid": ("string", "empty", "int_for_float", "list"),
+            "render_size": ("pair", "triple", "int_for_float", "list", "string", "zero"),
+            "render_backend": ("string", "empty", "int_for_float"),
+            "render_mode": ("string", "empty", "int_for_float"),
+            "reward": ("string", "int_for_float", "table", "list"),
+            "max_neighbors": ("string", "bool", "negative", "float_for_int", "huge"),
+            "max_cycles": ("string", "bool", "zero", "negative", "float_for_int")}
+ENV_CASES = [(w, a, b) for w in ("gym", "pettingzoo") for a, bs in ENV_ARGS.items() for b in bs
+             if not (w == "gym" and a in ("max_neighbors", "max_cycles"))]
+
+
+@pytest.mark.parametrize("which,arg,bad", ENV_CASES, ids=[f"{w}-{a}={b}" for w, a, b in ENV_CASES])
+def test_env_argument(which, arg, bad):
+    from maacc_mj.envs.gym_env import CoverageEnv
+    from maacc_mj.envs.pettingzoo_env import CoverageParallelEnv
+
+    cls = CoverageEnv if which == "gym" else CoverageParallelEnv
+    value = BAD[bad]
+    if arg == "render_size" and bad == "pair":
+        value = (0, 0)
+    if arg == "max_neighbors" and bad == "huge":
+        value = 10 ** 6
+    try:
+        env = cls("static_density", overrides={"sim.duration": 1.0}, **{arg: value})
+    except (ValueError, TypeError, ScenarioError) as exc:
+        assert arg in str(exc) or (arg == "reward" and "reward" in str(exc).lower()), str(exc)
+        return
+    # accepted: the value means what it says, and an episode step works
+    if which == "gym":
+        env.reset(seed=0)
+        _, r, *_ = env.step(np.zeros((5, 2)))
+    else:
+        env.reset(seed=0)
+        _, rew, *_ = env.step({})
+        r = sum(rew.values())
+    assert np.isfinite(r)
+
+
+# ------------------------------------------------------------------ damaged results folders
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fuzz") / "run"
+    runner.run(load_scenario("static_density", {"sim.duration": 1.0}), out_dir=d, progress=False)
+    return d
+
+
+def _damages() -> list[tuple[str, str]]:
+    from maacc_mj.outputs import METRIC_KEYS, SUMMARY_KEYS
+
+    out = [(f, d) for f in ("summary.json", "metrics.npz")
+           for d in ("delete", "empty", "truncate", "folder", "garbage")]
+    out += [("summary.json", f"drop:{k}") for k in SUMMARY_KEYS] + [("summary.json", f"null:{k}") for k in SUMMARY_KEYS]
+    out += [("summary.json", "json_list"), ("summary.json", "json_string")]
+    out += [("metrics.npz", f"drop:{k}") for k in METRIC_KEYS] + [("metrics.npz", f"half:{k}") for k in METRIC_KEYS]
+    out += [("metrics.npz", "strings:t")]
+    return out
+
+
+DAMAGES = _damages()
+
+
+@pytest.mark.parametrize("file,damage", DAMAGES, ids=[f"{f}-{d}" for f, d in DAMAGES])
+def test_load_run_damage(run_folder, tmp_path, file, damage):
+    import json
+    import shutil
+
+    from maacc_mj.outputs import OutputError, load_run
+
+    d = tmp_path / "run"
+    shutil.copytree(run_folder, d)
+    p = d / file
+    what, _, k = damage.partition(":")
+    if what == "delete":
+        p.unlink()
+    elif what == "empty":
+        p.write_bytes(b"")
+    elif what == "truncate":
+        p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
+    elif what == "folder":
+        p.unlink()
+        p.mkdir()
+    elif what == "garbage":
+        p.write_bytes(bytes(range(256)) * 4)
+    elif file == "summary.json":
+        s = json.loads(p.read_text())
+        if what == "drop":
+            s.pop(k)
+        elif what == "null":
+            s[k] = None
+        else:
+            s = [1, 2] if what == "json_list" else "x"
+        p.write_text(json.dumps(s))
+    else:
+        with np.load(p) as z:
+            m = {n: z[n] for n in z.files}
+        if what == "drop":
+            m.pop(k)
+        elif what == "half":
+            m[k] = m[k][: len(m[k]) // 2]
+        else:
+            m[k] = np.array(["a"] * len(m[k]))
+        np.savez(p, **m)
+    with pytest.raises(OutputError) as e:
+        load_run(d)
+    assert file in str(e.value) or (what == "delete" and file.split(".")[0] in str(e.value)), str(e.value)
 
 
 if __name__ == "__main__":  # a dry run listing every failure: python tests/test_fuzz_inputs.py

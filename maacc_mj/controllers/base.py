@@ -181,8 +181,13 @@ class ControllerOptional(Protocol):
         """Diagnostics of the last ``act`` (arrays of fixed shape across steps)."""
 
 
+#: the largest gain or speed a built-in controller accepts: beyond it products of errors and
+#: Jacobians overflow, and every command is clamped to the containment speed anyway
+MAX_PARAM = 1e6
+
+
 def real_param(name: str, v: Any, *, positive: bool = False, nonneg: bool = False,
-               none_ok: bool = False) -> float | None:
+               none_ok: bool = False, maximum: float = MAX_PARAM) -> float | None:
     """A controller's numeric parameter, checked, never converted from another kind (a string
     ``"0.5"`` or ``true`` is refused; issue 23): TypeError/ValueError naming ``name``."""
     if v is None and none_ok:
@@ -196,6 +201,8 @@ def real_param(name: str, v: Any, *, positive: bool = False, nonneg: bool = Fals
         raise ValueError(f"{name} must be positive, got {v!r}")
     if nonneg and f < 0:
         raise ValueError(f"{name} must be ≥ 0, got {v!r}")
+    if abs(f) > maximum:
+        raise ValueError(f"{name} must be at most {maximum:g}, got {v!r}")
     return f
 
 

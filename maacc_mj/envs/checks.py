@@ -25,12 +25,18 @@ def _real(name: str, v: Any) -> float:
     return f
 
 
+#: the largest speed / noise accepted (the spaces are float32; beyond, a Box cannot hold it)
+MAX_VALUE = 1e6
+
+
 def positive_number(name: str, v: Any, none_ok: bool = False) -> float | None:
     if v is None and none_ok:
         return None
     f = _real(name, v)
     if f <= 0:
         raise ValueError(f"{name} must be positive, got {v!r}")
+    if f > MAX_VALUE:
+        raise ValueError(f"{name} must be at most {MAX_VALUE:g}, got {v!r}")
     return f
 
 
@@ -38,6 +44,8 @@ def nonneg_number(name: str, v: Any) -> float:
     f = _real(name, v)
     if f < 0:
         raise ValueError(f"{name} must be non-negative, got {v!r}")
+    if f > MAX_VALUE:
+        raise ValueError(f"{name} must be at most {MAX_VALUE:g}, got {v!r}")
     return f
 
 

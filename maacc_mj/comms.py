@@ -12,8 +12,8 @@ position and velocity and the time stamp). Each (sender, receiver) pair is one m
   instants, so a message is used from the first control instant at or after its arrival.
 
 A receiver keeps, per sender, the newest message it has received (older ones arriving late
-are ignored); it forgets a sender whose newest message is older than ``timeout`` (default: 10 broadcast
-periods + 4 mean latencies, :meth:`CommsSpec.effective_timeout`; 0 = never). The age of
+are ignored); it forgets a sender whose newest message is older than ``timeout`` (default: 10 or more
+broadcast periods + 4 mean latencies, :meth:`CommsSpec.effective_timeout`; 0 = never). The age of
 agent i's information about j is t − (stamp of that message).
 
 The random numbers come from generators of their own (:func:`maacc_mj.effects.effect_rng`),
@@ -23,6 +23,7 @@ changing ``range`` does not shift the drops or delays of the other pairs.
 from __future__ import annotations
 
 import heapq
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,6 +39,8 @@ DELIVERY_EPS = 1e-9
 #: the default timeout: this many broadcast periods plus this many mean latencies
 TIMEOUT_PERIODS = 10
 TIMEOUT_LATENCIES = 4
+#: ... and at most this probability that a live sender's every message in it is dropped
+TIMEOUT_MISS = 1e-4
 
 
 @dataclass(frozen=True)
@@ -53,7 +56,7 @@ class CommsSpec:
                                doc="s between broadcasts; none = every control period")
     timeout: float | None = key("number_or_none", None, nonneg=True,
                                 doc="s after which an unheard agent is forgotten; default "
-                                    "10 broadcast periods + 4 mean latencies; 0 = never")
+                                    "10+ broadcast periods + 4 mean latencies; 0 = never")
     known_start: bool = key("boolean", True, doc="every agent knows the others' start positions at t = 0")
 
     def period_steps(self, control_period: float) -> int:
@@ -62,13 +65,21 @@ class CommsSpec:
 
     def effective_timeout(self, control_period: float) -> float | None:
         """The timeout in force (s; None = never): ``timeout`` if given (0 = never), else
-        :data:`TIMEOUT_PERIODS` broadcast periods + :data:`TIMEOUT_LATENCIES` mean latencies —
-        finite, so a silent loss is noticed (issue 23), and long enough that a live sender is
-        rarely forgotten (at 50 % drops, 2^-10 ≈ 0.1 % of windows lose every message)."""
+        m broadcast periods + :data:`TIMEOUT_LATENCIES` mean latencies, m the number of
+        broadcasts a live sender loses all of with probability at most :data:`TIMEOUT_MISS`
+        (drop^m ≤ 1e-4), at least :data:`TIMEOUT_PERIODS` — finite, so a silent loss is noticed
+        (issue 23), and long enough that a live sender is rarely forgotten (10 periods up to
+        40 % drops, 14 at 50 %, 42 at 80 %). With every message dropped there is nothing to
+        time out: never."""
         if self.timeout is not None:
             return None if self.timeout == 0 else float(self.timeout)
+        if self.drop >= 1.0:
+            return None
+        m = TIMEOUT_PERIODS
+        if self.drop > 0:
+            m = max(m, math.ceil(math.log(TIMEOUT_MISS) / math.log(self.drop)))
         period = self.period_steps(control_period) * control_period
-        return TIMEOUT_PERIODS * period + TIMEOUT_LATENCIES * self.latency
+        return m * period + TIMEOUT_LATENCIES * self.latency
 
 
 def parse_comms(source: str, raw: Mapping[str, Any]) -> CommsSpec | None:

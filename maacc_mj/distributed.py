@@ -68,6 +68,22 @@ class Belief:
     members: np.ndarray
     positions: np.ndarray
     coverage: Any  # CoverageState over the members
+    #: age (s) of the information on each member (0 for the agent itself); None if unknown
+    ages: np.ndarray | None = None
+
+    @property
+    def max_age(self) -> float:
+        """The oldest information this partition uses (s; 0 with no other member)."""
+        if self.ages is None or len(self.ages) < 2:
+            return 0.0
+        return float(np.max(self.ages))
+
+    @property
+    def mean_age(self) -> float:
+        """The mean age of the information on the other members (s; 0 with none)."""
+        if self.ages is None or len(self.ages) < 2:
+            return 0.0
+        return float((np.sum(self.ages) - self.ages[self.own]) / (len(self.ages) - 1))
 
     @property
     def own(self) -> int:

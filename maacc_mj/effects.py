@@ -170,6 +170,7 @@ class Effects:
         if self.network is not None:
             cnt = self.network.step(k, t, alive, p_meas, v_meas, p_true)
             bel = self.network.believed(t, sc.execution.predict)
+            ages_now = self.network.ages(t)
             member = self.network.known & ~self.known_dead
             for i in np.flatnonzero(alive):
                 m = member[i].copy()
@@ -178,7 +179,7 @@ class Effects:
                 g = bel[i, members]
                 g[np.searchsorted(members, i)] = p_meas[i]
                 g = _inside(ws, g)
-                beliefs[i] = Belief(int(i), members, g, cache(members, g))
+                beliefs[i] = Belief(int(i), members, g, cache(members, g), _ro(ages_now[i, members]))
         else:
             members = np.flatnonzero(alive & ~self.known_dead.any(axis=0))
             g = _inside(ws, p_meas[members])
@@ -438,6 +439,12 @@ def _recovery(t: np.ndarray, h: np.ndarray, optimum: np.ndarray) -> tuple[float 
         return None, (f"H_norm is not back within {RECOVERY_TOL:.0%} of the optimum by the end of the segment "
                       f"(t = {float(t[-1]):g} s)")
     return rec, None
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
 
 
 def _inside(ws: Any, g: np.ndarray) -> np.ndarray:

@@ -53,6 +53,8 @@ def test_default_comms_timeout_is_finite_and_notices_a_silent_loss():
     assert CommsSpec().effective_timeout(1.0) == 10.0
     assert CommsSpec(period=2.0, latency=0.5).effective_timeout(1.0) == 22.0
     assert CommsSpec(timeout=0.0).effective_timeout(1.0) is None
+    assert CommsSpec(drop=0.5).effective_timeout(1.0) == 14.0 and CommsSpec(drop=0.8).effective_timeout(1.0) == 42.0
+    assert CommsSpec(drop=1.0).effective_timeout(1.0) is None
     ov = {"sim.duration": 45.0, "execution.mode": "distributed", "execution.reference": "none",
           "comms.drop": 0.0, "faults": [{"at": 15.0, "agent": 2, "kind": "loss"}]}
     noticed = runner.run(load_scenario("static_density", ov), progress=False).summary["effects"]
@@ -69,3 +71,25 @@ def test_consistency_uses_the_time_averaged_bounds():
     assert mc["bounds_95"][0] < lo < hi < mc["bounds_95"][1]   # narrower: an average of M·N values
     assert mc["consistent"] == bool(lo <= mc["anees_mean"] <= hi)
     assert 0.0 <= mc["fraction_inside"] <= 1.0
+
+
+def test_age_scaled_lloyd_is_lloyd_with_fresh_information_and_slower_with_stale():
+    base = {"sim.duration": 6.0, "execution.mode": "distributed", "execution.reference": "none"}
+    fresh = load_scenario("static_density", base)
+    a = runner.run(fresh, "lloyd", progress=False).metrics["commands"]
+    b = runner.run(fresh, "lloyd", params={"age_scaled": True}, progress=False).metrics["commands"]
+    np.testing.assert_array_equal(a, b)
+    from maacc_mj.controllers.lloyd import Lloyd
+    from maacc_mj.loop import ClosedLoop
+
+    loop = ClosedLoop(load_scenario("static_density", {**base, "comms.latency": 2.0}))
+    obs = loop.reset()
+    for _ in range(4):
+        loop.apply(Lloyd().act(obs))
+        loop.advance()
+        obs = loop.observe()
+    d = np.array([b.mean_age for b in obs.beliefs]) / obs.control_period
+    assert d.min() >= 2.0
+    np.testing.assert_allclose(Lloyd(age_scaled=True).act(obs), Lloyd().act(obs) / (1 + d)[:, None])
+    with pytest.raises(Exception, match="age_scaled"):
+        runner.run(fresh, "lloyd", params={"age_scaled": "yes"}, progress=False)

@@ -32,6 +32,8 @@ SEPARATION_REL = 1e-6
 MAX_PASSES = 8
 #: all pairs with NumPy up to this many generators, a k-d tree above
 _ALL_PAIRS_MAX = 256
+#: up to this many generators the no-tie check is a Python loop (cheaper than NumPy's set-up)
+_SMALL = 12
 
 
 def close_pairs(p: np.ndarray, eps: float) -> np.ndarray:
@@ -57,9 +59,16 @@ def separate_generators(positions: np.ndarray, workspace: Any, rel: float = SEPA
     no two are closer than ``rel`` × the workspace's size; non-finite input is returned as is,
     for the partition to report)."""
     p = np.asarray(positions)
-    if p.ndim != 2 or p.shape[1:] != (2,) or len(p) < 2 or not np.isfinite(p).all():
+    if p.ndim != 2 or p.shape[1:] != (2,) or len(p) < 2:
         return positions
     eps = rel * float(workspace.diameter_scale)
+    if len(p) <= _SMALL:  # the common case, a few µs: no two within ε, nothing to do (NaN fails it)
+        pl = p.tolist()
+        e2 = eps * eps
+        if all((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 >= e2 for i, a in enumerate(pl) for b in pl[i + 1:]):
+            return positions
+    if not np.isfinite(p).all():
+        return positions
     pairs = close_pairs(np.asarray(p, float), eps)
     if len(pairs) == 0:
         return positions

@@ -182,6 +182,10 @@ def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], con
     name = _warning_names().get(kind, "warning") if kind is not None else "warning"
     detail = caught[0].strip() if caught else f"{name} (info {int(world.data.warning[kind].lastinfo)})"
     agent = _warning_agent(world, kind) if kind is not None else None
+    keys = getattr(getattr(world, "vehicle", None), "instability_keys", ())
+    if keys:  # the cause the user can change (issue 23): the model's keys that make it unstable
+        detail = (f"{detail} (the {getattr(world.vehicle, 'name', 'vehicle')} simulation became unstable; "
+                  f"check {', '.join(keys)})")
     raise PhysicsError(source, controller, t, name, detail, agent)
 
 
@@ -213,6 +217,10 @@ def _warning_agent(world: Any, kind: int) -> int | None:
 
 # --------------------------------------------------------------------------- act() time limit
 
+#: the longest act() time limit (s; a timer's range); 0 switches the limit off
+MAX_ACT_TIMEOUT = 1e6
+
+
 class ActTimeLimit:
     """A wall-clock limit for each ``act()`` call; ``seconds=None`` switches it off (free).
 
@@ -227,16 +235,19 @@ class ActTimeLimit:
     """
 
     def __init__(self, seconds: float | None):
-        if seconds is not None and not (float(seconds) > 0 and np.isfinite(float(seconds))):
-            raise ValueError(f"act time limit must be a positive number of seconds, got {seconds!r}")
-        self.seconds = None if seconds is None else float(seconds)
+        if seconds is not None and not (float(seconds) >= 0 and np.isfinite(float(seconds))):
+            raise ValueError(f"act time limit must be a non-negative number of seconds (0: off), got {seconds!r}")
+        if seconds is not None and float(seconds) > MAX_ACT_TIMEOUT:
+            raise ValueError(f"act time limit must be at most {MAX_ACT_TIMEOUT:g} s (0: off), got {seconds!r}")
+        self.seconds = None if seconds is None or float(seconds) == 0 else float(seconds)
         self._mode: str | None = None
         self._prev: Any = None
 
     def __enter__(self) -> "ActTimeLimit":
         if self.seconds is None:
             return self
-        if hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread():
+        if (hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+                and _sigalrm_free()):
             self._prev = signal.signal(signal.SIGALRM, self._on_alarm)
             self._mode = "signal"
         else:
@@ -287,6 +298,18 @@ class ActTimeLimit:
                 pending = state["fired"] and ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(tid), None)
             if pending:  # fired but not delivered yet: deliver it here, deterministically
                 raise ActTimeout(seconds)
+
+
+def _sigalrm_free() -> bool:
+    """Nobody else uses ``SIGALRM`` now (no handler of theirs, no timer of theirs armed): the
+    limit — on by default — may borrow it; otherwise it uses the watchdog thread, so it never
+    cancels a caller's own alarm (a test runner's timeout, say)."""
+    try:
+        handler = signal.getsignal(signal.SIGALRM)
+        armed = signal.getitimer(signal.ITIMER_REAL)[0] > 0
+    except (AttributeError, ValueError, OSError):
+        return False
+    return handler in (signal.SIG_DFL, signal.SIG_IGN, None) and not armed
 
 
 def warn_speed_limited(controller: str, t: float, agent: int, speed: float, bound: float) -> None:

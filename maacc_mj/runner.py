@@ -30,7 +30,7 @@ from .controllers.base import (
     make_controller,
 )
 from .errors import RunError
-from .guards import ActTimeLimit, ActTimeout
+from .guards import MAX_ACT_TIMEOUT, ActTimeLimit, ActTimeout
 from .loop import ClosedLoop
 from .metrics import Recorder, make_summary
 from .plant import PlantProbe
@@ -151,9 +151,25 @@ def controller_act(ctrl: Any, cname: str, obs: Observation, limit: ActTimeLimit 
     except ActTimeout:
         seconds = limit.seconds if limit is not None else None
         raise ControllerError(cname, obs.t, f"act() did not return within its time limit of {seconds:g} s "
-                              f"(act_timeout / --act-timeout)") from None
+                              f"(sim.act_timeout / --act-timeout; 0 = no limit)") from None
     except (Exception, SystemExit) as exc:
         raise ControllerError(cname, obs.t, f"act() raised {_describe(exc)}") from exc
+
+
+def act_time_limit(scenario: Scenario, act_timeout: Any = None) -> ActTimeLimit:
+    """The run's :class:`~maacc_mj.guards.ActTimeLimit`: ``act_timeout`` (s; 0 = off) or, when
+    None, the scenario's ``sim.act_timeout``; a bad value is a :class:`ScenarioError` naming it."""
+    if act_timeout is None:
+        return ActTimeLimit(getattr(scenario.sim, "act_timeout", None))
+    if isinstance(act_timeout, bool) or not isinstance(act_timeout, (int, float)):
+        raise ScenarioError(scenario.source, "act_timeout (--act-timeout)",
+                            f"must be a number of seconds (0: no limit), got {type(act_timeout).__name__} "
+                            f"{act_timeout!r}")
+    if not (math.isfinite(act_timeout) and 0 <= act_timeout <= MAX_ACT_TIMEOUT):
+        raise ScenarioError(scenario.source, "act_timeout (--act-timeout)",
+                            f"must be a number of seconds in [0, {MAX_ACT_TIMEOUT:g}] (0: no limit), "
+                            f"got {act_timeout!r}")
+    return ActTimeLimit(float(act_timeout))
 
 
 def _reference_runner(controller: Any, ctrl: Any, params: Mapping[str, Any] | None, seed: int,
@@ -204,12 +220,13 @@ def run(
     A scenario file is data: its ``[controller] name`` may only be a registered controller,
     unless ``trust_code=True`` lets it name ``module:Class`` code (``controller`` given here
     is the caller's own choice and may always be ``module:Class``; docs/errors.md).
-    ``act_timeout`` (s) bounds each ``act()`` call's wall-clock time (off by default).
+    ``act_timeout`` (s) bounds each ``act()`` call's wall-clock time: None takes the
+    scenario's ``sim.act_timeout`` (60 s by default), 0 switches the limit off.
     """
     seed = scenario.sim.seed if seed is None else int(seed)
     if seed < 0:
         raise ScenarioError(scenario.source, "seed", f"must be a non-negative integer, got {seed}")
-    limit = ActTimeLimit(act_timeout)
+    limit = act_time_limit(scenario, act_timeout)
     ctrl, cname, cparams = resolve_controller(scenario, controller, params, trust_code=trust_code)
     kind = getattr(ctrl, "centroid", "generalized")
     if kind not in CENTROID_KINDS:

@@ -113,6 +113,10 @@ class SimSpec:
     error_threshold: float = key("number", 0.01, positive=True, doc="m, settling metrics")
     max_memory_gb: float | None = key("number_or_none", None, positive=True,
                                       doc="GB a run may use (maacc_mj.budget); default half the available")
+    max_time: float = key("number", 3600.0, nonneg=True,
+                          doc="s of computing a run may take (maacc_mj.budget's estimate, a lower bound); 0 = no limit")
+    act_timeout: float = key("number", 60.0, nonneg=True, maximum=1e6,
+                             doc="s of wall clock a controller's act() may take per call; 0 = no limit")
     partition_rtol: float = key("number", DEFAULT_RTOL, positive=True,
                                 doc=f"relative tolerance of the coverage integrals (maacc_mj.partition), "
                                     f"{RTOL_RANGE[0]:g} … {RTOL_RANGE[1]:g}")
@@ -538,6 +542,28 @@ def _check_density(source: str, p: Mapping[str, Any]) -> None:
                             f"reliably (1e{OVERFLOW_LOG10:.0f}); use smaller values or units")
 
 
+def _check_vehicle(source: str, p: Mapping[str, Any]) -> None:
+    """The vehicle model's own checks across sections (``VehicleModel.check_scenario``: an
+    autopilot's rate against the physics step, say)."""
+    check = getattr(get_vehicle(p["agents"].vehicle), "check_scenario", None)
+    if check is not None:
+        check(source, p)
+
+
+def _check_tide(source: str, p: Mapping[str, Any]) -> None:
+    """A tidal current is sampled every physics step: a period shorter than a few steps
+    aliases it (to ≈ 0 at one step per period) — refused (issue 23)."""
+    env, h = p["environment"], p["sim"].physics_step
+    if not env.steady and env.current_period < TIDE_MIN_STEPS * h:
+        raise ScenarioError(source, "environment.current_period",
+                            f"{env.current_period:g} s is shorter than {TIDE_MIN_STEPS} physics steps of {h:g} s "
+                            f"(sim.physics_step): the tidal current would be sampled too coarsely to be a "
+                            f"sinusoid (aliased to about 0 at one step per period)")
+
+
+#: physics steps a tidal period needs at least
+TIDE_MIN_STEPS = 4
+
 #: (Scenario fields it needs, check(source, parts)): run when those sections parsed
 CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], ...] = (
     (("workspace", "agents"), _check_agents_inside),
@@ -546,6 +572,8 @@ CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], 
     (("comms", "execution", "sim"), check_comms),
     (("faults", "agents", "sim"), check_faults),
     (("tracking", "targets"), check_tracking),
+    (("agents", "sim"), _check_vehicle),
+    (("environment", "sim"), _check_tide),
 )
 
 

@@ -141,6 +141,7 @@ class ClosedLoop:
     def __init__(self, scenario: Scenario, *, hooks: Sequence[Any] = (), world: World | None = None,
                  seed: int | None = None):
         from .effects import effect_hooks
+        from .safety import safety_hooks
 
         self.scenario = scenario
         self.seed = scenario.sim.seed if seed is None else int(seed)
@@ -150,7 +151,8 @@ class ClosedLoop:
         self.dt = scenario.sim.control_period
         self.n_steps = scenario.sim.n_control_steps
         self.sensing = Sensing(scenario.sensing.mu, scenario.sensing.lam)
-        self.hooks = (*effect_hooks(scenario), *hooks)
+        # the safety layer last: below every controller and every other command hook
+        self.hooks = (*effect_hooks(scenario), *hooks, *safety_hooks(scenario))
         self._observe_hooks = [h for h in self.hooks if callable(getattr(h, "observe", None))]
         self._command_hooks = [h for h in self.hooks if callable(getattr(h, "command", None))]
         self._advance_hooks = [h for h in self.hooks if callable(getattr(h, "after_advance", None))]

@@ -32,6 +32,7 @@ from .estimation import LocalizationSpec, TrackingSpec, check_tracking, parse_lo
 from .faults import FaultSpec, check_faults, parse_faults
 from .quadrature import DEFAULT_RTOL, RTOL_RANGE
 from .resources import bundled_scenario_files
+from .safety import SafetySpec, check_safety, parse_safety
 from .schema import (
     Problems,
     ScenarioError,
@@ -225,6 +226,8 @@ class Scenario:
     localization: LocalizationSpec | None = None
     tracking: TrackingSpec | None = None
     environment: EnvironmentSpec = field(default_factory=EnvironmentSpec)
+    # the safety layer below every controller (maacc_mj.safety); off by default
+    safety: SafetySpec = field(default_factory=SafetySpec)
 
     def target_paths(self) -> tuple[TargetPath, ...]:
         """The targets' paths; those with ``on_boundary = "stop"`` stop where they would leave Ω."""
@@ -263,7 +266,7 @@ SECTIONS: dict[str, type] = {"workspace": WorkspaceSpec, "density": DensitySpec,
                              "controller": ControllerSpec, "render": RenderSpec,
                              "execution": ExecutionSpec, "comms": CommsSpec,
                              "localization": LocalizationSpec, "tracking": TrackingSpec,
-                             "environment": EnvironmentSpec}
+                             "environment": EnvironmentSpec, "safety": SafetySpec}
 REQUIRED_SECTIONS = ("workspace", "agents", "sim")
 _TOP = {"name", "description", "targets", "faults", *SECTIONS}
 
@@ -356,8 +359,10 @@ def _parse_agents(source: str, raw: Mapping[str, Any]) -> AgentsSpec:
             i, j = sorted(min(pairs))
             problems.add(r.err("positions", f"agents {i} and {j} are at the same point {list(pos[i])}"))
     params = problems.call(read_spec, r, vcls.Params)
+    # ``collide`` absent: the vehicle model's default (holonomic false, as the thesis; otter true)
+    fixed = {} if r.has("collide") else {"collide": bool(getattr(vcls, "collide_default", AgentsSpec.collide))}
     spec = problems.call(read_spec, r, AgentsSpec, positions=pos or (), vehicle=vname,
-                         vehicle_params=params)
+                         vehicle_params=params, **fixed)
     problems.raise_if_any()
     return spec
 
@@ -447,6 +452,7 @@ PARSERS: dict[str, Callable[[str, Mapping[str, Any]], Any]] = {
     "localization": parse_localization,
     "tracking": parse_tracking,
     "environment": _simple("environment"),
+    "safety": parse_safety,
 }
 
 
@@ -546,6 +552,7 @@ CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], 
     (("comms", "execution", "sim"), check_comms),
     (("faults", "agents", "sim"), check_faults),
     (("tracking", "targets"), check_tracking),
+    (("safety", "agents"), check_safety),
 )
 
 

@@ -77,6 +77,8 @@ class StepLog:
     agent_forces: np.ndarray  # (s, n, 2) force applied over each step (the vehicle's account)
     targets: np.ndarray  # (s, L, 2)
     qvel: np.ndarray | None = None  # (s, nv)
+    #: hull–hull contacts MuJoCo found at each physics step (``[agents] collide = true`` only)
+    hull_contacts: np.ndarray | None = None  # (s,)
 
 
 def make_vehicle(scenario) -> VehicleModel:
@@ -228,6 +230,8 @@ class World:
     # ----------------------------------------------------------------- verbs
     def reset(self) -> None:
         mujoco.mj_resetData(self.model, self.data)
+        #: hull–hull contacts (contact × physics step) since the reset, ``collide = true`` only
+        self.hull_contacts_total = 0
         p0 = np.asarray(self.scenario.agents.positions, float)
         self.data.qpos[self.index.qpos_xy] = p0
         self._move_targets(0.0)
@@ -272,6 +276,8 @@ class World:
         self.contacts.update(self.positions(), self.vehicle.reach(self, steps * dt))
         has_targets = len(mocap) > 0
         hook = self.vehicle.substep
+        count = self.scenario.agents.collide
+        hulls = np.zeros(steps, np.int64) if count else None
         if hook is None:
             for s in range(steps):
                 if has_targets:
@@ -279,6 +285,8 @@ class World:
                 mujoco.mj_step(m, d)
                 qpos[s] = d.qpos
                 qvel[s] = d.qvel
+                if count and d.ncon:
+                    hulls[s] = self._hull_contacts()  # type: ignore[index]
         else:  # the vehicle's per-step hook between the force and the integration stages
             cur = self.current
             winds = None if cur is None or cur.steady else cur.current_at(ts - dt)
@@ -292,8 +300,19 @@ class World:
                 mujoco.mj_step2(m, d)
                 qpos[s] = d.qpos
                 qvel[s] = d.qvel
+                if count and d.ncon:
+                    hulls[s] = self._hull_contacts()  # type: ignore[index]
+        if hulls is not None:
+            self.hull_contacts_total += int(hulls.sum())
         f = self.vehicle.account(self, StepArrays(t=ts, qpos=qpos, qvel=qvel, v0=v0))
-        return StepLog(t=ts, qpos=qpos, agent_forces=f, targets=tpos, qvel=qvel)
+        return StepLog(t=ts, qpos=qpos, agent_forces=f, targets=tpos, qvel=qvel, hull_contacts=hulls)
+
+    def _hull_contacts(self) -> int:
+        """Contacts of the current step between two different agents' geoms (not walls)."""
+        d, m = self.data, self.model
+        g = d.contact.geom[: d.ncon]
+        b = m.body_rootid[m.geom_bodyid[g]]
+        return int(((b[:, 0] != 0) & (b[:, 1] != 0) & (b[:, 0] != b[:, 1])).sum())
 
     def _move_targets(self, t: float) -> None:
         if len(self.index.mocap) == 0:

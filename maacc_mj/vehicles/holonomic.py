@@ -84,6 +84,13 @@ class Holonomic(VehicleModel):
         world.data.ctrl[world.index.actuators] = u
         return u
 
+    def safety_margin(self, world: "World", speeds: np.ndarray) -> np.ndarray:
+        """How far (m) the disc may be from the single integrator the safety layer assumes: the
+        servo lags the command by its time constant τ = m/kv (+ one step), so a velocity change
+        from v to u costs at most τ ‖v − u‖ ≤ 2 τ max(‖v‖, ‖u‖) of track (maacc_mj.safety)."""
+        tau = self.params.mass / self.params.kv + world.model.opt.timestep
+        return 2.0 * tau * np.asarray(speeds, float)
+
     def containment_speed(self, physics_step: float) -> float:
         """The base bound, divided by the servo's stiffness per step kv·h/m when it exceeds 1: a
         servo that reaches the command within a step pushes a hull into the wall with up to

@@ -284,6 +284,11 @@ class Otter(VehicleModel):
     actuator_names: ClassVar[tuple[str, ...]] = ("port", "starboard")
     command_kinds: ClassVar[tuple[str, ...]] = ("velocity", "thrust")
     feels_current: ClassVar[bool] = True
+    #: hulls collide with each other unless ``[agents] collide = false`` (issue 20): a failure
+    #: of the safety layer shows as a real contact
+    collide_default: ClassVar[bool] = True
+    #: the safety layer's constraint must allow for the autopilot (maacc_mj.safety)
+    underactuated: ClassVar[bool] = True
     #: the hull's numbers (Fossen's Otter)
     hull: ClassVar[OtterHull] = OTTER
     params: OtterParams

@@ -419,6 +419,17 @@ class Otter(VehicleModel):
         self._dofs3 = np.stack([ix.dof_xy[:, 0], ix.dof_xy[:, 1], ix.dof_yaw], axis=1)
         self._rot = np.ones(n, complex)
 
+    #: s: how far past where a command turns it the boat may still go, per m/s of speed — the
+    #: largest "advance" along the old heading after a 90° change of the command, measured on
+    #: this hull and autopilot (1.48 m at 0.5 m/s, 2.66 m at 1 m/s, 3.74 m at 1.5 m/s; its
+    #: stopping distance is shorter: 0.16, 0.36, 0.64 m; docs/safety.md)
+    safety_advance_time: ClassVar[float] = 3.0
+
+    def safety_margin(self, world: "World", speeds: np.ndarray) -> np.ndarray:
+        """Metres the hull may be from the single integrator the safety layer assumes, at these
+        speeds (the turning advance; maacc_mj.safety)."""
+        return self.safety_advance_time * np.asarray(speeds, float)
+
     def containment_speed(self, physics_step: float) -> float:
         """No clamp on the commands: they are not the hull's speed (the autopilot asks the
         propellers, whose limits hold the Otter under 3.1 m/s through the water) and, for

@@ -1,0 +1,157 @@
+"""The safety layer (issue 20, maacc_mj.safety): exact projection, swaps that end safe and at
+their goals (holonomic and Otter), the deadlock broken, a safe law left alone, stale
+information, and the [safety] keys. Real MuJoCo runs, short."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from maacc_mj.runner import run
+from maacc_mj.safety import SafetySpec, project_halfplanes, segment_distances
+from maacc_mj.scenario import ScenarioError, load_scenario
+from tests.safety_plugins import SwapController, ring
+
+TOL = 0.01  # m: min separation ≥ min_separation − 1 cm
+
+
+# ----------------------------------------------------------------------------- the projection
+
+def _slsqp(u0, A, b):
+    res = minimize(lambda u: ((u - u0) ** 2).sum(), u0, jac=lambda u: 2 * (u - u0), method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": lambda u: A @ u - b, "jac": lambda u: A}],
+                   options={"ftol": 1e-15, "maxiter": 500})
+    return res.x
+
+
+def test_projection_matches_scipy_slsqp_on_random_instances():
+    rng = np.random.default_rng(20)
+    worst = 0.0
+    for _ in range(300):
+        m = int(rng.integers(1, 9))
+        A = rng.normal(size=(m, 2))
+        A /= np.linalg.norm(A, axis=1, keepdims=True)
+        x_feas = rng.normal(size=2)                      # a feasible point: b ≤ A x_feas
+        b = A @ x_feas - rng.uniform(0, 1, m)
+        u0 = rng.normal(size=2) * 3
+        u = project_halfplanes(u0, A, b)
+        ref = _slsqp(u0, A, b)
+        assert (A @ u >= b - 1e-9).all()
+        worst = max(worst, float(np.abs(u - ref).max()))
+    assert worst < 1e-6
+
+
+def test_projection_reports_an_empty_set_and_keeps_a_safe_command():
+    A = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    assert project_halfplanes(np.zeros(2), A, np.array([1.0, 1.0])) is None  # u_x ≥ 1 and u_x ≤ −1
+    u0 = np.array([0.3, -0.2])
+    out = project_halfplanes(u0, A, np.array([-1.0, -1.0]))
+    assert out is not None and np.array_equal(out, u0)   # feasible: unchanged, bit for bit
+
+
+def test_segment_distances_and_normals():
+    seg = np.array([[[0.0, 0.0], [1.0, 0.0]]])
+    d, nrm = segment_distances(np.array([[0.5, 0.2], [2.0, 0.0], [-1.0, -1.0]]), seg)
+    assert np.allclose(d[:, 0], [0.2, 1.0, np.sqrt(2)])
+    assert np.allclose(nrm[0, 0], [0, 1]) and np.allclose(nrm[1, 0], [1, 0])
+    assert np.allclose(nrm[2, 0], [-1 / np.sqrt(2), -1 / np.sqrt(2)])
+
+
+# ----------------------------------------------------------------------------- keys
+
+def test_safety_keys_are_validated_and_off_by_default():
+    sc = load_scenario("static_density")
+    assert sc.safety == SafetySpec() and sc.safety.mode == "off" and not sc.agents.collide
+    assert load_scenario("harbour_otter_static").safety.mode == "cbf"
+    assert load_scenario("harbour_otter_static").agents.collide       # the Otter's default
+    with pytest.raises(ScenarioError, match="safety.mode"):
+        load_scenario("static_density", {"safety.mode": "magic"})
+    with pytest.raises(ScenarioError, match="safety.priority"):
+        load_scenario("static_density", {"safety.priority": [1.0, 2.0]})
+    with pytest.raises(ScenarioError, match="safety.gama"):
+        load_scenario("static_density", {"safety.gama": 1.0})
+    sc = load_scenario("static_density", {"safety.priority": [1, 2, 1, 1, 1]})
+    assert sc.safety.priority == (1.0, 2.0, 1.0, 1.0, 1.0)
+
+
+# ----------------------------------------------------------------------------- swaps
+
+def _swap(n, mode, duration=40.0, **extra):
+    ov = {"agents.positions": ring(n), "sim.duration": duration, "safety.mode": mode,
+          "agents.collide": True, **extra}
+    r = run(load_scenario("static_density", ov), SwapController(speed=0.1))
+    p0 = np.array(ring(n))
+    goals = 2 * p0.mean(0) - p0
+    return r, np.linalg.norm(r.metrics["positions"][-1] - goals, axis=1).max()
+
+
+@pytest.mark.parametrize("n", [4, 6, 8])
+def test_holonomic_swaps_end_safe_and_at_their_goals(n):
+    r, goal_err = _swap(n, "cbf")
+    s = r.summary["safety"]
+    assert s["min_separation"] >= s["min_separation_required"] - TOL
+    assert s["contacts"] == 0 and r.summary["hull_contacts"] == 0
+    assert s["steps_modified"] > 0 and s["infeasible_steps"] == 0
+    assert goal_err < 1e-3
+
+
+def test_holonomic_swap_without_the_layer_collides():
+    r, goal_err = _swap(4, "off")
+    assert "safety" not in r.summary
+    assert r.summary["hull_contacts"] > 0
+
+
+def test_the_right_hand_rule_breaks_the_symmetric_deadlock():
+    stuck, err_stuck = _swap(2, "cbf", **{"safety.deadlock_bias": 0.0})
+    assert err_stuck > 0.5                       # face to face, forever: the classic deadlock
+    assert stuck.summary["safety"]["contacts"] == 0
+    free, err = _swap(2, "cbf")
+    assert err < 1e-3 and free.summary["safety"]["contacts"] == 0
+    # both went to their right: agent 0 (from +x, heading −x) passes below... to its right (+y)
+    y0 = free.metrics["positions"][:, 0, 1]
+    assert y0.max() - 1.5 > 0.02
+
+
+def _otter_swap(mode, **extra):
+    pos = ring(5, centre=(130.0, 95.0), radius=40.0, phase=np.pi / 2)
+    ov = {"agents.positions": pos, "sim.duration": 150.0, "safety.mode": mode, **extra}
+    r = run(load_scenario("harbour_otter_static", ov), SwapController(speed=1.5, k=0.2))
+    p0 = np.array(pos)
+    return r, np.linalg.norm(r.metrics["positions"][-1] - (2 * p0.mean(0) - p0), axis=1).max()
+
+
+@pytest.mark.parametrize("colregs", [False, True])
+def test_five_otters_swap_safely_and_reach_their_goals(colregs):
+    r, goal_err = _otter_swap("cbf", **{"safety.colregs": colregs})
+    s = r.summary["safety"]
+    assert s["min_separation"] >= s["min_separation_required"] - TOL
+    assert s["contacts"] == 0 and r.summary["hull_contacts"] == 0
+    assert goal_err < 1.0
+
+
+def test_five_otters_swap_without_the_layer_collide():
+    r, _ = _otter_swap("off")
+    assert r.summary["hull_contacts"] > 0
+
+
+# ----------------------------------------------------------------------------- a safe law
+
+def test_layer_leaves_lloyds_cvt_alone():
+    off = run(load_scenario("static_density"))
+    on = run(load_scenario("static_density", {"safety.mode": "cbf"}))
+    dp = np.abs(on.metrics["positions"][-1] - off.metrics["positions"][-1]).max()
+    assert dp < 1e-3
+    assert abs(on.summary["H_norm_final"] - off.summary["H_norm_final"]) < 1e-4
+    assert on.summary["safety"]["min_separation"] > on.summary["safety"]["min_separation_required"]
+
+
+# ----------------------------------------------------------------------------- stale information
+
+def test_distributed_lossy_swap_keeps_apart_and_completes():
+    r, goal_err = _swap(4, "cbf", duration=60.0, **{
+        "execution.mode": "distributed", "comms.drop": 0.5, "comms.latency": 2.0, "agents.max_speed": 0.1})
+    s = r.summary["safety"]
+    assert s["execution"] == "distributed"
+    assert s["contacts"] == 0 and r.summary["hull_contacts"] == 0
+    assert s["min_separation"] >= s["min_separation_required"] - TOL
+    assert r.summary["effects"]["comms"]["dropped"] > 0

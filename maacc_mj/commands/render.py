@@ -27,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trail-seconds", type=float, default=None, help="length of the agents' trails")
     p.add_argument("--believed-cells", action="store_true", default=None,
                    help="runs with faults/comms: draw each agent's own (believed) cell too")
+    p.add_argument("--no-safety-radii", dest="safety_radii", action="store_false", default=None,
+                   help="runs with the safety layer: do not draw the vehicles' safety radii")
     p.add_argument("--out", default=None, metavar="FILE", help="the MP4 to write (default: RUN_DIR/video.mp4)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -47,7 +49,7 @@ def main(args: argparse.Namespace) -> int:
     paths = render_run(args.run_dir, out=args.out, width=args.width, height=args.height, fps=args.fps,
                        frames_per_sim_second=args.frames_per_sim_second, camera=args.camera,
                        gif=args.gif, trail_seconds=args.trail_seconds, believed_cells=args.believed_cells,
-                       progress=not args.quiet and sys.stderr.isatty(), run=run)
+                       safety_radii=args.safety_radii, progress=not args.quiet and sys.stderr.isatty(), run=run)
     for p in paths:
         print(f"  wrote {p}")
     return 0

@@ -285,3 +285,24 @@ def add_video_overlays(batch, rec, t: float, colors, px: float, believed: bool =
             circle = np.stack([np.cos(a), np.sin(a)], axis=1) * (2.0 * np.sqrt(np.maximum(w, 0.0)))
             batch.lines(e + circle @ V.T, (0.1, 0.1, 0.55, 1.0), 1.5 * px, z=z)
             batch.disc(e, 0.025, (0.1, 0.1, 0.55, 1.0), z=z + 0.001)
+
+
+#: the ring around a vehicle whose command the safety layer changed (amber)
+MODIFIED_RGBA = (1.0, 0.7, 0.0, 1.0)
+#: segments of each drawn ring
+RING_SEGMENTS = 40
+
+
+def add_safety_overlays(batch, rec, t: float, pos: np.ndarray, colors, px: float, radii: bool = True) -> None:
+    """Safety-layer runs (:mod:`maacc_mj.safety`): each vehicle's safety radius (half the
+    centre-to-centre distance the layer keeps) in its colour (``radii``), and an amber ring
+    around each vehicle whose command the layer changed for the current period."""
+    r = float(rec.safety["radius"])
+    a = np.linspace(0.0, 2 * np.pi, RING_SEGMENTS + 1)
+    circle = np.stack([np.cos(a), np.sin(a)], axis=1)
+    mod = rec.modified_at(t)
+    for i, c in enumerate(colors):
+        if radii:
+            batch.lines(pos[i] + r * circle, (c[0], c[1], c[2], 0.9), 1.0 * px, z=0.0055)
+        if mod is not None and mod[i]:
+            batch.lines(pos[i] + 1.2 * r * circle, MODIFIED_RGBA, 3.0 * px, z=0.0056)

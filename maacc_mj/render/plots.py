@@ -173,6 +173,7 @@ RUN_FIGURES = {
     "snapshots": lambda s, m, sc: make_snapshot_figure(s, m, sc),
     "effects": _effects_figure,  # faults, comms, estimation (maacc_mj.render.effects)
     "boat_panels": lambda s, m, sc: make_boat_figure(s, m),  # a boat model's run (issue 9)
+    "safety": lambda s, m, sc: make_safety_figure(s, m),  # the safety layer's run (issue 20)
 }
 
 
@@ -183,6 +184,8 @@ def run_figures(metrics: Mapping[str, np.ndarray]) -> list[str]:
         names.append("effects")
     if "boat_thrust" in metrics:
         names.append("boat_panels")
+    if "safety_min_separation" in metrics:
+        names.append("safety")
     return names
 
 
@@ -230,6 +233,42 @@ def make_boat_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarra
         a.set_xlabel("t (s)")
         a.grid(alpha=0.3)
     axs[1].legend(fontsize=8)
+    return fig
+
+
+def make_safety_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray]) -> Figure:
+    """The safety layer's panels (maacc_mj.safety): the smallest hull-to-hull separation and
+    wall clearance of each period against what the layer keeps, how much it changed the
+    commands, and the coverage with and without it (when the reference was run)."""
+    m, s = metrics, summary.get("safety", {})
+    t = m["t"]
+    fig = Figure(figsize=(13, 3.6), layout="constrained")
+    axs = fig.subplots(1, 3)
+    req = s.get("min_separation_required")
+    axs[0].plot(t, m["safety_min_separation"], color="C0", lw=1.5, label="min separation (hull to hull)")
+    axs[0].plot(t, m["safety_min_clearance"], color="C2", lw=1.2, label="min clearance to walls")
+    if req is not None:
+        axs[0].axhline(req, color="C3", ls="--", lw=1.0, label=f"min_separation = {req:.3g} m")
+    axs[0].axhline(0.0, color="k", lw=0.8)
+    axs[0].set_yscale("symlog", linthresh=max(float(req or 0.01), 1e-3))
+    axs[0].set_title("separation (m)", fontsize=10)
+    axs[0].legend(fontsize=8)
+    dev = m["safety_deviation"]
+    axs[1].plot(t, dev.max(axis=1), color="C1", lw=1.2, label="max_i ‖u_i − u_cmd,i‖")
+    ax2 = axs[1].twinx()
+    ax2.step(t, m["safety_modified"].sum(axis=1), color="0.4", lw=0.8, where="post", label="vehicles modified")
+    ax2.set_ylabel("vehicles modified", fontsize=9)
+    axs[1].set_title("what the layer changed (m/s)", fontsize=10)
+    axs[1].legend(fontsize=8, loc="upper left")
+    hn = m.get("H_norm_true", m["H_norm"])
+    axs[2].plot(t, hn, color="C0", lw=1.5, label="with the layer")
+    if "safety_reference_H_norm" in m:
+        axs[2].plot(t, m["safety_reference_H_norm"], color="C7", lw=1.2, ls="--", label="without")
+    axs[2].set_title("coverage H_norm", fontsize=10)
+    axs[2].legend(fontsize=8)
+    for a in axs:
+        a.set_xlabel("t (s)")
+        a.grid(alpha=0.3)
     return fig
 
 

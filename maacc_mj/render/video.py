@@ -72,6 +72,7 @@ class RenderOptions:
     gif_width: int = 320  # GIFs are large: scaled down to this width (never up) ...
     gif_fps: int = 15     # ... and at most this many frames per second
     believed_cells: bool = False  # faults/comms runs: each agent's own (believed) cell too
+    safety_radii: bool = True  # safety-layer runs: each vehicle's safety radius (issue 20)
 
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> "RenderOptions":
@@ -113,6 +114,9 @@ class Recording:
     extras: dict = field(repr=False, default_factory=dict)
     #: a boat model's own per-row arrays (``boat_*`` of metrics.npz; empty for holonomic runs)
     boat: dict = field(repr=False, default_factory=dict)
+    #: the safety layer's (maacc_mj.safety): ``modified`` (K, n) and ``radius`` (m, half the
+    #: centre-to-centre distance it keeps); empty without the layer
+    safety: dict = field(repr=False, default_factory=dict)
 
     @classmethod
     def from_run_dir(cls, run_dir, scenario=None, run=None) -> "Recording":
@@ -140,11 +144,17 @@ class Recording:
                    t=m["t"], centroids=m["centroids"], H_norm=m["H_norm"],
                    team_energy=m["energy_cumulative"].sum(axis=1), positions=m["positions"],
                    extras={k: m[k] for k in EFFECT_KEYS if k in m},
-                   boat={k: m[k] for k in m if k.startswith("boat_")})
+                   boat={k: m[k] for k in m if k.startswith("boat_")},
+                   safety=_safety_extras(summary, m))
 
     @property
     def duration(self) -> float:
         return float(self.trace_t[-1])
+
+    def modified_at(self, t: float) -> np.ndarray | None:
+        """Which vehicles' commands the safety layer changed for the period containing t."""
+        a = self.safety.get("modified")
+        return None if a is None else np.asarray(a[self.row_at(t)], bool)
 
     def row_at(self, t: float) -> int:
         """The last control instant at or before t."""
@@ -194,6 +204,14 @@ class RenderWarning(MaaccWarning):
     """A video that will not look like the run (too few recorded states for its frames)."""
 
 
+def _safety_extras(summary, m) -> dict:
+    s = summary.get("safety") if isinstance(summary, dict) else None
+    if not s or "safety_modified" not in m:
+        return {}
+    return {"modified": m["safety_modified"],
+            "radius": float(s["hull_radius"]) + 0.5 * float(s["min_separation_required"])}
+
+
 def warn_trace_rate(trace_t: np.ndarray, frames_per_sim_second: float) -> None:
     """A :class:`RenderWarning` when the run recorded its MuJoCo state less often than the
     video shows frames (``sim.trace_rate`` < ``frames_per_sim_second``): frames in between
@@ -240,11 +258,13 @@ def _fit_top_camera(spec, scenario, opts: RenderOptions, margin: float = 0.04) -
     return set_top_camera_fovy(spec, fovy)
 
 
-def scene_capacity(model, n_agents: int, opts: RenderOptions) -> int:
+def scene_capacity(model, n_agents: int, opts: RenderOptions, safety: bool = False) -> int:
     """Scene geoms a frame needs: the model's, the outline and risk ellipses, ≈ 3 Voronoi
-    edges and 2 centroid discs per agent, and the trails' segments (at least 4000)."""
+    edges and 2 centroid discs per agent, the trails' segments, and with the safety layer
+    two rings of :data:`~maacc_mj.render.effects.RING_SEGMENTS` per agent (at least 4000)."""
     trail = int(np.ceil(opts.trail_seconds / opts.trail_step)) + 1 if opts.trail_seconds else 0
-    return max(4000, int(model.ngeom) + 200 + 33 * int(model.nmocap) + n_agents * (6 + trail))
+    ring = 2 * 40 if safety else 0
+    return max(4000, int(model.ngeom) + 200 + 33 * int(model.nmocap) + n_agents * (6 + trail + ring))
 
 
 def _render_spec(scenario, opts: RenderOptions):
@@ -310,7 +330,7 @@ class FrameRenderer:
         from ..world import agent_index
 
         self.index = agent_index(m, sc)
-        self.renderer = mujoco.Renderer(m, opts.height, opts.width, max_geom=scene_capacity(m, n, opts))
+        self.renderer = mujoco.Renderer(m, opts.height, opts.width, max_geom=scene_capacity(m, n, opts, bool(recording.safety)))
         self._closed = False
         scn = self.renderer.scene
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
@@ -416,6 +436,10 @@ class FrameRenderer:
                 continue
             b.disc(cents[i], 0.45 * r, (1.0, 1.0, 1.0, 1.0), z=0.005)
             b.disc(cents[i], 0.30 * r, (c[0] * 0.7, c[1] * 0.7, c[2] * 0.7, 1.0), z=0.006)
+        if self.rec.safety:
+            from .effects import add_safety_overlays
+
+            add_safety_overlays(b, self.rec, t, pos, self._colors, w, radii=self.opts.safety_radii)
         if self.rec.extras:
             from .effects import add_video_overlays
 
@@ -557,7 +581,8 @@ def render_run(run_dir, *, scenario=None, out: str | Path | None = None,
                width: int | None = None, height: int | None = None, fps: int | None = None,
                frames_per_sim_second: float | None = None, camera: str | None = None,
                gif: bool | None = None, mp4: bool = True, trail_seconds: float | None = None,
-               believed_cells: bool | None = None, options: RenderOptions | None = None,
+               believed_cells: bool | None = None, safety_radii: bool | None = None,
+               options: RenderOptions | None = None,
                on_frame: Callable[[int, float, np.ndarray], None] | None = None,
                progress: bool = False, run=None) -> list[Path]:
     """Render a finished run folder to ``video.mp4`` (and ``video.gif``); return the paths.
@@ -573,7 +598,7 @@ def render_run(run_dir, *, scenario=None, out: str | Path | None = None,
     opts = options or RenderOptions.from_scenario(
         rec.scenario, width=width, height=height, fps=fps,
         frames_per_sim_second=frames_per_sim_second, camera=camera, gif=gif,
-        trail_seconds=trail_seconds, believed_cells=believed_cells)
+        trail_seconds=trail_seconds, believed_cells=believed_cells, safety_radii=safety_radii)
     opts = replace(opts, mp4=mp4)
     mp4_path = Path(out) if out is not None else run_dir / "video.mp4"
     from ..outputs import check_out_file

@@ -242,6 +242,7 @@ def test_walls_hold_an_otter_at_full_thrust(heading, current):
     driving north: the hull stops at the wall, its centre stays inside Ω at every step."""
     raw = _raw(heading=math.degrees(heading))
     raw["agents"]["positions"] = [[80.0, 40.0], [20.0, 20.0]]
+    raw["agents"]["collide"] = False  # the wall-contact pruning below is for hulls that do not collide
     raw["environment"] = {"current": list(current)}
     raw["sim"]["duration"] = 30.0
     sc = parse_scenario(raw, "x.toml")

@@ -121,7 +121,7 @@ def safety_hooks(scenario: Any) -> tuple:
 def wall_segments(workspace: Any) -> np.ndarray:
     """(k, 2, 2) wall segments of a workspace: its ``edges`` (a property of today's convex
     :class:`~maacc_mj.geometry.Workspace`, or a method ``edges()`` of water with land)."""
-    e = getattr(workspace, "edges")
+    e = workspace.edges
     return np.asarray(e() if callable(e) else e, float).reshape(-1, 2, 2)
 
 
@@ -477,7 +477,7 @@ class SafetyLayer:
         dev = r["safety_deviation"][:N]
         sep = r["safety_min_separation"]
         near = np.isfinite(sep) & (sep < self.min_sep - 1e-9)
-        inf_steps = r["safety_infeasible"].any(axis=1)
+        inf_steps: np.ndarray = np.asarray(r["safety_infeasible"].any(axis=1))
         out: dict[str, Any] = {
             "mode": self.spec.mode,
             "execution": "distributed" if self.distributed else "centralized",

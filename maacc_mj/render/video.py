@@ -330,7 +330,8 @@ class FrameRenderer:
         from ..world import agent_index
 
         self.index = agent_index(m, sc)
-        self.renderer = mujoco.Renderer(m, opts.height, opts.width, max_geom=scene_capacity(m, n, opts, bool(recording.safety)))
+        self.renderer = mujoco.Renderer(m, opts.height, opts.width,
+                                        max_geom=scene_capacity(m, n, opts, bool(recording.safety)))
         self._closed = False
         scn = self.renderer.scene
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,

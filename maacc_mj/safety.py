@@ -68,6 +68,10 @@ __all__ = ["SafetySpec", "SafetyLayer", "parse_safety", "check_safety", "safety_
 
 #: relative tolerance of the feasibility checks of the 2-D projection
 ORIENT_EPS = 1e-10
+#: the speed limit as 16 half-planes −d_k · u ≥ −cos(π/16) v_max: a polygon inside the disc
+_ANG = 2 * np.pi * np.arange(16) / 16
+SPEED_DIRS = -np.stack([np.cos(_ANG), np.sin(_ANG)], -1)
+SPEED_OFFSETS = -np.full(16, np.cos(np.pi / 16))
 
 
 @dataclass(frozen=True)
@@ -318,11 +322,11 @@ class SafetyLayer:
         vel = np.asarray(loop.world.velocities(), float)
         speed = np.linalg.norm(vel, axis=1)
         cspeed = np.linalg.norm(u_cmd, axis=1)
+        vbound = self.vmax if self.vmax is not None else loop.speed_bound
         margin = (np.zeros(n) if self.margin_fn is None
-                  else np.asarray(self.margin_fn(loop.world, np.maximum(speed, cspeed)), float))
+                  else np.asarray(self.margin_fn(loop.world, np.minimum(np.maximum(speed, cspeed), vbound)), float))
         fixed = self._fixed()
         vtop = float(max(cspeed.max(initial=0.0), speed.max(initial=0.0)))
-        vbound = self.vmax if self.vmax is not None else loop.speed_bound
         # pairs: within the range beyond which no pair constraint can be active
         extra = 0.0 if age is None else float(np.nanmax(np.where(np.isfinite(age), age, 0.0))) * vbound
         reach = self.D + 2.0 * float(margin.max(initial=0.0)) + extra + 4.0 * max(vtop, 1e-9) / self.gamma
@@ -360,12 +364,26 @@ class SafetyLayer:
                     nb = e / dn
                     close = max(float(u0 @ nb), 0.0)
                     u0 = u0 + self.spec.deadlock_bias * close * _right(nb)
-            sol = project_halfplanes(u0, A, b)
+            # the speed limit (a 16-gon inside the disc of radius vbound), for the projection only
+            A_all, b_all = np.vstack([A, SPEED_DIRS]), np.concatenate([b, SPEED_OFFSETS * vbound])
+            sol = project_halfplanes(u0, A_all, b_all)
             if sol is None:
+                # no safe command within the speed limit (boxed in, or inside a margin and
+                # unable to leave it at once): the "move away" rows (b > 0) are scaled down to
+                # the largest fraction that can be met (0: "do not come closer", which holding
+                # still meets), and the agent is recorded as infeasible
                 infeasible[i] = True
-                # "do not come closer" instead of "move away": holding still satisfies it
-                sol = project_halfplanes(u0, A, np.minimum(b, 0.0))
-                if sol is None:  # cannot happen (u = 0 is feasible); hold
+                lo, hi = 0.0, 1.0
+                pos = b > 0
+                sol = project_halfplanes(u0, A_all, np.concatenate([np.where(pos, 0.0, b), b_all[len(b):]]))
+                for _ in range(20):
+                    mid = 0.5 * (lo + hi)
+                    trial = project_halfplanes(u0, A_all, np.concatenate([np.where(pos, mid * b, b), b_all[len(b):]]))
+                    if trial is None:
+                        hi = mid
+                    else:
+                        lo, sol = mid, trial
+                if sol is None:  # cannot happen (u = 0 meets every row then); hold
                     sol = np.zeros(2)
             s = float(np.hypot(*sol))
             if (b <= 0).all() and s > cspeed[i]:  # no faster than commanded (scaling keeps A u ≥ b)
@@ -406,8 +424,8 @@ class SafetyLayer:
                     # accounted); +1: a stands on (keeps its course) ...
                     role = _colregs_roles(own[a_], q, headings, a_, b_, vel)
                     # ... until rule 17: when the give-way vessel alone can no longer avoid it
-                    # (inside the inner quarter of the margin), both manoeuvre (equal shares)
-                    critical = h < 0.25 * (Dij ** 2 - self.D ** 2) + 1e-9
+                    # (closer than half-way into the margins), both manoeuvre (equal shares)
+                    critical = np.sqrt(d2) < 0.5 * (self.D + Dij)
                     stand |= (role == -1) & ~critical
                     ignore = (role == 1) & ~critical & ~fixed[b_]
                 else:

@@ -8,17 +8,19 @@ import numpy as np
 
 
 class SwapController:
-    """u_i = k (g_i − p_i), at most ``speed``; g_i = 2 c − p_i(0) (c the starts' centroid)."""
+    """u_i = k (g_i − p_i), at most ``speed``; g_i = 2 c − p_i(0) (c the starts' centroid),
+    or the ``goals`` given."""
 
     name = "swap"
     centroid = "generalized"
 
-    def __init__(self, speed: float = 0.1, k: float = 1.0):
+    def __init__(self, speed: float = 0.1, k: float = 1.0, goals=None):
         self.speed, self.k = float(speed), float(k)
+        self.given = None if goals is None else np.asarray(goals, float)
         self.goals: np.ndarray | None = None
 
     def reset(self, ctx) -> None:
-        self.goals = None
+        self.goals = self.given
 
     def act(self, obs) -> np.ndarray:
         p = np.asarray(obs.positions, float)

@@ -155,3 +155,41 @@ def test_distributed_lossy_swap_keeps_apart_and_completes():
     assert s["contacts"] == 0 and r.summary["hull_contacts"] == 0
     assert s["min_separation"] >= s["min_separation_required"] - TOL
     assert r.summary["effects"]["comms"]["dropped"] > 0
+
+
+def test_colregs_crossing_the_give_way_boat_manoeuvres():
+    """Rule 15: boat 0 heads north, boat 1 west, on collision courses; boat 1 is on boat 0's
+    starboard side, so boat 0 gives way and boat 1 stands on (it acts only under rule 17)."""
+    dev = {}
+    for colregs in (False, True):
+        sc = load_scenario("harbour_otter_static", {"agents.positions": [[100.0, 40.0], [140.0, 80.0]],
+                                                    "sim.duration": 80.0, "safety.colregs": colregs})
+        r = run(sc, SwapController(speed=1.5, k=0.2, goals=[[100.0, 160.0], [20.0, 80.0]]))
+        assert r.summary["safety"]["contacts"] == 0 and r.summary["hull_contacts"] == 0
+        assert r.summary["safety"]["min_separation"] >= 2.0 - TOL
+        dev[colregs] = r.metrics["safety_deviation"].sum(axis=0)
+    assert dev[True][1] < 0.25 * dev[True][0]   # the stand-on vessel keeps (nearly) its course
+    assert dev[True][1] < dev[False][1]
+
+
+def test_priority_decides_who_yields():
+    dev = []
+    for pr in ([1.0, 1.0], [10.0, 1.0]):
+        r, err = _swap(2, "cbf", **{"safety.priority": pr})
+        assert err < 1e-3 and r.summary["safety"]["contacts"] == 0
+        dev.append(r.metrics["safety_deviation"].sum(axis=0))
+    assert abs(dev[0][0] - dev[0][1]) < 1e-9 * max(1.0, dev[0].max())   # equal: symmetric
+    assert dev[1][0] < 0.5 * dev[1][1]                                  # agent 0 has right of way
+
+
+def test_safety_figure_and_video_inputs(tmp_path):
+    from maacc_mj.render.plots import run_figures
+    from maacc_mj.render.video import _safety_extras
+
+    r, _ = _swap(4, "cbf")
+    assert "safety" in run_figures(r.metrics)
+    ex = _safety_extras(r.summary, r.metrics)
+    assert ex["modified"].shape == r.metrics["safety_modified"].shape and ex["modified"].any()
+    assert ex["radius"] == pytest.approx(0.04 + 0.02)
+    for k in ("safety_min_separation", "safety_min_clearance", "safety_deviation", "safety_contacts"):
+        assert len(r.metrics[k]) == len(r.metrics["t"])

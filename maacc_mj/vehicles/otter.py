@@ -310,6 +310,11 @@ class Otter(VehicleModel):
             warnings.warn(f"{source}: agents.autopilot_rate: {rate:g} Hz is not a whole number of physics steps of "
                           f"{h:g} s; the autopilot runs every {k} steps, at {1.0 / (k * h):g} Hz",
                           ScenarioWarning, stacklevel=2)
+    #: hulls collide with each other unless ``[agents] collide = false`` (issue 20): a failure
+    #: of the safety layer shows as a real contact
+    collide_default: ClassVar[bool] = True
+    #: the safety layer's constraint must allow for the autopilot (maacc_mj.safety)
+    underactuated: ClassVar[bool] = True
     #: the hull's numbers (Fossen's Otter)
     hull: ClassVar[OtterHull] = OTTER
     params: OtterParams
@@ -439,6 +444,17 @@ class Otter(VehicleModel):
         self._reach = 2.0 * h.length + (0.25 + 1.0) * self.agents.radius  # hull, plane offset, slack
         self._dofs3 = np.stack([ix.dof_xy[:, 0], ix.dof_xy[:, 1], ix.dof_yaw], axis=1)
         self._rot = np.ones(n, complex)
+
+    #: s: how far past where a command turns it the boat may still go, per m/s of speed — the
+    #: largest "advance" along the old heading after a 90° change of the command, measured on
+    #: this hull and autopilot (1.48 m at 0.5 m/s, 2.66 m at 1 m/s, 3.74 m at 1.5 m/s; its
+    #: stopping distance is shorter: 0.16, 0.36, 0.64 m; docs/safety.md)
+    safety_advance_time: ClassVar[float] = 3.0
+
+    def safety_margin(self, world: "World", speeds: np.ndarray) -> np.ndarray:
+        """Metres the hull may be from the single integrator the safety layer assumes, at these
+        speeds (the turning advance; maacc_mj.safety)."""
+        return self.safety_advance_time * np.asarray(speeds, float)
 
     def containment_speed(self, physics_step: float) -> float:
         """No clamp on the commands: they are not the hull's speed (the autopilot asks the

@@ -32,7 +32,7 @@ from .errors import RunError
 from .schema import MaaccWarning
 
 __all__ = ["CONTAINMENT_FRACTION", "containment_speed", "limit_speed", "ContainmentError",
-           "PhysicsError", "SpeedLimitWarning", "ActTimeout", "ActTimeLimit", "mujoco_warnings",
+           "PhysicsError", "SpeedLimitWarning", "ActTimeout", "ActTimeLimit", "RunTimeout", "mujoco_warnings",
            "check_containment"]
 
 #: commanded speeds are bounded so that one physics step moves a hull at most this fraction of
@@ -100,6 +100,18 @@ class PhysicsError(RunError):
 
     def __reduce__(self):
         return (type(self), (self.source, self.controller, self.t, self.warning, self.detail, self.agent))
+
+
+class RunTimeout(RunError):
+    """A run went past its wall-clock budget (``run(..., run_timeout=s)``, ``sweep --run-timeout``)."""
+
+    def __init__(self, source: str, controller: str, t: float, seconds: float, agents: Any = ()):
+        self.seconds = float(seconds)
+        super().__init__(source, controller, t, f"the run exceeded its wall-time limit of {self.seconds:g} s "
+                         "(run_timeout / --run-timeout)")
+
+    def __reduce__(self):
+        return (type(self), (self.source, self.controller, self.t, self.seconds))
 
 
 class ActTimeout(BaseException):
@@ -226,15 +238,16 @@ class ActTimeLimit:
     interrupts one long C call (a huge matrix product): the exception comes when it returns.
     """
 
-    def __init__(self, seconds: float | None):
+    def __init__(self, seconds: float | None, *, armed: bool = False):
         if seconds is not None and not (float(seconds) > 0 and np.isfinite(float(seconds))):
             raise ValueError(f"act time limit must be a positive number of seconds, got {seconds!r}")
         self.seconds = None if seconds is None else float(seconds)
+        self._armed = armed or self.seconds is not None  # armed: call(seconds) may set a limit per call
         self._mode: str | None = None
         self._prev: Any = None
 
     def __enter__(self) -> "ActTimeLimit":
-        if self.seconds is None:
+        if not self._armed:
             return self
         if hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread():
             self._prev = signal.signal(signal.SIGALRM, self._on_alarm)
@@ -253,12 +266,13 @@ class ActTimeLimit:
         raise ActTimeout(self.seconds or 0.0)
 
     @contextmanager
-    def call(self) -> Iterator[None]:
-        """Bound the block's wall-clock time (the block is one ``act()``)."""
-        if self._mode is None or self.seconds is None:
+    def call(self, seconds: float | None = None) -> Iterator[None]:
+        """Bound the block's wall-clock time (the block is one ``act()``) to ``seconds``, by
+        default the limit's own (a run's remaining wall-time budget may be shorter)."""
+        seconds = self.seconds if seconds is None else max(float(seconds), 1e-6)
+        if self._mode is None or seconds is None:
             yield
             return
-        seconds = self.seconds
         if self._mode == "signal":
             signal.setitimer(signal.ITIMER_REAL, seconds)
             try:

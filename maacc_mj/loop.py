@@ -226,6 +226,11 @@ class ClosedLoop:
             u = h.command(self, u)
         return self.world.command(self._bounded(u))
 
+    @property
+    def speed_clamped(self) -> bool:
+        """Whether a command of this episode was clamped to :attr:`speed_bound`."""
+        return bool(self._speed_warned)
+
     def _bounded(self, u: np.ndarray) -> np.ndarray:
         """``u`` with every agent's speed at most :attr:`speed_bound` (the first clamp of an
         episode is reported with a :class:`~maacc_mj.guards.SpeedLimitWarning`)."""

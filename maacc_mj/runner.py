@@ -29,7 +29,7 @@ from .controllers.base import (
     make_controller,
 )
 from .errors import RunError
-from .guards import ActTimeLimit, ActTimeout
+from .guards import ActTimeLimit, ActTimeout, RunTimeout
 from .loop import ClosedLoop
 from .metrics import Recorder, make_summary
 from .plant import PlantProbe
@@ -136,18 +136,24 @@ def start_controller(ctrl: Any, cname: str, loop: ClosedLoop, seed: int) -> Cont
     return ctx
 
 
-def controller_act(ctrl: Any, cname: str, obs: Observation, limit: ActTimeLimit | None = None) -> Any:
+def controller_act(ctrl: Any, cname: str, obs: Observation, limit: ActTimeLimit | None = None,
+                   run_left: float | None = None, run_timeout: RunTimeout | None = None) -> Any:
     """``ctrl.act(obs)``, within ``limit`` (an entered :class:`~maacc_mj.guards.ActTimeLimit`)
     if given; an exception, ``SystemExit`` or the time limit becomes a :class:`ControllerError`
-    naming the time. ``KeyboardInterrupt`` stays an interruption."""
+    naming the time. ``KeyboardInterrupt`` stays an interruption. ``run_left`` (s) is what is
+    left of the run's wall-time budget: when it is shorter than the act limit and runs out, the
+    run stops with ``run_timeout`` (a :class:`~maacc_mj.guards.RunTimeout`)."""
+    run_binds = run_left is not None and (limit is None or limit.seconds is None or run_left < limit.seconds)
     try:
         if limit is None:
             return ctrl.act(obs)
-        with limit.call():
+        with limit.call(run_left if run_binds else None):
             return ctrl.act(obs)
     except ControllerError:
         raise
     except ActTimeout:
+        if run_binds and run_timeout is not None:
+            raise run_timeout from None
         seconds = limit.seconds if limit is not None else None
         raise ControllerError(cname, obs.t, f"act() did not return within its time limit of {seconds:g} s "
                               f"(act_timeout / --act-timeout)") from None
@@ -187,6 +193,7 @@ def run(
     extra_writers: Sequence[Callable[[Path, dict, dict], Any]] = (),
     trust_code: bool = False,
     act_timeout: float | None = None,
+    run_timeout: float | None = None,
 ) -> RunResult:
     """Run one scenario closed loop and (optionally) write its results folder.
 
@@ -203,12 +210,17 @@ def run(
     A scenario file is data: its ``[controller] name`` may only be a registered controller,
     unless ``trust_code=True`` lets it name ``module:Class`` code (``controller`` given here
     is the caller's own choice and may always be ``module:Class``; docs/errors.md).
-    ``act_timeout`` (s) bounds each ``act()`` call's wall-clock time (off by default).
+    ``act_timeout`` (s) bounds each ``act()`` call's wall-clock time (off by default);
+    ``run_timeout`` (s) bounds the whole run's (checked at every control step and inside
+    ``act()``; a :class:`~maacc_mj.guards.RunTimeout`).
     """
     seed = scenario.sim.seed if seed is None else int(seed)
     if seed < 0:
         raise ScenarioError(scenario.source, "seed", f"must be a non-negative integer, got {seed}")
-    limit = ActTimeLimit(act_timeout)
+    if run_timeout is not None and not (float(run_timeout) > 0 and np.isfinite(float(run_timeout))):
+        raise ValueError(f"run time limit must be a positive number of seconds, got {run_timeout!r}")
+    deadline = None if run_timeout is None else time.monotonic() + float(run_timeout)
+    limit = ActTimeLimit(act_timeout, armed=run_timeout is not None)
     ctrl, cname, cparams = resolve_controller(scenario, controller, params, trust_code=trust_code)
     kind = getattr(ctrl, "centroid", "generalized")
     if kind not in CENTROID_KINDS:
@@ -245,7 +257,14 @@ def run(
         limit.__enter__()
         for k in range(N + 1):
             t = loop.t
-            u_raw = controller_act(ctrl, cname, obs, limit)
+            left = None
+            if deadline is not None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise RunTimeout(scenario.source, cname, t, float(run_timeout or 0.0))
+            u_raw = controller_act(ctrl, cname, obs, limit, left,
+                                   None if left is None else RunTimeout(scenario.source, cname, t,
+                                                                        float(run_timeout or 0.0)))
             u, applied = loop.apply(u_raw, cname)
             if has_info:
                 try:
@@ -276,6 +295,7 @@ def run(
     wall = time.perf_counter() - t0
     metrics = rec.arrays()
     summary = make_summary(scenario, cname, cparams, seed, metrics, world, wall)
+    summary["clamped"] = bool(loop.speed_clamped)  # a command hit the containment speed bound
     for h in finishers:  # faults, comms, estimation: their arrays and answers (maacc_mj.effects)
         h.finish(loop, metrics, summary, rerun)
     result = RunResult(scenario, cname, cparams, seed, metrics, summary, wall, world=world)

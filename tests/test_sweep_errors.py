@@ -24,6 +24,8 @@ SAMPLES = {
     "ContainmentError": lambda c: c("harbour.toml", "lloyd", 7.25, 3, [4.1, -0.2], 0.2, speed_bound=4.0),
     "PhysicsError": lambda c: c("harbour.toml", "tvd_c", 1.5, "mjWARN_BADQACC", "NaN in qacc", agent=0),
     "ActTimeout": lambda c: c(0.5),
+    "RunTimeout": lambda c: c("harbour.toml", "lloyd", 2.5, 3.0),
+    "WorkerLost": lambda c: c("the worker process died", node="n1", host="h", pid=12),
 }
 #: classes that keep the built-in exception constructor (one message) need no entry
 _ONE_MESSAGE = lambda c: c("a message")  # noqa: E731

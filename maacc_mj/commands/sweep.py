@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from . import integer_at_least, parse_overrides
+from . import add_act_timeout_argument, integer_at_least, parse_overrides
 
 NAME = "sweep"
 HELP = "run scenarios × controllers × parameter grid × seeds on a process pool or Ray, with statistics"
@@ -58,6 +58,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cpus-per-run", type=_positive_float, default=None, help="CPUs each Ray task requests (default 1)")
     p.add_argument("--max-retries", type=integer_at_least(0), default=None,
                    help="retries of a run whose worker died (default 3)")
+    p.add_argument("--runtime-env", default=None, metavar="FILE|JSON",
+                   help="Ray runtime environment for the workers: a .json/.yaml file or inline JSON, e.g. "
+                        "'{\"working_dir\": \".\"}' or '{\"py_modules\": [\"my_pkg\"]}' (ship plug-in controllers)")
+    p.add_argument("--allow-mixed-versions", action="store_true",
+                   help="run on Ray nodes whose maacc-mj/MuJoCo/NumPy/SciPy/Python versions differ from this "
+                        "machine's (warned; refused otherwise)")
+    add_act_timeout_argument(p)
+    p.add_argument("--run-timeout", type=_positive_float, default=None, metavar="SECONDS",
+                   help="wall-time limit of each run: a run past it is a failed row (RunTimeout), the sweep goes on")
+    p.add_argument("--progress-every", type=float, default=None, metavar="SECONDS",
+                   help="off a terminal (nohup, CI, ray job submit): a progress line this often (default 30; 0: none)")
+    p.add_argument("--force", action="store_true",
+                   help="with --resume: go on although the plan changed (--set values, inputs of runs), "
+                        "replacing the runs it changes")
     p.add_argument("--out", default=None, help="results root (default runs/sweep)")
     p.add_argument("--resume", action="store_true", help="keep runs already complete under --out, run the rest")
     p.add_argument("--overwrite", action="store_true", help="rerun every run even if --out holds results")
@@ -91,13 +105,26 @@ def _plan(args: argparse.Namespace) -> dict[str, Any]:
         overrides.pop(k, None)  # a swept key is not also fixed
     ex = dict(sf.execution)
     for opt, key in (("backend", "backend"), ("workers", "workers"), ("address", "address"),
-                     ("cpus_per_run", "cpus_per_run"), ("max_retries", "max_retries")):
+                     ("cpus_per_run", "cpus_per_run"), ("max_retries", "max_retries"),
+                     ("act_timeout", "act_timeout"), ("run_timeout", "run_timeout")):
         if getattr(args, opt) is not None:
             ex[key] = getattr(args, opt)
     backend = ex.get("backend") or ("ray" if ex.get("address") else "process")
     if ex.get("address") and backend != "ray":
         raise ScenarioError("<command line>", "--address",
                             f"joins a Ray cluster; it needs --backend ray, not {backend}")
+    if ex.get("act_timeout") is not None and not ex["act_timeout"] > 0:
+        raise ScenarioError("<command line>", "--act-timeout", f"must be a positive number, got {ex['act_timeout']}")
+    if getattr(args, "runtime_env", None):
+        from ..sweep.ray_backend import load_runtime_env
+
+        try:
+            ex["runtime_env"] = load_runtime_env(args.runtime_env)
+        except ValueError as e:
+            raise ScenarioError("<command line>", "--runtime-env", str(e).removeprefix("--runtime-env: ")) from None
+    if ex.get("runtime_env") and backend != "ray":
+        raise ScenarioError("<command line>", "--runtime-env", f"is for Ray workers; it needs --backend ray, "
+                            f"not {backend}")
     max_runs = args.max_runs or DEFAULT_MAX_RUNS
     check_size(len(scenarios), len(controllers), axes, n_seeds(seeds), max_runs)
     out = args.out or sf.out or "runs/sweep"
@@ -171,37 +198,57 @@ def main(args: argparse.Namespace) -> int:
     from ..schema import ScenarioError
     from ..sweep import report
     from ..sweep.execute import sweep
-    from ..sweep.ray_backend import BackendUnavailable
+    from ..sweep.ray_backend import BackendUnavailable, PreflightError
     from ..sweep.spec import expand_seeds, grid, resolve
 
     if args.resume and args.overwrite:
         raise ScenarioError("<command line>", "--resume", "and --overwrite exclude each other")
+    if args.force and not args.resume:
+        raise ScenarioError("<command line>", "--force", "goes with --resume (a changed plan resumed anyway)")
     plan = _plan(args)
     out: Path = plan["out"]
     _check_out(out, args.resume, args.overwrite)
     specs = grid(plan["scenarios"], plan["controllers"], expand_seeds(plan["seeds"]), plan["overrides"],
                  params=plan["axes"])
     tasks = resolve(specs, out, trust_code=args.allow_code)  # every scenario and override validated first
+    if args.resume and not args.force:
+        old = report.read_manifest(out)
+        changes = report.plan_changes(old, tasks, plan["overrides"]) if old else []
+        if changes:
+            raise ScenarioError("<command line>", "--resume", f"the sweep in {out} was planned differently, so "
+                                "resuming would replace its runs: " + "; ".join(changes) + ". Pass --force to "
+                                "resume anyway, or choose another --out")
     ex = plan["execution"]
-    local = plan["backend"] == "process" or (plan["backend"] == "ray" and not ex.get("address"))
+    address = ex.get("address") or (os.environ.get("RAY_ADDRESS") if plan["backend"] == "ray" else None)
+    local = plan["backend"] == "process" or (plan["backend"] == "ray" and not address)
     parallel = (ex.get("workers") or os.cpu_count() or 1) if local else 1
     check_controllers(tasks, plan["axes"], parallel)
     backend: Any = plan["backend"]
+    show = not args.quiet and sys.stderr.isatty()
+    say = _printer(show)
     if backend == "ray":  # reach the cluster (or start the local instance) before writing anything
         from ..sweep.ray_backend import RayExecutor
 
         try:
-            backend = RayExecutor(ex.get("address"), workers=ex.get("workers"),
-                                  cpus_per_run=ex.get("cpus_per_run", 1.0), max_retries=ex.get("max_retries", 3))
+            backend = RayExecutor(address, workers=ex.get("workers"), cpus_per_run=ex.get("cpus_per_run", 1.0),
+                                  max_retries=ex.get("max_retries", 3), runtime_env=ex.get("runtime_env"))
         except BackendUnavailable as exc:
+            print(f"maacc-mj: error: {exc}", file=sys.stderr)
+            return 2
+        try:
+            backend.preflight(list(dict.fromkeys(t.controller for t in tasks)),
+                              allow_mixed_versions=args.allow_mixed_versions,
+                              warn=lambda m: say(f"maacc-mj: warning: {m}"))
+        except PreflightError as exc:
+            backend.shutdown(wait=False, cancel_futures=True)
             print(f"maacc-mj: error: {exc}", file=sys.stderr)
             return 2
     out.mkdir(parents=True, exist_ok=True)
     cmd = ["maacc-mj", *sys.argv[1:]] if sys.argv and Path(sys.argv[0]).name in ("maacc-mj", "cli.py") else None
-    report.write_manifest(out, tasks, cmd)
+    report.write_manifest(out, tasks, cmd, plan["overrides"])
 
-    show = not args.quiet and sys.stderr.isatty()
-    say = _printer(show)
+    every = 30.0 if args.progress_every is None else args.progress_every
+    every = None if args.quiet or not every or every <= 0 else every
 
     def on_outcome(o) -> None:
         if o.failed:
@@ -209,7 +256,9 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         result = sweep(tasks, backend, workers=ex.get("workers"), resume=args.resume,
-                       max_retries=ex.get("max_retries", 3), progress=show, on_outcome=on_outcome)
+                       max_retries=ex.get("max_retries", 3), progress=show, on_outcome=on_outcome,
+                       act_timeout=ex.get("act_timeout"), run_timeout=ex.get("run_timeout"),
+                       progress_every=every)
     finally:
         if not isinstance(backend, str):
             backend.shutdown(wait=False, cancel_futures=True)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import socket
 import sys
 import time
 from collections import deque
@@ -26,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from .spec import RunSpec, RunTask, resolve
-from .worker import commit_failure, commit_files, read_complete, run_task
+from .worker import WorkerLost, check_complete, commit_failure, commit_files, run_task, seal_summary, where
 
 BACKENDS = ("serial", "process", "ray")
 
@@ -87,7 +88,9 @@ def capacity_of(executor: Executor) -> int:
 @dataclass
 class Outcome:
     """What became of one run: ``status`` is "ok", "failed", "resumed" (complete from an earlier
-    sweep, not rerun) or "not run" (interrupted before it ran)."""
+    sweep, not rerun; "ok" in the tables) or "not run" (interrupted before it ran). Where and
+    when it ran: ``host``, ``node`` (Ray node id), ``pid``, ``started``/``ended`` (Unix time),
+    ``task_time`` (s in the worker) and ``attempts`` (times it was started)."""
 
     task: RunTask
     status: str
@@ -98,6 +101,11 @@ class Outcome:
     attempts: int = 0
     task_time: float | None = None
     host: str | None = None
+    node: str | None = None
+    pid: int | None = None
+    started: float | None = None
+    ended: float | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -132,19 +140,44 @@ class SweepResult:
 
 
 class _Progress:
-    def __init__(self, total: int, enabled: bool, desc: str = "sweep"):
+    """The progress bar on a terminal; off a terminal (nohup, CI, ``ray job submit``) a line
+    every ``every`` seconds. ``say`` prints a message without breaking the bar."""
+
+    def __init__(self, total: int, enabled: bool, desc: str = "sweep", every: float | None = None,
+                 stream: Any = None):
         self.done = self.failed = self.running = 0
+        self.total, self.every, self.stream = total, every, stream
         self.bar = None
+        self.t0 = self._last = time.monotonic()
         if enabled and total:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc=desc, unit="run", dynamic_ncols=True)
+            self.bar = tqdm(total=total, desc=desc, unit="run", dynamic_ncols=True, file=stream)
             self._post()
+
+    def say(self, msg: str) -> None:
+        out = self.stream or sys.stderr
+        if self.bar is not None:
+            from tqdm import tqdm
+
+            tqdm.write(msg, file=out)
+        else:
+            print(msg, file=out, flush=True)
 
     def _post(self, refresh: bool = True) -> None:
         if self.bar is not None:
             self.bar.set_postfix_str(f"done {self.done}, failed {self.failed}, running {self.running}",
                                      refresh=refresh)
+
+    def line(self) -> str:
+        return (f"maacc-mj sweep: {self.done + self.failed}/{self.total} runs finished ({self.done} ok, "
+                f"{self.failed} failed), {self.running} running, {time.monotonic() - self.t0:.0f} s")
+
+    def tick(self) -> None:
+        """Off a terminal: the progress line, when ``every`` seconds have passed since the last."""
+        if self.bar is None and self.every and time.monotonic() - self._last >= self.every:
+            self._last = time.monotonic()
+            self.say(self.line())
 
     def update(self, *, ok: bool | None, running: int) -> None:
         """A run finished (``ok`` True/False) or only the running count changed (``ok`` None)."""
@@ -157,6 +190,7 @@ class _Progress:
             self._post(refresh=ok is None)
             if ok is not None and self.bar is not None:
                 self.bar.update(1)
+        self.tick()
 
     def close(self) -> None:
         if self.bar is not None:
@@ -166,7 +200,9 @@ class _Progress:
 def sweep(specs: Sequence[RunSpec] | Sequence[RunTask], executor: Executor | str | None = None, *,
           workers: int | None = None, out: str | Path | None = None, resume: bool = False,
           max_retries: int = 3, progress: bool = False, trust_code: bool = False,
-          on_outcome: Callable[[Outcome], None] | None = None, **backend_options: Any) -> SweepResult:
+          on_outcome: Callable[[Outcome], None] | None = None, act_timeout: float | None = None,
+          run_timeout: float | None = None, progress_every: float | None = None,
+          say: Callable[[str], None] | None = None, **backend_options: Any) -> SweepResult:
     """Run every spec and return a :class:`SweepResult` (never raises for a failing run).
 
     ``executor`` is any :class:`~concurrent.futures.Executor`, or a back-end name: "serial" (in
@@ -174,26 +210,46 @@ def sweep(specs: Sequence[RunSpec] | Sequence[RunTask], executor: Executor | str
     :class:`maacc_mj.sweep.ray_backend.RayExecutor`; ``backend_options`` go to it, e.g.
     ``address="auto"``, ``cpus_per_run=1``). An executor passed in is left running; one made
     here is shut down. With ``out`` each run's folder is ``out/<label>``; ``resume`` skips runs
-    whose folder is complete with the same identity. ``trust_code`` lets a scenario file's
-    ``[controller]`` name ``module:Class`` code (see :func:`maacc_mj.sweep.spec.resolve`).
+    whose folder is complete with the same identity (every file it lists verified by size and
+    SHA-256). ``trust_code`` lets a scenario file's ``[controller]`` name ``module:Class`` code
+    (see :func:`maacc_mj.sweep.spec.resolve`). ``act_timeout``/``run_timeout`` (s) bound each
+    ``act()`` and each run: a run past them is a failed row. A lost worker is retried up to
+    ``max_retries`` times, with one line per retry. ``progress`` shows a bar; ``progress_every``
+    (s) prints a progress line that often when there is no bar; messages (retries, a run's
+    warnings, damaged runs rerun) go to ``say`` (default: stderr, through the bar).
     """
+    import dataclasses
+
     t0 = time.perf_counter()
     tasks = _as_tasks(specs, out, trust_code)
+    if act_timeout is not None or run_timeout is not None:
+        tasks = [dataclasses.replace(t, act_timeout=act_timeout, run_timeout=run_timeout) for t in tasks]
     outcomes: list[Outcome | None] = [None] * len(tasks)
     todo: deque[int] = deque()
+    damaged: list[str] = []
     for i, t in enumerate(tasks):
-        done = read_complete(t.folder) if (resume and t.folder) else None
+        done, problem = check_complete(t.folder, verify=True) if (resume and t.folder) else (None, None)
         if done is not None and done.get("run_id") == t.run_id:
-            outcomes[i] = Outcome(t, "resumed", summary=done)
+            sw = done.get("sweep") or {}
+            w = sw.get("worker") or {}
+            outcomes[i] = Outcome(t, "resumed", summary=done, attempts=int(sw.get("attempts") or 1),
+                                  started=sw.get("started"), ended=sw.get("ended"),
+                                  host=w.get("host"), node=w.get("node"), pid=w.get("pid"),
+                                  task_time=sw.get("task_time_s"))
         else:
+            if problem is not None:
+                damaged.append(f"maacc-mj sweep: run {t.label} is not complete ({problem}); running it again")
             todo.append(i)
 
     factory = None if isinstance(executor, Executor) else _factory(executor, workers, max_retries, backend_options)
     owned = factory is not None
-    bar = _Progress(len(todo), progress)
+    bar = _Progress(len(todo), progress, every=progress_every)
+    tell = say or bar.say
+    for msg in damaged:
+        tell(msg)
     ex = factory() if factory is not None else executor
     assert isinstance(ex, Executor)
-    driver = _Driver(tasks, outcomes, ex, factory, max_retries, bar, on_outcome)
+    driver = _Driver(tasks, outcomes, ex, factory, max_retries, bar, on_outcome, tell)
     interrupted = False
     try:
         driver.run(todo)
@@ -240,18 +296,38 @@ def _factory(backend: str | None, workers: int | None, max_retries: int,
 
 
 class _Driver:
-    """Keeps the executor fed, collects results as they come, recovers from a broken process pool."""
+    """Keeps the executor fed, collects results as they come, retries runs whose worker was lost,
+    recovers from a broken process pool."""
+
+    #: seconds between looks at the executor's capacity (a Ray cluster grows and shrinks)
+    REFRESH = 2.0
 
     def __init__(self, tasks: list[RunTask], outcomes: list[Outcome | None], ex: Executor,
                  factory: Callable[[], Executor] | None, max_retries: int, bar: _Progress,
-                 on_outcome: Callable[[Outcome], None] | None):
+                 on_outcome: Callable[[Outcome], None] | None, say: Callable[[str], None]):
         self.tasks, self.outcomes, self.ex, self.factory = tasks, outcomes, ex, factory
-        self.max_retries, self.bar, self.on_outcome = max_retries, bar, on_outcome
+        self.max_retries, self.bar, self.on_outcome, self.say = max_retries, bar, on_outcome, say
         self.cap = capacity_of(ex)
+        self._seen = time.monotonic()
         self.inflight: dict[Future, int] = {}
         self.suspects: deque[int] = deque()  # in flight when a pool broke: run again, one at a time
-        self.lost: dict[int, int] = {}       # times a run was alone in a pool that broke
+        self.lost: dict[int, int] = {}       # times a run lost its worker (alone in a pool that broke, or on Ray)
         self.attempts: dict[int, int] = {}
+        self.last_where: dict[int, WorkerLost] = {}
+        self.suspects_mode = False  # while recovering a broken pool: retries wait for the new pool
+
+    def window(self) -> int:
+        """How many runs to keep submitted: the executor's own figure (Ray: enough to fill the
+        cluster as it is now and to show an autoscaler the demand), else twice its capacity."""
+        now = time.monotonic()
+        if now - self._seen >= self.REFRESH:
+            self._seen = now
+            try:
+                self.cap = capacity_of(self.ex)
+            except Exception:  # pragma: no cover - a cluster briefly unreachable: keep the last figure
+                pass
+        w = getattr(self.ex, "window", None)
+        return int(w) if w else 2 * self.cap
 
     def submit(self, i: int) -> None:
         self.attempts[i] = self.attempts.get(i, 0) + 1
@@ -267,9 +343,24 @@ class _Driver:
     def record(self, i: int, rec: dict[str, Any]) -> None:
         o = _finish(self.tasks[i], rec, self.attempts.get(i, 1))
         self.outcomes[i] = o
+        for w in o.warnings:
+            self.say(f"maacc-mj sweep: run {o.task.label}: warning: {w}")
         self.bar.update(ok=o.ok, running=min(len(self.inflight), self.cap))
         if self.on_outcome is not None:
             self.on_outcome(o)
+
+    def lost_worker(self, i: int, exc: WorkerLost) -> None:
+        """A run's worker died under it (charged to the run): retry it or give up on it."""
+        self.lost[i] = self.lost.get(i, 0) + 1
+        self.last_where[i] = exc
+        label = self.tasks[i].label
+        n = self.lost[i]
+        if n <= self.max_retries:
+            self.say(f"maacc-mj sweep: run {label} lost its worker{where(exc.node, exc.host, exc.pid)}, "
+                     f"retrying ({n + 1}/{self.max_retries + 1})")
+            self.submit(i) if not self.suspects_mode else self.suspects.append(i)
+        else:
+            self.record(i, lost_record(exc, n))
 
     def collect(self, futures) -> list[int]:
         """Record finished futures; return the runs lost to a broken pool."""
@@ -281,6 +372,9 @@ class _Driver:
             except BrokenProcessPool:
                 broken.append(i)
                 continue
+            except WorkerLost as exc:
+                self.lost_worker(i, exc)
+                continue
             except KeyboardInterrupt:
                 raise
             except BaseException as exc:  # the executor could not run it (Ray gave up, pickling, ...)
@@ -290,56 +384,89 @@ class _Driver:
         return broken
 
     def run(self, todo: deque[int]) -> None:
-        window = 2 * self.cap
+        tick = min(1.0, self.bar.every) if self.bar.every else 1.0
         while todo or self.suspects or self.inflight:
             if self.suspects:
                 if not self.inflight:
                     self.submit(self.suspects.popleft())
             else:
+                window = self.window()
                 while todo and len(self.inflight) < window:
                     self.submit(todo.popleft())
             self.bar.update(ok=None, running=min(len(self.inflight), self.cap))
-            done, _ = wait(list(self.inflight), return_when=FIRST_COMPLETED)
+            if not self.inflight:
+                continue
+            done, _ = wait(list(self.inflight), timeout=tick, return_when=FIRST_COMPLETED)
             broken = self.collect(done)
             if broken:
                 # a broken pool fails all its pending futures: wait for them, keep what finished
+                dead = _dead_workers(self.ex)
                 rest, _ = wait(list(self.inflight), timeout=120)
                 broken += self.collect(rest)
                 broken += [self.inflight.pop(f) for f in list(self.inflight)]
-                self.recover(broken)
+                self.recover(broken, dead)
 
-    def recover(self, broken: list[int]) -> None:
+    def recover(self, broken: list[int], dead: list[tuple[int, int | None]]) -> None:
         """Charge a lost worker to a run only when it was alone in the pool; run the others again."""
         alone = len(broken) == 1
-        for i in sorted(broken):
-            if alone:
-                self.lost[i] = self.lost.get(i, 0) + 1
-            if self.factory is None or self.lost.get(i, 0) > self.max_retries:
-                why = (f"the worker process died while running it ({self.lost.get(i, 0)} time(s), alone "
-                       "in a fresh pool)" if self.factory is not None else
-                       "a worker process died and broke the pool (a pool passed in is not restarted)")
-                self.record(i, {"status": "failed", "error_type": "WorkerLost", "error": f"WorkerLost: {why}",
-                                "traceback": None})
-            else:
-                self.suspects.append(i)
+        pid = dead[0][0] if len(dead) == 1 else None
+        host = socket.gethostname()
+        self.suspects_mode = True
+        try:
+            for i in sorted(broken):
+                if alone and self.factory is not None:
+                    self.lost_worker(i, WorkerLost("the worker process died while running it", host=host, pid=pid))
+                elif self.factory is None:
+                    self.record(i, {"status": "failed", "error_type": "WorkerLost",
+                                    "error": "WorkerLost: a worker process died and broke the pool (a pool "
+                                    "passed in is not restarted)", "traceback": None, "host": host})
+                else:
+                    self.suspects.append(i)
+        finally:
+            self.suspects_mode = False
         if self.factory is not None:
             self.ex.shutdown(wait=False, cancel_futures=True)
             self.ex = self.factory()
-            if self.suspects:
-                print(f"maacc-mj sweep: a worker process died; started a new pool and running the "
-                      f"{len(self.suspects)} run(s) it held again, one at a time", file=sys.stderr)
+            if not alone and self.suspects:
+                codes = ", ".join(f"pid {p}" + (f" exit {c}" if c is not None else "") for p, c in dead)
+                self.say(f"maacc-mj sweep: a worker process died ({codes or 'pid unknown'}) while {len(broken)} "
+                         f"runs were in flight; started a new pool and running them again, one at a time")
+
+
+def lost_record(exc: WorkerLost, times: int) -> dict[str, Any]:
+    """The failed row of a run that lost its worker every time it was tried (the same on every back-end)."""
+    msg = (f"WorkerLost: the worker process died while running it, {times} time(s) (the last"
+           f"{where(exc.node, exc.host, exc.pid) or ' on an unknown worker'}); a run that kills its worker "
+           "(out of memory, a segfaulting plug-in, SIGKILL) or a node that keeps dying")
+    return {"status": "failed", "error_type": "WorkerLost", "error": msg, "traceback": None,
+            "host": exc.host, "node": exc.node, "pid": exc.pid}
+
+
+def _dead_workers(ex: Executor) -> list[tuple[int, int | None]]:
+    """(pid, exit code) of a process pool's workers that have died."""
+    out = []
+    for p in list((getattr(ex, "_processes", None) or {}).values()):
+        try:
+            if p.exitcode is not None:
+                out.append((int(p.pid), p.exitcode))
+        except Exception:  # pragma: no cover - a process object without the attributes
+            pass
+    return out
 
 
 def _finish(task: RunTask, rec: dict[str, Any], attempts: int) -> Outcome:
     """Write the run's folder (if it has one) and make its outcome."""
+    where_ = {k: rec.get(k) for k in ("host", "node", "pid", "started", "ended")}
+    common = dict(attempts=attempts, task_time=rec.get("task_time"), warnings=list(rec.get("warnings") or ()),
+                  **where_)
     if rec.get("status") == "ok":
         if task.folder is not None:
-            commit_files(task.folder, rec["files"])
-        return Outcome(task, "ok", summary=rec["summary"], attempts=attempts, task_time=rec.get("task_time"),
-                       host=rec.get("host"))
+            commit_files(task.folder, seal_summary(rec["files"], {"attempts": attempts, "started": rec.get("started"),
+                                                                  "ended": rec.get("ended"),
+                                                                  "task_time_s": rec.get("task_time")}))
+        return Outcome(task, "ok", summary=rec["summary"], **common)  # type: ignore[arg-type]
     o = Outcome(task, "failed", error=rec.get("error"), error_type=rec.get("error_type"),
-                traceback=rec.get("traceback"), attempts=attempts, task_time=rec.get("task_time"),
-                host=rec.get("host"))
+                traceback=rec.get("traceback"), **common)  # type: ignore[arg-type]
     if task.folder is not None:
         commit_failure(task.folder, failure_record(o))
     return o
@@ -350,7 +477,9 @@ def failure_record(o: Outcome) -> dict[str, Any]:
     t = o.task
     return {"run_id": t.run_id, "label": t.label, "scenario": t.scenario, "scenario_file": t.source,
             "controller": t.controller, "seed": t.seed, "params": t.params, "error": o.error,
-            "error_type": o.error_type, "traceback": o.traceback, "attempts": o.attempts, "host": o.host}
+            "error_type": o.error_type, "traceback": o.traceback, "attempts": o.attempts, "host": o.host,
+            "node": o.node, "pid": o.pid, "started": o.started, "ended": o.ended, "wall_time_s": o.task_time,
+            "warnings": o.warnings}
 
 
 def _abandon(ex: Executor, owned: bool) -> None:

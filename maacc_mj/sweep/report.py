@@ -21,8 +21,10 @@ from .worker import FAILED, MARKER, read_complete
 MANIFEST = "sweep.json"
 
 
-def write_manifest(root: str | Path, tasks: Sequence[RunTask], command: Sequence[str] | None = None) -> Path:
-    """``sweep.json``: every planned run (folder, identity, cell, seed), before anything runs."""
+def write_manifest(root: str | Path, tasks: Sequence[RunTask], command: Sequence[str] | None = None,
+                   fixed: Mapping[str, Any] | None = None) -> Path:
+    """``sweep.json``: every planned run (folder, identity, cell, seed), before anything runs,
+    and the fixed overrides (``--set``, ``set``) the plan was made with."""
     root = Path(root)
     runs = []
     for t in tasks:
@@ -37,21 +39,53 @@ def write_manifest(root: str | Path, tasks: Sequence[RunTask], command: Sequence
                      "scenario_file": t.source, "controller": t.controller, "seed": t.seed, "params": t.params})
     path = root / MANIFEST
     write_json(path, {"version": 1, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                      "command": list(command) if command else None,
+                      "command": list(command) if command else None, "set": dict(fixed or {}),
                       "params": stats.param_keys([{"params": t.params} for t in tasks]), "runs": runs})
     return path
 
 
 def record(task: RunTask, status: str, summary: Mapping[str, Any] | None = None,
-           error: str | None = None) -> dict[str, Any]:
+           error: str | None = None, **trace: Any) -> dict[str, Any]:
+    """A table record; ``status`` "resumed" is "ok" (one vocabulary for ``sweep`` and
+    ``sweep-report``); ``trace`` holds where and how it ran (attempts, host, node, pid, ...)."""
     return {"label": task.label, "scenario": task.scenario, "scenario_file": task.source,
             "controller": task.controller, "seed": task.seed, "params": dict(task.params),
-            "status": status, "error": error, "summary": summary, "run_id": task.run_id}
+            "status": "ok" if status == "resumed" else status, "error": error, "summary": summary,
+            "run_id": task.run_id, **trace}
 
 
 def records_of(outcomes: Iterable[Any]) -> list[dict[str, Any]]:
     """Table records of a :class:`~maacc_mj.sweep.execute.SweepResult`'s outcomes."""
-    return [record(o.task, o.status, o.summary, o.error) for o in outcomes]
+    return [record(o.task, o.status, o.summary, o.error, attempts=o.attempts or None, host=o.host, node=o.node,
+                   pid=o.pid, started=o.started, ended=o.ended, task_time_s=o.task_time) for o in outcomes]
+
+
+def read_manifest(root: str | Path) -> dict[str, Any] | None:
+    """The plan of the sweep in ``root`` (``sweep.json``), or None."""
+    return _read_json(Path(root) / MANIFEST)
+
+
+def plan_changes(old: Mapping[str, Any], tasks: Sequence[RunTask], fixed: Mapping[str, Any]) -> list[str]:
+    """What differs between an earlier plan and this one for the runs both name: fixed overrides
+    (``--set``) changed, added or dropped, and runs whose folder is the same but whose identity
+    changed (the scenario file or a swept value changed). Empty when resuming is safe."""
+    out = []
+    before = old.get("set")
+    if isinstance(before, Mapping):
+        for k in sorted(set(before) | set(fixed)):
+            a, b = before.get(k, "<unset>"), fixed.get(k, "<unset>")
+            if repr(a) != repr(b):
+                out.append(f"--set {k}: was {a!r}, now {b!r}")
+    runs = {r.get("folder"): r for r in old.get("runs") or () if isinstance(r, Mapping)}
+    changed = []
+    for t in tasks:
+        r = runs.get(Path(t.folder).name if t.folder else None)
+        if r is not None and r.get("run_id") != t.run_id:
+            changed.append(t.label)
+    if changed:
+        out.append(f"{len(changed)} run(s) keep their folder but not their inputs (e.g. {changed[0]}): the scenario "
+                   "file, a default or an override changed")
+    return out
 
 
 def collect(root: str | Path) -> list[dict[str, Any]]:
@@ -78,7 +112,7 @@ def collect(root: str | Path) -> list[dict[str, Any]]:
 
 
 def _from_folder(d: Path | None, plan: Mapping[str, Any] | None) -> dict[str, Any]:
-    summary = read_complete(d) if d is not None else None
+    summary = read_complete(d, verify=True) if d is not None else None
     failed = _read_json(d / FAILED) if d is not None else None
     want = plan.get("run_id") if plan else None
     base: dict[str, Any] = dict(plan or {})
@@ -90,11 +124,16 @@ def _from_folder(d: Path | None, plan: Mapping[str, Any] | None) -> dict[str, An
         base.setdefault("seed", summary.get("seed"))
         base.setdefault("params", sw.get("params") or {})
         base.setdefault("run_id", summary.get("run_id"))
-        return {**base, "status": "ok", "summary": summary, "error": None}
+        w = sw.get("worker") or {}
+        trace = {"attempts": sw.get("attempts"), "host": w.get("host"), "node": w.get("node"), "pid": w.get("pid"),
+                 "started": sw.get("started"), "ended": sw.get("ended"), "task_time_s": sw.get("task_time_s")}
+        return {**base, "status": "ok", "summary": summary, "error": None, **trace}
     if failed is not None and (want is None or failed.get("run_id") == want):
         for k in ("label", "scenario", "controller", "seed", "params", "run_id"):
             base.setdefault(k, failed.get(k))
-        return {**base, "status": "failed", "summary": None, "error": failed.get("error")}
+        trace = {k: failed.get(k) for k in ("attempts", "host", "node", "pid", "started", "ended")}
+        trace["task_time_s"] = failed.get("wall_time_s")
+        return {**base, "status": "failed", "summary": None, "error": failed.get("error"), **trace}
     return {**base, "status": "missing", "summary": None, "error": None}
 
 

@@ -15,12 +15,13 @@ import json
 import math
 import re
 import tomllib
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..schema import ScenarioError, read_toml_file
+from ..schema import MaaccWarning, ScenarioError, read_toml_file
 
 #: version of the identity recipe; bump it if :func:`run_identity` ever changes what it hashes
 IDENTITY_VERSION = 1
@@ -66,6 +67,8 @@ class RunTask:
     seed: int
     params: dict[str, Any]
     folder: str | None = None
+    act_timeout: float | None = None  # execution limits (not part of the identity)
+    run_timeout: float | None = None
 
 
 # --------------------------------------------------------------------------- grids
@@ -240,7 +243,34 @@ def resolve(specs: Sequence[RunSpec], out: str | Path | None = None, *, trust_co
         tasks.append(RunTask(label="", run_id=run_identity(raw, cname, seed), source=spec.scenario,
                              scenario="", raw=raw, controller=cname, seed=seed, params=dict(spec.params),
                              folder=spec.out_dir))
-    return assign_labels(tasks, out)
+    return assign_labels(dedupe(tasks), out)
+
+
+class DuplicateRunsWarning(MaaccWarning):
+    """Two runs of a sweep are the same run (same resolved scenario, controller and seed)."""
+
+
+def dedupe(tasks: Sequence[RunTask]) -> list[RunTask]:
+    """``tasks`` with each identity once (the first), warning when some were named twice
+    (``--controllers lloyd,lloyd``, ``--grid kp=1,1.0``): a run pooled with itself would
+    fake a sample of two."""
+    first: dict[str, RunTask] = {}
+    dups: list[tuple[RunTask, RunTask]] = []
+    for t in tasks:
+        if t.run_id in first:
+            dups.append((first[t.run_id], t))
+        else:
+            first[t.run_id] = t
+    if dups:
+        def name(t: RunTask) -> str:
+            p = "".join(f", {k}={v!r}" for k, v in t.params.items())
+            return f"{t.source} / {t.controller}{p} / seed {t.seed}"
+        a, b = dups[0]
+        more = f" (and {len(dups) - 1} more)" if len(dups) > 1 else ""
+        warnings.warn(DuplicateRunsWarning(
+            f"{len(dups)} run(s) of the sweep are named twice and run once: {name(b)} is the same run as "
+            f"{name(a)}{more} (same resolved scenario, controller and seed)"), stacklevel=2)
+    return list(first.values())
 
 
 def assign_labels(tasks: Sequence[RunTask], out: str | Path | None = None) -> list[RunTask]:

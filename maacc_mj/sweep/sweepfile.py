@@ -30,7 +30,7 @@ from ..schema import ScenarioError, TableReader, read_toml_file
 from .spec import seed_ranges
 
 TOP_KEYS = ("scenarios", "controllers", "seeds", "out", "set", "grid", "backend", "workers", "address",
-            "cpus_per_run", "max_retries")
+            "cpus_per_run", "max_retries", "runtime_env", "act_timeout", "run_timeout")
 _CODE = re.compile(r"^\s*[A-Za-z_][\w.]*\s*:\s*[A-Za-z_][\w.]*\s*$")
 
 
@@ -106,6 +106,19 @@ def parse_sweep(raw: Mapping[str, Any], source: str = "<sweep>", *, base: Path |
         sf.execution["cpus_per_run"] = r.number("cpus_per_run", positive=True)
     if r.has("max_retries"):
         sf.execution["max_retries"] = r.integer("max_retries", nonneg=True)
+    for k in ("act_timeout", "run_timeout"):
+        if r.has(k):
+            sf.execution[k] = r.number(k, positive=True)
+    if r.has("runtime_env"):
+        env = r.table["runtime_env"]
+        if not isinstance(env, Mapping) or not env:
+            raise r.err("runtime_env", "must be a non-empty table (working_dir, py_modules, pip, env_vars, ...)")
+        if not allow_code:
+            raise r.err("runtime_env", "ships code to the Ray workers and installs packages there; a sweep file "
+                        "may not, unless you pass --allow-code to trust it (or give --runtime-env yourself)")
+        from .ray_backend import load_runtime_env
+
+        sf.execution["runtime_env"] = load_runtime_env(env, base)
     return sf
 
 

@@ -10,12 +10,16 @@ run folder.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import socket
+import sys
 import tempfile
 import time
 import traceback
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,23 +27,67 @@ from .spec import RunTask
 
 MARKER = "summary.json"
 FAILED = "failed.json"
+#: at most this many distinct warnings of a run are sent back to the driver
+MAX_WARNINGS = 20
+
+
+class WorkerLost(RuntimeError):
+    """The process (or node) running a run died: SIGKILL, out of memory, a segfaulting plug-in, a
+    lost node. ``node``/``host``/``pid`` say where, when known."""
+
+    def __init__(self, reason: str, *, node: str | None = None, host: str | None = None, pid: int | None = None):
+        self.reason, self.node, self.host, self.pid = reason, node, host, pid
+        super().__init__(reason + where(node, host, pid))
+
+    def __reduce__(self):
+        return (_worker_lost, (self.reason, self.node, self.host, self.pid))
+
+
+def _worker_lost(reason: str, node: str | None, host: str | None, pid: int | None) -> WorkerLost:
+    return WorkerLost(reason, node=node, host=host, pid=pid)
+
+
+def where(node: str | None, host: str | None, pid: int | None) -> str:
+    """`` (on node 1a2b3c4d…, host h, pid 12)`` — what is known of a worker's whereabouts."""
+    parts = ([f"node {node[:12]}"] if node else []) + ([f"host {host}"] if host else []) + \
+        ([f"pid {pid}"] if pid is not None else [])
+    return f" (on {', '.join(parts)})" if parts else ""
+
+
+def worker_info() -> dict[str, Any]:
+    """Where this process is: host, pid and (in a Ray worker) the Ray node id."""
+    node = None
+    ray = sys.modules.get("ray")
+    if ray is not None:
+        try:
+            if ray.is_initialized():
+                node = ray.get_runtime_context().get_node_id()
+        except Exception:  # pragma: no cover - a Ray without a runtime context
+            node = None
+    return {"host": socket.gethostname(), "pid": os.getpid(), "node": node}
 
 
 def run_task(task: RunTask, want_files: bool = True) -> dict[str, Any]:
-    """Run one task; the outcome dict holds ``status`` ("ok" or "failed") and, when ok, the
-    ``summary`` and the result ``files`` (name → bytes)."""
+    """Run one task; the outcome dict holds ``status`` ("ok" or "failed"), where it ran
+    (``host``, ``pid``, ``node``), when (``started``/``ended``, Unix time), the warnings it gave
+    and, when ok, the ``summary`` and the result ``files`` (name → bytes)."""
     t0 = time.perf_counter()
-    base: dict[str, Any] = {"label": task.label, "run_id": task.run_id, "host": socket.gethostname(),
-                            "pid": os.getpid()}
+    base: dict[str, Any] = {"label": task.label, "run_id": task.run_id, **worker_info(), "started": time.time()}
+    caught: list[warnings.WarningMessage] = []
     try:
         from ..runner import run
         from ..scenario import parse_scenario
 
         scenario = parse_scenario(task.raw, task.source)
-        result = run(scenario, task.controller, seed=task.seed, progress=False)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
+            result = run(scenario, task.controller, seed=task.seed, progress=False,
+                         act_timeout=task.act_timeout, run_timeout=task.run_timeout)
+        base["warnings"] = _warning_lines(caught)
         summary = result.summary
         summary["run_id"] = task.run_id
-        summary["sweep"] = {"label": task.label, "scenario": task.scenario, "params": dict(task.params)}
+        summary["sweep"] = {"label": task.label, "scenario": task.scenario, "params": dict(task.params),
+                            "worker": {k: base[k] for k in ("host", "pid", "node")}}
         files: dict[str, bytes] = {}
         if want_files:
             from ..outputs import write_run
@@ -51,11 +99,39 @@ def run_task(task: RunTask, want_files: bool = True) -> dict[str, Any]:
                     if p.is_file():
                         files[p.relative_to(folder).as_posix()] = p.read_bytes()
         return {**base, "status": "ok", "summary": summary, "files": files,
-                "task_time": time.perf_counter() - t0}
+                "task_time": time.perf_counter() - t0, "ended": time.time()}
     except (Exception, SystemExit) as exc:  # a plug-in's sys.exit() is a failed run, not a dead worker
-        return {**base, "status": "failed", "error_type": type(exc).__name__,
+        return {**base, "status": "failed", "error_type": type(exc).__name__, "warnings": _warning_lines(caught),
                 "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
-                "task_time": time.perf_counter() - t0}
+                "task_time": time.perf_counter() - t0, "ended": time.time()}
+
+
+def _warning_lines(caught: list[warnings.WarningMessage] | None) -> list[str]:
+    out: dict[str, None] = {}
+    for w in caught or ():
+        out.setdefault(f"{w.category.__name__}: {w.message}", None)
+    return list(out)[:MAX_WARNINGS]
+
+
+def file_manifest(files: Mapping[str, bytes]) -> dict[str, dict[str, Any]]:
+    """Size and SHA-256 of every result file but ``summary.json`` (which lists them)."""
+    return {name: {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+            for name, data in sorted(files.items()) if name != MARKER}
+
+
+def seal_summary(files: dict[str, bytes], extra: Mapping[str, Any] | None = None) -> dict[str, bytes]:
+    """``files`` with ``summary.json`` listing the sizes and hashes of the others (``files``),
+    which ``--resume`` verifies before it skips the run, and ``extra`` merged into its ``sweep``
+    block (attempts, timing)."""
+    from ..outputs import jsonable
+
+    if MARKER not in files:
+        return files
+    summary = json.loads(files[MARKER])
+    summary["files"] = file_manifest(files)
+    if extra:
+        summary.setdefault("sweep", {}).update(extra)
+    return {**files, MARKER: json.dumps(jsonable(summary), indent=2, allow_nan=False).encode()}
 
 
 def commit_files(folder: str | Path, files: dict[str, bytes]) -> Path:
@@ -103,17 +179,45 @@ def _forget_failure(out: Path) -> None:
             (out / FAILED).unlink()
 
 
-def read_complete(folder: str | Path) -> dict[str, Any] | None:
+def read_complete(folder: str | Path, verify: bool = False) -> dict[str, Any] | None:
     """The folder's summary when it is a complete run (a readable ``summary.json`` beside a
-    ``metrics.npz``), else None."""
-    import json
+    ``metrics.npz``; with ``verify`` also every file it lists with its size and SHA-256), else None."""
+    return check_complete(folder, verify)[0]
 
+
+def check_complete(folder: str | Path, verify: bool = True) -> tuple[dict[str, Any] | None, str | None]:
+    """(summary, None) for a complete run, else (None, what is wrong — None when there is no run).
+
+    With ``verify``, a ``summary.json`` that lists its files (``files``: size and SHA-256, written
+    by sweeps) is complete only when every listed file is there with that size and hash: a
+    truncated or altered ``metrics.npz`` beside an intact ``summary.json`` is not a finished run."""
     d = Path(folder)
     try:
         with open(d / MARKER) as fh:
             summary = json.load(fh)
-    except (OSError, ValueError):
-        return None
-    if not isinstance(summary, dict) or not (d / "metrics.npz").is_file():
-        return None
-    return summary
+    except FileNotFoundError:
+        return None, None
+    except (OSError, ValueError) as exc:
+        return None, f"its {MARKER} is unreadable ({type(exc).__name__})"
+    if not isinstance(summary, dict):
+        return None, f"its {MARKER} is not a JSON object"
+    if not (d / "metrics.npz").is_file():
+        return None, "metrics.npz is missing"
+    listed = summary.get("files")
+    if verify and isinstance(listed, dict):
+        for name, want in listed.items():
+            p = d / name
+            try:
+                size = p.stat().st_size
+            except OSError:
+                return None, f"{name} is missing"
+            if isinstance(want, dict) and want.get("size") is not None and size != want["size"]:
+                return None, f"{name} has {size} bytes, not the {want['size']} it was written with"
+            if isinstance(want, dict) and want.get("sha256"):
+                h = hashlib.sha256()
+                with open(p, "rb") as fh:
+                    for chunk in iter(lambda: fh.read(1 << 20), b""):
+                        h.update(chunk)
+                if h.hexdigest() != want["sha256"]:
+                    return None, f"{name} does not match the SHA-256 it was written with"
+    return summary, None

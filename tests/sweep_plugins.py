@@ -56,3 +56,47 @@ class Slow(Lloyd):
 
 def marker_path(tmp: Path) -> Path:
     return Path(tmp) / "killed.pid"
+
+
+class KillAlways(Lloyd):
+    """Lloyd whose worker process kills itself (SIGKILL) at t ≥ 1 s every time: a run that never finishes."""
+
+    name = "kill_always"
+
+    def act(self, obs):
+        if obs.t >= 1.0:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return super().act(obs)
+
+
+class Hang(Lloyd):
+    """Lloyd whose act() blocks for an hour at t ≥ 1 s: a hung plug-in."""
+
+    name = "hang"
+
+    def act(self, obs):
+        if obs.t >= 1.0:
+            time.sleep(3600)
+        return super().act(obs)
+
+
+class Warns(Lloyd):
+    """Lloyd that warns once (a plug-in's warning, to be reported with its run's name)."""
+
+    name = "warns"
+
+    def act(self, obs):
+        if obs.t == 0.0:
+            import warnings
+
+            warnings.warn("the gain looks large", UserWarning, stacklevel=2)
+        return super().act(obs)
+
+
+class Fast(Lloyd):
+    """Lloyd commanding 100 × its speed: commands beyond the containment bound, clamped."""
+
+    name = "fast"
+
+    def act(self, obs):
+        return 100.0 * super().act(obs)

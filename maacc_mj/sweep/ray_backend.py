@@ -31,6 +31,7 @@ import json
 import logging
 import os
 import socket
+import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, Future
 from pathlib import Path
@@ -205,8 +206,10 @@ class RayExecutor(Executor):
         self._owns = False
         self.address = address or os.environ.get("RAY_ADDRESS") or None
         if not ray.is_initialized():
+            # log_to_driver off: a run's warnings and errors come back with its result, named;
+            # Ray's forwarded worker and raylet logs would only garble the progress bar
             opts: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING,
-                                    **(init_options or {})}
+                                    "log_to_driver": False, **(init_options or {})}
             if runtime_env:
                 opts["runtime_env"] = runtime_env
             if self.address:
@@ -347,7 +350,8 @@ class RayExecutor(Executor):
                 except Exception:  # pragma: no cover - shutting down
                     pass
             return
-        out.set_exception(self._translate(exc, key))
+        # asking the tracker where it ran is a Ray call: not from inside Ray's callback thread
+        threading.Thread(target=lambda: out.set_exception(self._translate(exc, key)), daemon=True).start()
 
     def _translate(self, exc: BaseException, key: int) -> BaseException:
         ex = self._ray.exceptions

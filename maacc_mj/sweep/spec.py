@@ -251,16 +251,17 @@ class DuplicateRunsWarning(MaaccWarning):
 
 
 def dedupe(tasks: Sequence[RunTask]) -> list[RunTask]:
-    """``tasks`` with each identity once (the first), warning when some were named twice
-    (``--controllers lloyd,lloyd``, ``--grid kp=1,1.0``): a run pooled with itself would
-    fake a sample of two."""
-    first: dict[str, RunTask] = {}
+    """``tasks`` with each identity once per scenario file (the first), warning when some were
+    named twice (``--controllers lloyd,lloyd``, ``--grid kp=1,1.0``): a run pooled with itself
+    would fake a sample of two. (Two files with the same content stay two table columns.)"""
+    first: dict[tuple[str, str], RunTask] = {}
     dups: list[tuple[RunTask, RunTask]] = []
     for t in tasks:
-        if t.run_id in first:
-            dups.append((first[t.run_id], t))
+        key = (t.source, t.run_id)
+        if key in first:
+            dups.append((first[key], t))
         else:
-            first[t.run_id] = t
+            first[key] = t
     if dups:
         def name(t: RunTask) -> str:
             p = "".join(f", {k}={v!r}" for k, v in t.params.items())

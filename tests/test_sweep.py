@@ -49,7 +49,7 @@ def assert_same_runs(res_a, res_b) -> None:
         sa, sb = (json.loads((Path(o.task.folder) / MARKER).read_text()) for o in (a, b))
         for s in (sa, sb):
             s.pop("wall_time_s")
-            for k in ("worker", "attempts", "started", "ended"):  # where and when it ran
+            for k in ("worker", "attempts", "started", "ended", "task_time_s"):  # where and when it ran
                 s["sweep"].pop(k)
             s["files"] = sorted(s["files"])  # the zip container of metrics.npz holds its write time
         assert sa == sb, a.task.label

@@ -396,11 +396,12 @@ class _Driver:
             self.bar.update(ok=None, running=min(len(self.inflight), self.cap))
             if not self.inflight:
                 continue
+            procs = dict(getattr(self.ex, "_processes", None) or {})  # a broken pool forgets its workers
             done, _ = wait(list(self.inflight), timeout=tick, return_when=FIRST_COMPLETED)
             broken = self.collect(done)
             if broken:
                 # a broken pool fails all its pending futures: wait for them, keep what finished
-                dead = _dead_workers(self.ex)
+                dead = _dead_workers(procs)
                 rest, _ = wait(list(self.inflight), timeout=120)
                 broken += self.collect(rest)
                 broken += [self.inflight.pop(f) for f in list(self.inflight)]
@@ -442,12 +443,16 @@ def lost_record(exc: WorkerLost, times: int) -> dict[str, Any]:
             "host": exc.host, "node": exc.node, "pid": exc.pid}
 
 
-def _dead_workers(ex: Executor) -> list[tuple[int, int | None]]:
-    """(pid, exit code) of a process pool's workers that have died."""
+def _dead_workers(procs: dict[Any, Any]) -> list[tuple[int, int | None]]:
+    """(pid, exit code) of a process pool's workers that died by themselves (not the SIGTERM
+    with which a broken pool stops the others)."""
+    import signal
+
     out = []
-    for p in list((getattr(ex, "_processes", None) or {}).values()):
+    for p in list(procs.values()):
         try:
-            if p.exitcode is not None:
+            p.join(timeout=2)
+            if p.exitcode is not None and p.exitcode not in (0, -signal.SIGTERM):
                 out.append((int(p.pid), p.exitcode))
         except Exception:  # pragma: no cover - a process object without the attributes
             pass

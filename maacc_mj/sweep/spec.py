@@ -24,7 +24,7 @@ from typing import Any
 from ..schema import MaaccWarning, ScenarioError, read_toml_file
 
 #: version of the identity recipe; bump it if :func:`run_identity` ever changes what it hashes
-IDENTITY_VERSION = 1
+IDENTITY_VERSION = 2  # 2: integral floats hash as integers (kp = 1 and kp = 1.0 are one run)
 #: refuse sweeps larger than this unless told otherwise (``--max-runs``)
 DEFAULT_MAX_RUNS = 10_000
 _MAX_LABEL = 120
@@ -198,7 +198,19 @@ def parse_grid(items: Sequence[str], source: str = "<command line>") -> dict[str
 # --------------------------------------------------------------------------- identity
 
 def _canon(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=str)
+    return json.dumps(_numbers(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=str)
+
+
+def _numbers(obj: Any) -> Any:
+    """``obj`` with integral floats as integers: 1 and 1.0 run the same (TOML and Python compare
+    them equal), so they are one identity."""
+    if isinstance(obj, float) and obj.is_integer() and abs(obj) < 2 ** 53:
+        return int(obj)
+    if isinstance(obj, Mapping):
+        return {k: _numbers(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_numbers(v) for v in obj]
+    return obj
 
 
 def run_identity(raw: Mapping[str, Any], controller: str, seed: int) -> str:

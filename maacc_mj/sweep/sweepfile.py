@@ -7,7 +7,7 @@
     seeds = "0-19"                           # or [0, 3, 7]
     out = "runs/gain-study"                  # relative to this file
     backend = "process"                      # serial | process | ray; also workers, address,
-                                             # cpus_per_run, max_retries
+                                             # cpus_per_run, max_retries, act_timeout, run_timeout
     [set]                                    # fixed overrides, dotted keys or nested tables
     "sim.duration" = 60.0
     [grid]                                   # swept keys: every combination of these values

@@ -221,3 +221,12 @@ def check_complete(folder: str | Path, verify: bool = True) -> tuple[dict[str, A
                 if h.hexdigest() != want["sha256"]:
                     return None, f"{name} does not match the SHA-256 it was written with"
     return summary, None
+
+
+def warm_up() -> None:
+    """Import what a run needs (MuJoCo, SciPy, the controllers, the runner) — a Ray
+    ``worker_process_setup_hook``: workers Ray starts ahead of the first task do it while the
+    driver is still planning, so the first run on each worker does not pay for it."""
+    from .. import runner  # noqa: F401
+    from ..controllers import base  # noqa: F401
+    from ..outputs import write_run  # noqa: F401

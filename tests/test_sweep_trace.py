@@ -172,3 +172,15 @@ def test_versions_compared_per_node():
     assert compare_versions(driver, [same]) == []
     (line,) = compare_versions(driver, [same, other])
     assert "host h2" in line and "numpy 1.26 (driver: 2.0)" in line and "mujoco" not in line
+
+
+def test_partly_failed_points_say_so_in_the_figures():
+    from maacc_mj.sweep.figures import failure_notes
+
+    def rec(status, kp, seed):
+        return {"scenario": "s", "controller": "lloyd", "params": {"controller.kp": kp}, "status": status,
+                "seed": seed}
+
+    recs = [rec("ok", 1, 0), rec("failed", 1, 1), rec("ok", 2, 0), rec("ok", 2, 1)]
+    assert failure_notes(recs, "controller.kp") == {("s", "lloyd", 1): "n=1, 1 failed"}
+    assert failure_notes(recs, None) == {("s", "lloyd", "lloyd"): "n=3, 1 failed"}

@@ -46,10 +46,28 @@ def plot_sweep(figdir: str | Path, records: Sequence[Mapping[str, Any]], cells: 
     out = []
     if keys:
         for k in keys:
-            out.append(_against(figdir / f"vs_{_slug(param_label(k))}.png", ok, k, [x for x in keys if x != k]))
+            out.append(_against(figdir / f"vs_{_slug(param_label(k))}.png", ok, k, [x for x in keys if x != k],
+                                failure_notes(records, k)))
     else:
-        out.append(_against(figdir / "by_controller.png", ok, None, []))
+        out.append(_against(figdir / "by_controller.png", ok, None, [], failure_notes(records, None)))
     out.append(_scatter(figdir / "energy_vs_coverage.png", ok))
+    return out
+
+
+def failure_notes(records: Sequence[Mapping[str, Any]], k: str | None) -> dict[tuple, str]:
+    """``(scenario, controller, x) → "n=3, 2 failed"`` for every plotted point some of whose runs
+    failed (or did not run): a partly failed point says so in the figure."""
+    groups: dict[tuple, list[str]] = {}
+    for r in records:
+        x = _key((r.get("params") or {}).get(k)) if k else r["controller"]
+        groups.setdefault((r["scenario"], r["controller"], x), []).append(r["status"])
+    out = {}
+    for g, st in groups.items():
+        n = sum(s in ("ok", "resumed") for s in st)
+        bad = len(st) - n
+        if bad:
+            out[g] = f"n={n}, {bad} failed" if all(s == "failed" for s in st if s not in ("ok", "resumed")) \
+                else f"n={n}, {bad} failed or missing"
     return out
 
 
@@ -60,7 +78,8 @@ def _colors(names: Sequence[str]) -> dict[str, Any]:
     return {n: cyc[i % len(cyc)] for i, n in enumerate(names)}
 
 
-def _against(path: Path, ok: Sequence[Mapping[str, Any]], k: str | None, others: Sequence[str]) -> Path:
+def _against(path: Path, ok: Sequence[Mapping[str, Any]], k: str | None, others: Sequence[str],
+             notes: Mapping[tuple, str] | None = None) -> Path:
     import matplotlib.pyplot as plt
 
     scenarios = list(dict.fromkeys(r["scenario"] for r in ok))
@@ -87,6 +106,10 @@ def _against(path: Path, ok: Sequence[Mapping[str, Any]], k: str | None, others:
                     st = mean_ci(r["summary"].get(m) for r in rs)
                     if st["mean"] is not None:
                         pts.append((pos[x], st["mean"], st["ci_low"], st["ci_high"]))
+                        note = (notes or {}).get((sc, c, x))
+                        if note:
+                            ax.annotate(note, (pos[x], st["mean"]), xytext=(3, 3), textcoords="offset points",
+                                        fontsize=6, color=colors[c])
                 if not pts:
                     continue
                 px, mean = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])

@@ -12,6 +12,14 @@ pool). The Ray instance is started once, timed separately and not included in th
 
     python benchmarks/bench_sweep.py [--runs 200] [--duration 5] [--workers 2] [--repeat 3]
                                      [--backends serial,process,ray]
+
+``--cold`` measures what a user of the command line sees instead: each repeat runs
+``maacc-mj sweep`` afresh in a new process (default 40 runs), so the Ray figures include
+starting the local instance, the pre-flight check and each worker's first run (imports,
+first-touch caches); reported with the time of the first run on each worker against the
+median run, and how many worker processes served the runs (Ray reuses its workers).
+
+    python benchmarks/bench_sweep.py --cold [--runs 40] [--repeat 2]
 """
 from __future__ import annotations
 
@@ -47,6 +55,50 @@ def one(backend: str, tasks, workers: int, out: Path) -> dict:
             "bytes": size}
 
 
+def cold(args) -> None:
+    import csv
+    import statistics
+    import subprocess
+
+    print(f"Machine: {machine()}; load average before: {os.getloadavg()[0]:.2f}\n")
+    print(f"Fresh `maacc-mj sweep` processes: {args.runs} runs of static_density / lloyd, sim.duration = "
+          f"{args.duration:g} s, --workers {args.workers}.\n")
+    backends = args.backends.split(",")
+    best: dict[str, dict] = {}
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                       os.environ.get("PYTHONPATH", "")]))
+    for _ in range(args.repeat):
+        for backend in backends:
+            tmp = Path(tempfile.mkdtemp(prefix=f"bench-cold-{backend}-"))
+            try:
+                t0 = time.perf_counter()
+                p = subprocess.run([sys.executable, "-m", "maacc_mj.cli", "sweep", "static_density", "--controllers",
+                                    "lloyd", "--seeds", f"0-{args.runs - 1}", "--set", f"sim.duration={args.duration}",
+                                    "--backend", backend, "--workers", str(args.workers), "--out", str(tmp / "o"),
+                                    "--no-figures", "--quiet"], env=env, capture_output=True, text=True)
+                wall = time.perf_counter() - t0
+                assert p.returncode == 0, p.stderr[-2000:]
+                with open(tmp / "o" / "sweep.csv", newline="") as fh:
+                    rows = list(csv.DictReader(fh))
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+            times = [float(r["task_time_s"]) for r in rows]
+            firsts: dict[str, float] = {}
+            for r in sorted(rows, key=lambda r: r["started"]):
+                firsts.setdefault(r["pid"], float(r["task_time_s"]))
+            r_ = {"wall": wall, "median": statistics.median(times), "first": max(firsts.values()),
+                  "workers": len(firsts)}
+            if backend not in best or wall < best[backend]["wall"]:
+                best[backend] = r_
+    print(f"Best of {args.repeat} (back-ends interleaved):\n")
+    print("| back-end | whole command (s) | median run (s) | slowest first run of a worker (s) | worker processes |")
+    print("|---|---:|---:|---:|---:|")
+    for backend in backends:
+        r_ = best[backend]
+        print(f"| {backend} | {r_['wall']:.1f} | {r_['median']:.2f} | {r_['first']:.2f} | {r_['workers']} |")
+    print(f"\nload average after: {os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=200)
@@ -54,7 +106,12 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--backends", default="serial,process,ray")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--cold", action="store_true", help="fresh `maacc-mj sweep` commands (default 40 runs)")
     args = ap.parse_args()
+    if args.cold:
+        if args.runs == 200:
+            args.runs = 40
+        return cold(args)
     print(f"Machine: {machine()}; load average before: {os.getloadavg()[0]:.2f}\n")
     print(f"{args.runs} runs of static_density / lloyd, sim.duration = {args.duration:g} s, "
           f"{args.workers} worker slots; each run writes its folder.\n")

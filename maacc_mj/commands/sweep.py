@@ -235,10 +235,12 @@ def main(args: argparse.Namespace) -> int:
         except BackendUnavailable as exc:
             print(f"maacc-mj: error: {exc}", file=sys.stderr)
             return 2
-        try:
-            backend.preflight(list(dict.fromkeys(t.controller for t in tasks)),
-                              allow_mixed_versions=args.allow_mixed_versions,
-                              warn=lambda m: say(f"maacc-mj: warning: {m}"))
+        try:  # a local instance runs this Python with this environment: only a cluster needs checking
+            backend.check_fit()
+            if address:
+                backend.preflight(list(dict.fromkeys(t.controller for t in tasks)),
+                                  allow_mixed_versions=args.allow_mixed_versions,
+                                  warn=lambda m: say(f"maacc-mj: warning: {m}"))
         except PreflightError as exc:
             backend.shutdown(wait=False, cancel_futures=True)
             print(f"maacc-mj: error: {exc}", file=sys.stderr)

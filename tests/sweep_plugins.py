@@ -45,11 +45,17 @@ class KillOnce(Lloyd):
 
 
 class Slow(Lloyd):
-    """Lloyd that sleeps each step ($MAACC_TEST_SLOW seconds, default 0.05): a run to interrupt."""
+    """Lloyd that sleeps each step ($MAACC_TEST_SLOW seconds, default 0.05): a run to interrupt.
+    With $MAACC_TEST_WAIT_FOR naming a file, its first step also waits (≤ 120 s) for that file."""
 
     name = "slow"
 
     def act(self, obs):
+        gate = os.environ.get("MAACC_TEST_WAIT_FOR")
+        if gate and obs.t == 0.0:
+            end = time.monotonic() + 120
+            while not os.path.exists(gate) and time.monotonic() < end:
+                time.sleep(0.1)
         time.sleep(float(os.environ.get("MAACC_TEST_SLOW", "0.05")))
         return super().act(obs)
 

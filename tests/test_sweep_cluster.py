@@ -105,8 +105,9 @@ def test_a_node_joining_mid_sweep_gets_runs_and_lost_workers_are_traced(cluster,
     specs = grid(["static_density"], ["tests.sweep_plugins:Slow"], range(6), {"sim.duration": 3.0})
     specs += grid(["static_density"], ["tests.sweep_plugins:KillOnce", "tests.sweep_plugins:KillAlways"], [0],
                   {"sim.duration": 3.0})
-    ex = RayExecutor(cluster.address, runtime_env={"env_vars": {"MAACC_TEST_SLOW": "0.6",
-                                                                "MAACC_TEST_KILL_MARKER": str(marker)}})
+    gate = tmp_path / "joined"  # the runs on the head wait for the second node (a slow machine cannot outrun it)
+    ex = RayExecutor(cluster.address, runtime_env={"env_vars": {
+        "MAACC_TEST_SLOW": "0.5", "MAACC_TEST_WAIT_FOR": str(gate), "MAACC_TEST_KILL_MARKER": str(marker)}})
     try:
         assert ex.capacity == 1
         reports = ex.preflight(["tests.sweep_plugins:Slow"])
@@ -115,9 +116,10 @@ def test_a_node_joining_mid_sweep_gets_runs_and_lost_workers_are_traced(cluster,
         out = tmp_path / "sw"
         joined: list[float] = []
 
-        def join() -> None:  # while the sweep runs (it takes longer than a node takes to start)
+        def join() -> None:  # while the sweep runs
             cluster.add_node(2)
             joined.append(time.time())
+            gate.touch()
 
         th = threading.Thread(target=join, daemon=True)
         th.start()

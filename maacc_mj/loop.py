@@ -49,6 +49,7 @@ from .guards import (
 )
 from .partition import CoverageState, compute_coverage
 from .scenario import Scenario
+from .ties import separate_generators
 from .world import StepLog, World
 
 __all__ = ["ClosedLoop", "LoopHook", "StepResult", "check_command", "readonly_observation"]
@@ -141,6 +142,7 @@ class ClosedLoop:
     def __init__(self, scenario: Scenario, *, hooks: Sequence[Any] = (), world: World | None = None,
                  seed: int | None = None):
         from .effects import effect_hooks
+        from .safety import safety_hooks
 
         self.scenario = scenario
         self.seed = scenario.sim.seed if seed is None else int(seed)
@@ -150,7 +152,8 @@ class ClosedLoop:
         self.dt = scenario.sim.control_period
         self.n_steps = scenario.sim.n_control_steps
         self.sensing = Sensing(scenario.sensing.mu, scenario.sensing.lam)
-        self.hooks = (*effect_hooks(scenario), *hooks)
+        # the safety layer last: below every controller and every other command hook
+        self.hooks = (*effect_hooks(scenario), *hooks, *safety_hooks(scenario))
         self._observe_hooks = [h for h in self.hooks if callable(getattr(h, "observe", None))]
         self._command_hooks = [h for h in self.hooks if callable(getattr(h, "command", None))]
         self._advance_hooks = [h for h in self.hooks if callable(getattr(h, "after_advance", None))]
@@ -185,7 +188,9 @@ class ClosedLoop:
         """The coverage quantities of SPEC §2–3 for ``positions`` and ``density`` at ``t`` in
         this run's workspace, sensing and accuracy (``[sim] partition_rtol``): every partition
         of a run goes through here."""
-        return compute_coverage(positions, self.scenario.workspace, density, sensing=self.sensing, t=t,
+        ws = self.scenario.workspace
+        # coincident / near-coincident generators: the tie rule (maacc_mj.ties; untouched otherwise)
+        return compute_coverage(separate_generators(positions, ws), ws, density, sensing=self.sensing, t=t,
                                 rtol=self.scenario.sim.partition_rtol)
 
     def coverage(self, positions: np.ndarray, t: float) -> CoverageState:
@@ -232,6 +237,11 @@ class ClosedLoop:
             u = h.command(self, u)
         return self.world.command(self._bounded(u, count=True))
 
+    @property
+    def speed_clamped(self) -> bool:
+        """Whether a command of this episode was clamped to :attr:`speed_bound`."""
+        return bool(self._speed_warned)
+
     def _bounded(self, u: np.ndarray, count: bool = False) -> np.ndarray:
         """``u`` with every agent's speed at most :attr:`speed_bound` (the first clamp of an
         episode is reported with a :class:`~maacc_mj.guards.SpeedLimitWarning`)."""
@@ -255,6 +265,8 @@ class ClosedLoop:
         """The command the vehicle would apply for ``u`` (speed bound and vehicle limits),
         without applying it (the last row's "applied" command)."""
         ctrl = self.world.data.ctrl.copy()
+        for h in self._command_hooks:   # faults too: the last row is what would have been applied
+            u = h.command(self, u)
         try:
             return np.array(self.world.command(self._bounded(u)), dtype=float)
         finally:

@@ -32,6 +32,7 @@ from .estimation import LocalizationSpec, TrackingSpec, check_tracking, parse_lo
 from .faults import FaultSpec, check_faults, parse_faults
 from .quadrature import DEFAULT_RTOL, RTOL_RANGE
 from .resources import bundled_scenario_files
+from .safety import SafetySpec, check_safety, parse_safety
 from .schema import (
     Problems,
     ScenarioError,
@@ -113,6 +114,10 @@ class SimSpec:
     error_threshold: float = key("number", 0.01, positive=True, doc="m, settling metrics")
     max_memory_gb: float | None = key("number_or_none", None, positive=True,
                                       doc="GB a run may use (maacc_mj.budget); default half the available")
+    max_time: float = key("number", 3600.0, nonneg=True,
+                          doc="s of computing a run may take (maacc_mj.budget's estimate, a lower bound); 0 = no limit")
+    act_timeout: float = key("number", 60.0, nonneg=True, maximum=1e6,
+                             doc="s of wall clock a controller's act() may take per call; 0 = no limit")
     partition_rtol: float = key("number", DEFAULT_RTOL, positive=True,
                                 doc=f"relative tolerance of the coverage integrals (maacc_mj.partition), "
                                     f"{RTOL_RANGE[0]:g} … {RTOL_RANGE[1]:g}")
@@ -271,6 +276,8 @@ class Scenario:
     localization: LocalizationSpec | None = None
     tracking: TrackingSpec | None = None
     environment: EnvironmentSpec = field(default_factory=EnvironmentSpec)
+    # the safety layer below every controller (maacc_mj.safety); off by default
+    safety: SafetySpec = field(default_factory=SafetySpec)
 
     def target_paths(self) -> tuple[TargetPath, ...]:
         """The targets' paths; those with ``on_boundary = "stop"`` stop where they would leave Ω."""
@@ -309,7 +316,7 @@ SECTIONS: dict[str, type] = {"workspace": WorkspaceSpec, "density": DensitySpec,
                              "controller": ControllerSpec, "render": RenderSpec,
                              "execution": ExecutionSpec, "comms": CommsSpec,
                              "localization": LocalizationSpec, "tracking": TrackingSpec,
-                             "environment": EnvironmentSpec}
+                             "environment": EnvironmentSpec, "safety": SafetySpec}
 REQUIRED_SECTIONS = ("workspace", "agents", "sim")
 _TOP = {"name", "description", "targets", "faults", *SECTIONS}
 
@@ -404,8 +411,10 @@ def _parse_agents(source: str, raw: Mapping[str, Any]) -> AgentsSpec:
     upgrade = getattr(vcls.Params, "upgrade", None)  # a model's older spellings of its keys
     params = problems.call(read_spec, r if upgrade is None else TableReader(source, "agents", upgrade(r.table)),
                            vcls.Params)
+    # ``collide`` absent: the vehicle model's default (holonomic false, as the thesis; otter true)
+    fixed = {} if r.has("collide") else {"collide": bool(getattr(vcls, "collide_default", AgentsSpec.collide))}
     spec = problems.call(read_spec, r, AgentsSpec, positions=pos or (), vehicle=vname,
-                         vehicle_params=params)
+                         vehicle_params=params, **fixed)
     problems.raise_if_any()
     return spec
 
@@ -527,6 +536,7 @@ PARSERS: dict[str, Callable[[str, Mapping[str, Any]], Any]] = {
     "localization": parse_localization,
     "tracking": parse_tracking,
     "environment": _parse_environment,
+    "safety": parse_safety,
 }
 
 
@@ -618,6 +628,28 @@ def _check_density(source: str, p: Mapping[str, Any]) -> None:
                             f"reliably (1e{OVERFLOW_LOG10:.0f}); use smaller values or units")
 
 
+def _check_vehicle(source: str, p: Mapping[str, Any]) -> None:
+    """The vehicle model's own checks across sections (``VehicleModel.check_scenario``: an
+    autopilot's rate against the physics step, say)."""
+    check = getattr(get_vehicle(p["agents"].vehicle), "check_scenario", None)
+    if check is not None:
+        check(source, p)
+
+
+def _check_tide(source: str, p: Mapping[str, Any]) -> None:
+    """A tidal current is sampled every physics step: a period shorter than a few steps
+    aliases it (to ≈ 0 at one step per period) — refused (issue 23)."""
+    env, h = p["environment"], p["sim"].physics_step
+    if not env.steady and env.current_period < TIDE_MIN_STEPS * h:
+        raise ScenarioError(source, "environment.current_period",
+                            f"{env.current_period:g} s is shorter than {TIDE_MIN_STEPS} physics steps of {h:g} s "
+                            f"(sim.physics_step): the tidal current would be sampled too coarsely to be a "
+                            f"sinusoid (aliased to about 0 at one step per period)")
+
+
+#: physics steps a tidal period needs at least
+TIDE_MIN_STEPS = 4
+
 #: (Scenario fields it needs, check(source, parts)): run when those sections parsed
 def _distance_to_polygon(points: np.ndarray, verts: np.ndarray) -> np.ndarray:
     """(m,) distance from each point to the closed polygon's edges."""
@@ -676,7 +708,10 @@ CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], 
     (("comms", "execution", "sim"), check_comms),
     (("faults", "agents", "sim"), check_faults),
     (("tracking", "targets"), check_tracking),
+    (("agents", "sim"), _check_vehicle),
+    (("environment", "sim"), _check_tide),
     (("environment", "workspace", "agents"), _check_environment),
+    (("safety", "agents"), check_safety),
 )
 
 

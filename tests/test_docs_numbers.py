@@ -107,9 +107,9 @@ def test_summary_records_clamped_commands():
     with pytest.warns(SpeedLimitWarning):
         s = run(load_scenario("thesis_one_target_linear", {"agents.kv": 2000.0, "sim.duration": 3.0}),
                 "cortes", progress=False).summary
-    assert s["clamped"]["commands"] > 0 and s["clamped"]["first_t"] == 0.0
-    assert s["clamped"]["speed_bound"] == pytest.approx(0.4)
+    assert s["clamped"] is True and s["clamping"]["commands"] > 0 and s["clamping"]["first_t"] == 0.0
+    assert s["clamping"]["speed_bound"] == pytest.approx(0.4)
     with warnings.catch_warnings():
         warnings.simplefilter("error", SpeedLimitWarning)
         s = run(load_scenario("thesis_one_target_linear", {"sim.duration": 3.0}), "cortes", progress=False).summary
-    assert s["clamped"] == {"commands": 0, "first_t": None, "speed_bound": 4.0}
+    assert s["clamped"] is False and s["clamping"] == {"commands": 0, "first_t": None, "speed_bound": 4.0}

@@ -15,15 +15,16 @@ import json
 import math
 import re
 import tomllib
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..schema import ScenarioError, read_toml_file
+from ..schema import MaaccWarning, ScenarioError, read_toml_file
 
 #: version of the identity recipe; bump it if :func:`run_identity` ever changes what it hashes
-IDENTITY_VERSION = 1
+IDENTITY_VERSION = 2  # 2: integral floats hash as integers (kp = 1 and kp = 1.0 are one run)
 #: refuse sweeps larger than this unless told otherwise (``--max-runs``)
 DEFAULT_MAX_RUNS = 10_000
 _MAX_LABEL = 120
@@ -66,6 +67,8 @@ class RunTask:
     seed: int
     params: dict[str, Any]
     folder: str | None = None
+    act_timeout: float | None = None  # execution limits (not part of the identity)
+    run_timeout: float | None = None
 
 
 # --------------------------------------------------------------------------- grids
@@ -195,7 +198,19 @@ def parse_grid(items: Sequence[str], source: str = "<command line>") -> dict[str
 # --------------------------------------------------------------------------- identity
 
 def _canon(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=str)
+    return json.dumps(_numbers(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=str)
+
+
+def _numbers(obj: Any) -> Any:
+    """``obj`` with integral floats as integers: 1 and 1.0 run the same (TOML and Python compare
+    them equal), so they are one identity."""
+    if isinstance(obj, float) and obj.is_integer() and abs(obj) < 2 ** 53:
+        return int(obj)
+    if isinstance(obj, Mapping):
+        return {k: _numbers(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_numbers(v) for v in obj]
+    return obj
 
 
 def run_identity(raw: Mapping[str, Any], controller: str, seed: int) -> str:
@@ -240,7 +255,35 @@ def resolve(specs: Sequence[RunSpec], out: str | Path | None = None, *, trust_co
         tasks.append(RunTask(label="", run_id=run_identity(raw, cname, seed), source=spec.scenario,
                              scenario="", raw=raw, controller=cname, seed=seed, params=dict(spec.params),
                              folder=spec.out_dir))
-    return assign_labels(tasks, out)
+    return assign_labels(dedupe(tasks), out)
+
+
+class DuplicateRunsWarning(MaaccWarning):
+    """Two runs of a sweep are the same run (same resolved scenario, controller and seed)."""
+
+
+def dedupe(tasks: Sequence[RunTask]) -> list[RunTask]:
+    """``tasks`` with each identity once per scenario file (the first), warning when some were
+    named twice (``--controllers lloyd,lloyd``, ``--grid kp=1,1.0``): a run pooled with itself
+    would fake a sample of two. (Two files with the same content stay two table columns.)"""
+    first: dict[tuple[str, str], RunTask] = {}
+    dups: list[tuple[RunTask, RunTask]] = []
+    for t in tasks:
+        key = (t.source, t.run_id)
+        if key in first:
+            dups.append((first[key], t))
+        else:
+            first[key] = t
+    if dups:
+        def name(t: RunTask) -> str:
+            p = "".join(f", {k}={v!r}" for k, v in t.params.items())
+            return f"{t.source} / {t.controller}{p} / seed {t.seed}"
+        a, b = dups[0]
+        more = f" (and {len(dups) - 1} more)" if len(dups) > 1 else ""
+        warnings.warn(DuplicateRunsWarning(
+            f"{len(dups)} run(s) of the sweep are named twice and run once: {name(b)} is the same run as "
+            f"{name(a)}{more} (same resolved scenario, controller and seed)"), stacklevel=2)
+    return list(first.values())
 
 
 def assign_labels(tasks: Sequence[RunTask], out: str | Path | None = None) -> list[RunTask]:

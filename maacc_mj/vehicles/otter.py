@@ -240,13 +240,17 @@ OTTER = OtterHull()
 class OtterParams:
     """``[agents]`` keys of the Otter (the hull is Fossen's; these are its autopilot's)."""
 
-    heading: float = key("number", 90.0, doc="deg, every Otter's heading at t = 0 (counter-clockwise from +x)")
+    heading: float = key("number", 90.0, maximum=360.0,
+                         doc="deg, every Otter's heading at t = 0 (counter-clockwise from +x)")
     autopilot_rate: float = key("number", 10.0, positive=True, doc="Hz, low-level control rate")
     heading_gain: float = key("number", 1.0, positive=True, doc="1/s, yaw-rate command per rad of heading error")
     max_yaw_rate: float = key("number", 17.0, positive=True, doc="deg/s, yaw-rate command limit")
-    yaw_rate_gain: float = key("number", 150.0, nonneg=True, doc="N m s, yaw-rate feedback")
-    surge_gain: float = key("number", 200.0, nonneg=True, doc="N s/m, surge-speed feedback")
-    integral_gain: float = key("number", 0.2, nonneg=True, doc="1/s, ground-velocity integral")
+    yaw_rate_gain: float = key("number", 150.0, nonneg=True, maximum=1e9, smallest=1e-9,
+                              doc="N m s, yaw-rate feedback")
+    surge_gain: float = key("number", 200.0, nonneg=True, maximum=1e9, smallest=1e-9,
+                              doc="N s/m, surge-speed feedback")
+    integral_gain: float = key("number", 0.2, nonneg=True, maximum=1e9, smallest=1e-9,
+                              doc="1/s, ground-velocity integral")
     deadband: float = key("number", 0.05, nonneg=True, doc="m/s: slower commands hold the heading")
     reverse_speed: float = key("number", 0.3, nonneg=True,
                                doc="m/s: slower commands behind the boat are met going astern")
@@ -306,6 +310,33 @@ class Otter(VehicleModel):
     actuator_names: ClassVar[tuple[str, ...]] = ("port", "starboard")
     command_kinds: ClassVar[tuple[str, ...]] = ("velocity", "thrust")
     feels_current: ClassVar[bool] = True
+    instability_keys: ClassVar[tuple[str, ...]] = ("sim.physics_step", "environment.current", "agents.heading")
+
+    @staticmethod
+    def check_scenario(source: str, parts: Any) -> None:
+        """The autopilot runs every k physics steps, k = round(1 / (autopilot_rate · h)): a rate
+        above the physics rate is refused; one that is not a whole number of steps is said
+        (the rate it actually runs at)."""
+        import warnings
+
+        from ..schema import ScenarioError, ScenarioWarning
+
+        rate, h = parts["agents"].vehicle_params.autopilot_rate, parts["sim"].physics_step
+        ratio = 1.0 / (rate * h)
+        if ratio < 1.0 - 1e-9:
+            raise ScenarioError(source, "agents.autopilot_rate",
+                                f"{rate:g} Hz is above the physics rate 1 / sim.physics_step = {1.0 / h:g} Hz: the "
+                                f"autopilot runs at most once per physics step; lower it or reduce sim.physics_step")
+        k = max(1, round(ratio))
+        if abs(ratio - k) > 1e-9 * ratio:
+            warnings.warn(f"{source}: agents.autopilot_rate: {rate:g} Hz is not a whole number of physics steps of "
+                          f"{h:g} s; the autopilot runs every {k} steps, at {1.0 / (k * h):g} Hz",
+                          ScenarioWarning, stacklevel=2)
+    #: hulls collide with each other unless ``[agents] collide = false`` (issue 20): a failure
+    #: of the safety layer shows as a real contact
+    collide_default: ClassVar[bool] = True
+    #: the safety layer's constraint must allow for the autopilot (maacc_mj.safety)
+    underactuated: ClassVar[bool] = True
     #: the hull's numbers (Fossen's Otter)
     hull: ClassVar[OtterHull] = OTTER
     #: its above-water areas and wind coefficients (maacc_mj.environment, docs/vehicles.md)
@@ -459,6 +490,17 @@ class Otter(VehicleModel):
                                     seed=int(world.scenario.sim.seed))
         self._mode = self.params.current_feedforward
         self._scenario = world.scenario
+
+    #: s: how far past where a command turns it the boat may still go, per m/s of speed — the
+    #: largest "advance" along the old heading after a 90° change of the command, measured on
+    #: this hull and autopilot (1.48 m at 0.5 m/s, 2.66 m at 1 m/s, 3.74 m at 1.5 m/s; its
+    #: stopping distance is shorter: 0.16, 0.36, 0.64 m; docs/safety.md)
+    safety_advance_time: ClassVar[float] = 3.0
+
+    def safety_margin(self, world: "World", speeds: np.ndarray) -> np.ndarray:
+        """Metres the hull may be from the single integrator the safety layer assumes, at these
+        speeds (the turning advance; maacc_mj.safety)."""
+        return self.safety_advance_time * np.asarray(speeds, float)
 
     def containment_speed(self, physics_step: float) -> float:
         """No clamp on the commands: they are not the hull's speed (the autopilot asks the

@@ -333,6 +333,9 @@ def make_safety_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndar
     for a in axs:
         a.set_xlabel("t (s)")
         a.grid(alpha=0.3)
+    return fig
+
+
 def make_station_energy_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],
                                scenario=None) -> Figure:
     """Thrust energy holding station vs moving, per boat; the station-keeping power over the

@@ -55,6 +55,9 @@ def test_resume_verifies_files_and_says_ok(tmp_path):
     assert s["files"]["metrics.npz"]["size"] > 0 and len(s["files"]["metrics.npz"]["sha256"]) == 64
     npz = Path(first.outcomes[0].task.folder) / "metrics.npz"
     npz.write_bytes(npz.read_bytes()[:100])  # truncated beside an intact summary.json
+    from maacc_mj.sweep.report import collect
+
+    assert sorted(r["status"] for r in collect(tmp_path)) == ["missing", "ok"]  # sweep-report does not trust it
     lines: list[str] = []
     again = sweep(specs, "serial", out=tmp_path, resume=True, say=lines.append)
     assert [o.status for o in again.outcomes] == ["ok", "resumed"]

@@ -78,9 +78,9 @@ def run_task(task: RunTask, want_files: bool = True) -> dict[str, Any]:
         from ..runner import run
         from ..scenario import parse_scenario
 
-        scenario = parse_scenario(task.raw, task.source)
-        with warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as caught:  # sent back, named, never printed raw here
             warnings.simplefilter("default")
+            scenario = parse_scenario(task.raw, task.source)
             result = run(scenario, task.controller, seed=task.seed, progress=False,
                          act_timeout=task.act_timeout, run_timeout=task.run_timeout)
         base["warnings"] = _warning_lines(caught)

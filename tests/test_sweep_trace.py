@@ -35,16 +35,17 @@ def test_process_pool_lost_worker_is_traced_like_on_ray(tmp_path):
     res = sweep(specs, "process", workers=2, out=tmp_path, max_retries=1, say=lines.append)
     ok, lost = res.outcomes
     assert ok.status == "ok" and ok.pid and ok.host and ok.started < ok.ended
-    assert lost.status == "failed" and lost.error_type == "WorkerLost" and lost.attempts == 3
+    # started 2 times (alone in the pool both times) or 3 (first beside lloyd, when it is not charged)
+    assert lost.status == "failed" and lost.error_type == "WorkerLost" and lost.attempts in (2, 3)
     # the same words as the Ray back-end's (tests/test_sweep_cluster.py)
     assert lost.error.startswith("WorkerLost: the worker process died while running it, 2 time(s)")
     assert lost.host and lost.pid, "the dead worker is named"
     assert any(f"run {lost.task.label} lost its worker (on host" in ln and "retrying (2/2)" in ln for ln in lines)
     failed = json.loads((Path(lost.task.folder) / "failed.json").read_text())
-    assert failed["attempts"] == 3 and failed["pid"] == lost.pid and failed["error_type"] == "WorkerLost"
+    assert failed["attempts"] == lost.attempts and failed["pid"] == lost.pid and failed["error_type"] == "WorkerLost"
     write_outputs(tmp_path, records_of(res.outcomes), figures=False)
     table = {r["run"]: r for r in rows(tmp_path / "sweep.csv")}
-    assert table[lost.task.label]["pid"] == str(lost.pid) and table[lost.task.label]["attempts"] == "3"
+    assert table[lost.task.label]["pid"] == str(lost.pid) and table[lost.task.label]["attempts"] == str(lost.attempts)
 
 
 @physics

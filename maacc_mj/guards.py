@@ -165,20 +165,47 @@ def _warning_names() -> dict[int, str]:
     return {i: mujoco.mjtWarning(i).name.removeprefix("mjWARN_") for i in range(int(mujoco.mjtWarning.mjNWARNING))}
 
 
+_MJ_LOCK = threading.Lock()
+_MJ_STATE: dict[str, Any] = {"depth": 0, "prev": None}
+_MJ_LOCAL = threading.local()
+
+
+def _mj_dispatch(msg: str) -> None:
+    """The one MuJoCo warning handler while any :func:`mujoco_warnings` block runs: the message
+    goes to the innermost block of the thread that warned (MuJoCo calls it in that thread)."""
+    stack = getattr(_MJ_LOCAL, "stack", None)
+    if stack:
+        stack[-1].append(msg)
+    elif _MJ_STATE["prev"] is not None:
+        _MJ_STATE["prev"](msg)
+
+
 @contextmanager
 def mujoco_warnings() -> Iterator[list[str]]:
     """Collect MuJoCo's warning messages while the block runs (instead of MuJoCo printing them
     and appending to ``MUJOCO_LOG.TXT`` in the current folder); the previous handler is put
-    back afterwards."""
+    back afterwards. Thread-safe: MuJoCo's handler is process-wide, so blocks running at once
+    in several threads (a sweep on a thread pool) share one dispatching handler, each thread
+    collecting its own warnings, and the last block to end puts the previous handler back."""
     import mujoco
 
     caught: list[str] = []
-    prev = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(caught.append)
+    stack = _MJ_LOCAL.__dict__.setdefault("stack", [])
+    with _MJ_LOCK:
+        if _MJ_STATE["depth"] == 0:
+            _MJ_STATE["prev"] = mujoco.get_mju_user_warning()
+            mujoco.set_mju_user_warning(_mj_dispatch)
+        _MJ_STATE["depth"] += 1
+    stack.append(caught)
     try:
         yield caught
     finally:
-        mujoco.set_mju_user_warning(prev)
+        stack.pop()
+        with _MJ_LOCK:
+            _MJ_STATE["depth"] -= 1
+            if _MJ_STATE["depth"] == 0:
+                mujoco.set_mju_user_warning(_MJ_STATE["prev"])
+                _MJ_STATE["prev"] = None
 
 
 def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], controller: str,

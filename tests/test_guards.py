@@ -257,3 +257,42 @@ def test_containment_check_names_the_first_point_beyond_the_tolerance():
     with pytest.raises(ContainmentError) as info:
         check_containment(ws, q, np.array([0.0, 1.0, 2.0]), "lloyd")
     assert (info.value.t, info.value.agent) == (0.0, 3)
+
+
+def test_mujoco_warning_blocks_in_several_threads_put_the_handler_back():
+    """MuJoCo's warning handler is process-wide: blocks overlapping in threads (a sweep on a
+    thread pool) must neither mix up their warnings nor leave a block's handler installed.
+    Order: block 0 enters, block 1 enters, both warn, block 0 ends, block 1 ends."""
+    import threading
+
+    import mujoco
+
+    from maacc_mj.guards import mujoco_warnings
+
+    in0, in1, warned, out0 = (threading.Event() for _ in range(4))
+    both = threading.Barrier(2)
+    got: dict[int, list[str]] = {}
+
+    def block(i: int) -> None:
+        if i == 1:
+            in0.wait(10)
+        with mujoco_warnings() as caught:
+            (in0 if i == 0 else in1).set()
+            in1.wait(10)
+            both.wait(10)
+            handler = mujoco.get_mju_user_warning()
+            handler(f"warning {i}")  # as MuJoCo calls it, in this thread
+            both.wait(10)
+            if i == 1:
+                out0.wait(10)
+            got[i] = list(caught)
+        if i == 0:
+            out0.set()
+
+    threads = [threading.Thread(target=block, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    assert got == {0: ["warning 0"], 1: ["warning 1"]}
+    assert mujoco.get_mju_user_warning() is None

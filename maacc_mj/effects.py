@@ -36,7 +36,8 @@ from .estimation import TargetTracker, monte_carlo_nees, nees
 from .faults import FaultState
 from .resilience import RECOVERY_TOL, coverage_loss, cvt_optimum, recovery_time, stays_below
 
-__all__ = ["Effects", "effect_hooks", "effect_rng", "has_effects", "random_elements", "strip_effects", "EFFECT_SECTIONS"]
+__all__ = ["Effects", "effect_hooks", "effect_rng", "has_effects", "random_elements", "strip_effects",
+           "EFFECT_SECTIONS"]
 
 #: the scenario sections that switch an effect on
 EFFECT_SECTIONS = ("execution", "comms", "faults", "localization", "tracking")

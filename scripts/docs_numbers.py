@@ -31,7 +31,7 @@ import re
 import sys
 import tempfile
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +66,10 @@ class Figure:
 FIGURES: dict[str, Figure] = {}
 
 
-def figure(name: str, render: Callable[[Values], str], **kw: Any) -> Callable[[Callable[[], Values]], Callable[[], Values]]:
+Compute = Callable[[], Values]
+
+
+def figure(name: str, render: Callable[[Values], str], **kw: Any) -> Callable[[Compute], Compute]:
     def deco(fn: Callable[[], Values]) -> Callable[[], Values]:
         FIGURES[name] = Figure(name, fn, render, **kw)
         return fn
@@ -78,7 +81,7 @@ def _key(d: Mapping[str, Any] | None) -> str:
     return json.dumps(dict(d or {}), sort_keys=True)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _run(scenario: str, controller: str, params: str = "{}", overrides: str = "{}") -> dict[str, Any]:
     """One run's summary (memoised: figures that share a run share it)."""
     import warnings
@@ -423,13 +426,14 @@ def rewrite(cache: Mapping[str, Any]) -> list[Path]:
     changed = []
     for doc in documents():
         text = doc.read_text(encoding="utf-8")
+        where = doc.relative_to(ROOT)
 
-        def sub(m: re.Match[str]) -> str:
+        def sub(m: re.Match[str], where: Path = where) -> str:
             name = m.group(1)
             if name not in FIGURES:
-                raise SystemExit(f"{doc.relative_to(ROOT)}: unknown figure {name!r}")
+                raise SystemExit(f"{where}: unknown figure {name!r}")
             if name not in cache["figures"]:
-                raise SystemExit(f"{doc.relative_to(ROOT)}: figure {name!r} not computed yet (run without --from-cache)")
+                raise SystemExit(f"{where}: figure {name!r} not computed yet (run without --from-cache)")
             body = FIGURES[name].render(cache["figures"][name]["values"])
             return f"<!-- docs-numbers:{name} -->{body}<!-- /docs-numbers -->"
 

@@ -176,10 +176,10 @@ def warn_idle_seeds(tasks) -> list[str]:
     """Warn (stderr) for every scenario swept over several seeds that has no random elements
     (:func:`maacc_mj.effects.random_elements`) with a law that ignores the seed: those runs are
     identical replicates and their intervals have zero width. Returns the messages."""
+    import json
+
     from ..effects import random_elements
     from ..scenario import parse_scenario
-
-    import json
 
     cells: dict[tuple[str, str, str], set[int]] = {}
     raws: dict[str, Any] = {}

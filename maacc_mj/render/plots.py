@@ -79,8 +79,9 @@ def per_agent_lines(ax, t: np.ndarray, y: np.ndarray, cols: Sequence, *, lw: flo
 
 def _clip_spike(ax, t: np.ndarray, y: np.ndarray, *, skip: int = 2, factor: float = 1.15) -> None:
     """Keep a panel's scale for what follows its first ``skip`` rows (the t = 0 jump of a
-    control norm dwarfs the rest): a log scale when every value is positive, else the y range ends at ``factor`` × the later maximum when the
-    early peak is more than twice that, and the title says how high the peak went."""
+    control norm dwarfs the rest): a log scale when every value is positive, else the y range
+    ends at ``factor`` × the later maximum when the early peak is more than twice that, and the
+    title says how high the peak went."""
     if y.shape[0] <= skip + 1:
         return
     pos = y[np.isfinite(y)]
@@ -180,7 +181,7 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
         if big:
             ax.add_collection(PolyCollection([c.vertices for c in cells if len(c.vertices) >= 3],
                                              facecolors="none", edgecolors="0.25", linewidths=0.3))
-            ax.add_collection(LineCollection(np.transpose(P[: k + 1], (1, 0, 2)), colors=cols, linewidths=0.3,
+            ax.add_collection(LineCollection(list(np.transpose(P[: k + 1], (1, 0, 2))), colors=cols, linewidths=0.3,
                                              alpha=0.5))
             ax.scatter(P[k, :, 0], P[k, :, 1], s=4, c=cols, lw=0)
             ax.scatter(C[k, :, 0], C[k, :, 1], s=3, c="k", marker="x", lw=0.4)

@@ -25,8 +25,13 @@ FIG_METRICS = (("team_energy", r"team energy $\sum_i\int\|u_i\|^2dt$ (m²/s)"),
 def _legend_row(fig, handles, labels) -> None:
     """The controllers' legend as one row under the title, so it covers neither the title nor
     a panel (the figure's top is kept free for both by the callers' layout rect)."""
-    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.3 / fig.get_figheight()), ncol=min(len(labels), 6),
-               fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.3 / fig.get_figheight()),
+               ncol=min(len(labels), 6), fontsize=8, frameon=False)
+
+
+def _title(fig, text: str) -> None:
+    """The figure's title in the top 0.3 in (the legend row is under it)."""
+    fig.suptitle(text, fontsize=10, y=1.0 - 0.05 / fig.get_figheight(), va="top")
 
 
 def _ok(records: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
@@ -130,7 +135,7 @@ def _against(path: Path, ok: Sequence[Mapping[str, Any]], k: str | None, others:
     handles, labels = axes[0, 0].get_legend_handles_labels()
     what = f"against {param_label(k)}" if k else "by controller"
     note = f" (pooled over {', '.join(param_label(o) for o in others)})" if others else ""
-    fig.suptitle(f"Sweep metrics {what}{note}: mean and 95 % t interval over seeds", fontsize=10, y=1.0 - 0.05 / fig.get_figheight(), va="top")
+    _title(fig, f"Sweep metrics {what}{note}: mean and 95 % t interval over seeds")
     top = 1.0 - 0.55 / fig.get_figheight()  # title and legend row above the panels
     if handles:
         _legend_row(fig, handles, labels)
@@ -169,7 +174,7 @@ def _scatter(path: Path, ok: Sequence[Mapping[str, Any]]) -> Path:
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel(FIG_METRICS[0][1], fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.suptitle("Energy against coverage: every run (dots) and each cell's mean (rings)", fontsize=10, y=1.0 - 0.05 / fig.get_figheight(), va="top")
+    _title(fig, "Energy against coverage: every run (dots) and each cell's mean (rings)")
     _legend_row(fig, handles, labels)
     fig.tight_layout(rect=(0, 0, 1, 1.0 - 0.55 / fig.get_figheight()))
     fig.savefig(path, dpi=110)

@@ -145,6 +145,18 @@ def thesis_energy_table() -> Values:
     return out
 
 
+def _j0_render(v: Values) -> str:
+    lin = max(abs(v["thesis_one_target_linear"]), abs(v["thesis_three_targets_linear"]))
+    return (f"PI team energy within {100 * lin:.1f} % of Table 4.5 on the linear scenarios, "
+            f"{100 * v['thesis_one_target_oscillating']:+.0f} % on the oscillating one")
+
+
+@figure("pi-j0-vs-thesis", _j0_render, atol=1e-4, why="ratios of deterministic energies (≈ 1e-12)")
+def pi_j0_vs_thesis() -> Values:
+    t = thesis_energy_table()
+    return {s: t[s]["pi_thesis_j0"] / t[s]["pi_thesis"] - 1.0 for s in THESIS}
+
+
 @figure("cortes-one-target", lambda v: _f4(v["energy"]))
 def cortes_one_target() -> Values:
     return {"energy": energy("thesis_one_target_linear", "cortes")}
@@ -296,6 +308,67 @@ def faults_survivor_cvt() -> Values:
         why="as faults-loss-table")
 def faults_readme() -> Values:
     return {"silent": faults_loss_table()["silent"]["final"]}
+
+
+@functools.cache
+def _effects(scenario: str, overrides: str = "{}") -> dict[str, Any]:
+    return dict(_run(scenario, "cortes", "{}", overrides)["effects"])
+
+
+def _tracking(v: Values) -> str:
+    return (f"Measured on `thesis_one_target_noisy_tracking` (seed 0, {v['runs']} replays): average NEES "
+            f"{v['anees']:.2f}, inside its 95 % interval [{v['lo']:.2f}, {v['hi']:.2f}] at "
+            f"{100 * v['inside']:.0f} % of the {v['instants']} instants; position RMSE {1e3 * v['rmse_p']:.1f} mm "
+            f"and velocity RMSE {1e3 * v['rmse_v']:.1f} mm/s against a raw σ of {1e3 * v['sigma']:.0f} mm; "
+            f"coverage loss {v['loss']:.2g} s (of H_norm ≈ {v['h']:.2f} over 150 s) against the run that knows "
+            f"the threat exactly. The scenario sets `process_noise = 0` because its threat does move at constant "
+            f"velocity; with the default 1e-6 the same filter is conservative (average NEES "
+            f"{v['anees_default_q']:.1f}, {'outside the interval from below' if v['anees_default_q'] < v['lo'] else 'inside the interval'})")
+
+
+@figure("faults-tracking", _tracking, rtol=1e-2, atol=1e-6,
+        why="a seeded Kalman filter and Monte Carlo: the same random streams on every machine, the linear "
+            "algebra to ≈ 1e-12; 2–3 significant figures published")
+def faults_tracking() -> Values:
+    e = _effects("thesis_one_target_noisy_tracking")
+    tr, mc = e["tracking"], e["tracking"]["monte_carlo"]
+    d = _effects("thesis_one_target_noisy_tracking", _key({"tracking.process_noise": 1e-6}))
+    return {"runs": mc["runs"], "anees": mc["anees_mean"], "lo": mc["bounds_95"][0], "hi": mc["bounds_95"][1],
+            "inside": mc["fraction_inside"], "instants": mc["instants"], "rmse_p": tr["rmse_position"],
+            "rmse_v": tr["rmse_velocity"], "sigma": tr["measurement_sigma"], "loss": e["coverage_loss"],
+            "h": e["H_norm_true_mean"], "anees_default_q": d["tracking"]["monte_carlo"]["anees_mean"]}
+
+
+@figure("faults-tracking-readme", lambda v: f"{1e3 * v['rmse_p']:.1f} mm from {1e3 * v['sigma']:.0f} mm detections",
+        rtol=1e-2, why="as faults-tracking")
+def faults_tracking_readme() -> Values:
+    tr = _effects("thesis_one_target_noisy_tracking")["tracking"]
+    return {"rmse_p": tr["rmse_position"], "sigma": tr["measurement_sigma"]}
+
+
+def _bundled(v: Values) -> str:
+    a, c = v["loss"], v["comms"]
+    settled = (f"largest true error {sci(c['final'])} m at the end (not settled below 0.01 m)" if c["settling"] is None
+               else f"settled below 0.01 m from {c['settling']:.0f} s")
+    return (f"Bundled scenarios (CORTES, 150 s): `thesis_one_target_agent_loss` — coverage loss {a['loss']:.2f} s "
+            f"against five agents with perfect comms, {a['loss_opt']:.2f} s against the four survivors' optimum, "
+            f"H_norm back within 1 % of it {a['recovery']:.0f} s after the loss, {100 * (a['ratio'] - 1):.0f} % more "
+            f"energy; `thesis_one_target_lossy_comms` — {100 * c['delivered']:.0f} % of {c['sent']} messages "
+            f"delivered, information {c['age']:.1f} s old on average, coverage loss {c['loss']:.2f} s and "
+            f"{c['ratio']:.1f} × the energy of the ideal run (stale positions make the team jitter); {settled}.")
+
+
+@figure("faults-bundled", _bundled, rtol=1e-2, atol=1e-6,
+        why="seeded drops and a scripted fault: the same random streams on every machine; 2–3 significant "
+            "figures published")
+def faults_bundled() -> Values:
+    a = _effects("thesis_one_target_agent_loss")
+    c = _effects("thesis_one_target_lossy_comms")
+    return {"loss": {"loss": a["coverage_loss"], "loss_opt": a["coverage_loss_vs_optimum"],
+                     "recovery": a["faults"][0]["recovery_time"], "ratio": a["team_energy_ratio"]},
+            "comms": {"delivered": c["comms"]["delivered_fraction"], "sent": c["comms"]["sent"],
+                      "age": c["comms"]["mean_age"], "loss": c["coverage_loss"], "ratio": c["team_energy_ratio"],
+                      "final": c["true_final_max_error"], "settling": c["true_settling_time"]}}
 
 
 # ------------------------------------------------------------- docs/sweeps.md: the gains study

@@ -271,4 +271,4 @@ def test_cli_refuses_bad_sweeps_before_anything_runs(tmp_path, capsys, extra, me
 def test_sweep_help_shows_a_parameter_sweep(capsys):
     assert _main("sweep", "--help") == 0
     text = capsys.readouterr().out
-    assert "--grid controller.kp=0.25,0.5,1,2" in text and "--backend" in text and "--resume" in text
+    assert "--grid comms.drop=0.1,0.3,0.5" in text and "--backend" in text and "--resume" in text

@@ -358,17 +358,92 @@ def _bundled(v: Values) -> str:
             f"{c['ratio']:.1f} × the energy of the ideal run (stale positions make the team jitter); {settled}.")
 
 
-@figure("faults-bundled", _bundled, rtol=1e-2, atol=1e-6,
-        why="seeded drops and a scripted fault: the same random streams on every machine; 2–3 significant "
-            "figures published")
-def faults_bundled() -> Values:
+def _agent_loss() -> Values:
     a = _effects("thesis_one_target_agent_loss")
+    return {"loss": a["coverage_loss"], "loss_opt": a["coverage_loss_vs_optimum"],
+            "recovery": a["faults"][0]["recovery_time"], "ratio": a["team_energy_ratio"]}
+
+
+def faults_bundled() -> Values:
+    """The two bundled fault/comms scenarios (≈ 35 s CPU: the lossy radio makes every agent
+    partition Ω itself); the test recomputes the agent-loss half (:func:`_agent_loss`)."""
     c = _effects("thesis_one_target_lossy_comms")
-    return {"loss": {"loss": a["coverage_loss"], "loss_opt": a["coverage_loss_vs_optimum"],
-                     "recovery": a["faults"][0]["recovery_time"], "ratio": a["team_energy_ratio"]},
+    return {"loss": _agent_loss(),
             "comms": {"delivered": c["comms"]["delivered_fraction"], "sent": c["comms"]["sent"],
                       "age": c["comms"]["mean_age"], "loss": c["coverage_loss"], "ratio": c["team_energy_ratio"],
                       "final": c["true_final_max_error"], "settling": c["true_settling_time"]}}
+
+
+DROPS = {"execution.mode": "distributed", "comms.drop": 0.5, "comms.latency": 2.0, "sim.duration": 120.0}
+
+
+def _static(seed: int = 0, **ov: Any) -> dict[str, Any]:
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    return dict(run(load_scenario("static_density", ov), "lloyd", seed=seed, progress=False).summary["effects"])
+
+
+def _drops_stats(effects: list[dict[str, Any]]) -> Values:
+    from maacc_mj.sweep.stats import mean_ci
+
+    st = [e["true_settling_time"] for e in effects]
+    conv = [x for x in st if x is not None]
+    ci = mean_ci(conv)
+    return {"n": len(st), "converged": len(conv), "mean": ci["mean"], "lo": ci["ci_low"], "hi": ci["ci_high"],
+            "final": sum(e["true_final_max_error"] for e in effects) / len(effects), "settling": st}
+
+
+FIGURES["faults-bundled"] = Figure(
+    "faults-bundled", faults_bundled, _bundled, rtol=1e-2, atol=1e-6, cheap=False,
+    subset=lambda: {"loss": _agent_loss()},
+    why="seeded drops and a scripted fault: the same random streams on every machine; 2–3 significant "
+        "figures published")
+
+
+def faults_drops() -> Values:
+    """Lloyd on static_density over a lossy radio: 8 seeds of 120 s, the perfect-comms run, and
+    seed 0 for 200 s (k_p = 1 and 0.5) and with 3 s latency and no drops."""
+    import numpy as np
+
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    out = _drops_stats([_static(seed, **DROPS) for seed in range(8)])
+    out["perfect"] = _static(0, **{**DROPS, "comms.drop": 0.0, "comms.latency": 0.0})["true_settling_time"]
+    long = {**DROPS, "sim.duration": 200.0}
+    r = run(load_scenario("static_density", long), "lloyd", progress=False)
+    out["s0_settle"] = r.summary["effects"]["true_settling_time"]
+    out["s0_at60"] = float(r.metrics["true_max_error"][int(np.searchsorted(r.metrics["t"], 60.0))])
+    half = _static(0, **{**long, "controller.kp": 0.5})
+    out["half_settle"], out["half_final"] = half["true_settling_time"], half["true_final_max_error"]
+    out["lat3"] = _static(0, **{**long, "comms.drop": 0.0, "comms.latency": 3.0})["true_settling_time"]
+    return out
+
+
+def faults_drops_subset() -> Values:
+    """Seed 0 of the 8 and the perfect-comms run, for real."""
+    e0 = _static(0, **DROPS)
+    return {"settling0": e0["true_settling_time"],
+            "perfect": _static(0, **{**DROPS, "comms.drop": 0.0, "comms.latency": 0.0})["true_settling_time"]}
+
+
+def _drops(v: Values) -> str:
+    def s(x: float | None) -> str:
+        return "never" if x is None else f"{x:.0f} s"
+    return (f"Lloyd on `static_density` with 50 % drops and 2 s latency (distributed) converges: over {v['n']} "
+            f"seeds of a 120 s run, {v['converged']} reach and keep a largest true error below 0.01 m, at "
+            f"{v['mean']:.1f} s on average (95 % interval [{v['lo']:.1f}, {v['hi']:.1f}] s; {s(v['perfect'])} with "
+            f"perfect communication), ending at {sci(v['final'])} m; seed 0 alone, run for 200 s, stays below "
+            f"0.01 m from {s(v['s0_settle'])} on ({sci(v['s0_at60'])} m at 60 s), and with k_p = 0.5 from "
+            f"{s(v['half_settle'])} ({sci(v['half_final'], 0)} m at 200 s). The full-step law (k_p Δ = 1) is "
+            f"sensitive to late information: with 3 s latency and no drops it takes {s(v['lat3'])}")
+
+
+FIGURES["faults-drops"] = Figure(
+    "faults-drops", faults_drops, _drops, rtol=1e-2, atol=1.0, cheap=False, subset=faults_drops_subset,
+    why="seeded drops (the same streams everywhere); settling times are whole control periods (±1 s), "
+        "2–3 significant figures otherwise")
 
 
 # ------------------------------------------------------------- docs/sweeps.md: the gains study
@@ -567,7 +642,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown figure(s) {unknown}; known: {', '.join(FIGURES)}")
     if not args.from_cache:
-        if any(not FIGURES[n].cheap for n in names):
+        if any(n.startswith("gains-") for n in names):
             print("gains study (240 runs) …", flush=True)
             _GAINS_CACHE["v"] = gains_study(Path(args.gains_dir) if args.gains_dir else None,
                                             images=not args.check)

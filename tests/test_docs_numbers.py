@@ -113,3 +113,21 @@ def test_summary_records_clamped_commands():
         warnings.simplefilter("error", SpeedLimitWarning)
         s = run(load_scenario("thesis_one_target_linear", {"sim.duration": 3.0}), "cortes", progress=False).summary
     assert s["clamped"] == {"commands": 0, "first_t": None, "speed_bound": 4.0}
+
+
+@pytest.mark.physics
+def test_the_lossy_radio_study_subset_recomputes():
+    f = dn.FIGURES["faults-drops"]
+    cached = CACHE["figures"]["faults-drops"]["values"]
+    got = f.subset()
+    d = dn.differences({"settling0": cached["settling"][0], "perfect": cached["perfect"]}, got, f.rtol, f.atol)
+    assert not d, f"faults-drops moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_bundled_fault_scenarios_subset_recomputes():
+    f = dn.FIGURES["faults-bundled"]
+    cached = CACHE["figures"]["faults-bundled"]["values"]
+    got = f.subset()
+    d = dn.differences({"loss": cached["loss"]}, got, f.rtol, f.atol)
+    assert not d, f"faults-bundled moved ({f.why}): {d}; run `make docs`"

@@ -323,7 +323,12 @@ def _tracking(v: Values) -> str:
             f"coverage loss {v['loss']:.2g} s (of H_norm ≈ {v['h']:.2f} over 150 s) against the run that knows "
             f"the threat exactly. The scenario sets `process_noise = 0` because its threat does move at constant "
             f"velocity; with the default 1e-6 the same filter is conservative (average NEES "
-            f"{v['anees_default_q']:.1f}, {'outside the interval from below' if v['anees_default_q'] < v['lo'] else 'inside the interval'})")
+            f"{v['anees_default_q']:.1f}, {_where(v['anees_default_q'], v['lo'], v['hi'])})")
+
+
+def _where(x: float, lo: float, hi: float) -> str:
+    return "outside the interval from below" if x < lo else "outside the interval from above" if x > hi \
+        else "inside the interval"
 
 
 @figure("faults-tracking", _tracking, rtol=1e-2, atol=1e-6,

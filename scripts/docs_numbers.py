@@ -90,7 +90,7 @@ def _run(scenario: str, controller: str, params: str = "{}", overrides: str = "{
     from maacc_mj.scenario import load_scenario
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # a clamp is recorded in summary["clamped"]
+        warnings.simplefilter("ignore")  # a clamp is recorded in summary["clamped"] / ["clamping"]
         r = run(load_scenario(scenario, json.loads(overrides)), controller,
                 params=json.loads(params) or None, progress=False)
     return dict(r.summary)
@@ -183,8 +183,8 @@ def _kv_render(v: Values) -> str:
 def kv2000() -> Values:
     s = _run("thesis_one_target_linear", "cortes", "{}", _key(KV))
     return {"fine": energy("thesis_one_target_linear", "cortes", overrides=KV_FINE),
-            "default_step": float(s["team_energy"]), "clamped": int(s["clamped"]["commands"]),
-            "bound": float(s["clamped"]["speed_bound"])}
+            "default_step": float(s["team_energy"]), "clamped": int(s["clamping"]["commands"]),
+            "bound": float(s["clamping"]["speed_bound"])}
 
 
 def _learner_energy(name: str, scenario: str, controller: str, params: Mapping[str, Any], fmt: str = "{:.2f}") -> None:

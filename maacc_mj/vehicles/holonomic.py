@@ -39,6 +39,7 @@ class Holonomic(VehicleModel):
     mjcf: ClassVar[str] = "agent.xml"
     actuator_names: ClassVar[tuple[str, ...]] = ("vx", "vy")
     physics_step: ClassVar[float] = 0.005  # the thesis tables' step
+    instability_keys: ClassVar[tuple[str, ...]] = ("sim.physics_step", "agents.kv", "agents.mass")
     params: HolonomicParams
 
     def configure_agent(self, agent: "PieceCopy", i: int) -> None:
@@ -83,6 +84,13 @@ class Holonomic(VehicleModel):
             u = u * np.minimum(1.0, vmax / np.maximum(norm, 1e-300))
         world.data.ctrl[world.index.actuators] = u
         return u
+
+    def safety_margin(self, world: "World", speeds: np.ndarray) -> np.ndarray:
+        """How far (m) the disc may be from the single integrator the safety layer assumes: the
+        servo lags the command by its time constant τ = m/kv (+ one step), so a velocity change
+        from v to u costs at most τ ‖v − u‖ ≤ 2 τ max(‖v‖, ‖u‖) of track (maacc_mj.safety)."""
+        tau = self.params.mass / self.params.kv + world.model.opt.timestep
+        return 2.0 * tau * np.asarray(speeds, float)
 
     def containment_speed(self, physics_step: float) -> float:
         """The base bound, divided by the servo's stiffness per step kv·h/m when it exceeds 1: a

@@ -35,8 +35,12 @@ def test_vehicle_keys_are_validated_like_every_other_key():
         parse_scenario(_raw(heding=10.0), "x.toml")
     with pytest.raises(ScenarioError, match="agents.autopilot_rate.*positive"):
         parse_scenario(_raw(autopilot_rate=0.0), "x.toml")
-    with pytest.raises(ScenarioError, match="agents.current_feedforward.*true or false"):
+    with pytest.raises(ScenarioError, match="agents.current_feedforward.*estimated"):
         parse_scenario(_raw(current_feedforward="yes"), "x.toml")
+    # the boolean spelling from before issue 21: true = the oracle, false = off
+    assert parse_scenario(_raw(current_feedforward=True), "x.toml").agents.vehicle_params.current_feedforward == "true"
+    assert parse_scenario(_raw(current_feedforward=False), "x.toml").agents.vehicle_params.current_feedforward == "off"
+    assert parse_scenario(_raw(), "x.toml").agents.vehicle_params.current_feedforward == "estimated"
     raw = _raw(heading=10.0)
     raw["agents"]["vehicle"] = "holonomic"
     with pytest.raises(ScenarioError, match="agents.heading.*unknown key"):
@@ -242,6 +246,7 @@ def test_walls_hold_an_otter_at_full_thrust(heading, current):
     driving north: the hull stops at the wall, its centre stays inside Ω at every step."""
     raw = _raw(heading=math.degrees(heading))
     raw["agents"]["positions"] = [[80.0, 40.0], [20.0, 20.0]]
+    raw["agents"]["collide"] = False  # the wall-contact pruning below is for hulls that do not collide
     raw["environment"] = {"current": list(current)}
     raw["sim"]["duration"] = 30.0
     sc = parse_scenario(raw, "x.toml")

@@ -1,4 +1,4 @@
-"""What the safety layer (issue 20, maacc_mj.safety) costs: wall time of whole runs with
+"""What the safety layer (maacc_mj.safety) costs: wall time of whole runs with
 ``[safety] mode = "cbf"`` against the same runs with it off, and the layer's own time
 (``summary.json``'s ``safety.solve_seconds``: neighbour search, constraints, projections).
 

@@ -40,7 +40,7 @@ STUDIES = [
     ("latency (s), moving threat", "thesis_one_target_linear", "cortes", "comms.latency", [0.0, 1.0, 2.0, 3.0], {}),
 ]
 #: comms.timeout = 0 (never): the figures of docs/faults_study.md were measured before the
-#: default became finite (issue 23); the study varies the radio, not the timeout
+#: default became finite; the study varies the radio, not the timeout
 BASE = {"execution.mode": "distributed", "sim.duration": 120.0, "comms.timeout": 0.0}
 #: a run has converged if its error has stayed below the threshold for at least this long (s)
 SETTLED_FOR = 10.0

@@ -67,8 +67,8 @@ class CommsSpec:
         """The timeout in force (s; None = never): ``timeout`` if given (0 = never), else
         m broadcast periods + :data:`TIMEOUT_LATENCIES` mean latencies, m the number of
         broadcasts a live sender loses all of with probability at most :data:`TIMEOUT_MISS`
-        (drop^m ≤ 1e-4), at least :data:`TIMEOUT_PERIODS` — finite, so a silent loss is noticed
-        (issue 23), and long enough that a live sender is rarely forgotten (10 periods up to
+        (drop^m ≤ 1e-4), at least :data:`TIMEOUT_PERIODS` — finite, so a silent loss is noticed,
+        and long enough that a live sender is rarely forgotten (10 periods up to
         40 % drops, 14 at 50 %, 42 at 80 %). With every message dropped there is nothing to
         time out: never."""
         if self.timeout is not None:

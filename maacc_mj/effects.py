@@ -431,7 +431,7 @@ class Effects:
         lo, hi = res["bounds_95"]
         res["bounds_95"] = [lo, hi]
         # the time average of the M-run averages is an average of M·N NEES values: its interval is
-        # χ²(M·N·dof)/(M·N) (the per-instant one, χ²(M·dof)/M, is for each instant; issue 23)
+        # χ²(M·N·dof)/(M·N) (the per-instant one, χ²(M·dof)/M, is for each instant)
         if res["anees_mean"] is not None:
             a_lo, a_hi = nees_bounds(4, res["runs"] * res["instants"])
             res["bounds_95_time_average"] = [a_lo, a_hi]

@@ -195,7 +195,7 @@ def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], con
     detail = caught[0].strip() if caught else f"{name} (info {int(world.data.warning[kind].lastinfo)})"
     agent = _warning_agent(world, kind) if kind is not None else None
     keys = getattr(getattr(world, "vehicle", None), "instability_keys", ())
-    if keys:  # the cause the user can change (issue 23): the model's keys that make it unstable
+    if keys:  # the cause the user can change: the model's keys that make it unstable
         detail = (f"{detail} (the {getattr(world.vehicle, 'name', 'vehicle')} simulation became unstable; "
                   f"check {', '.join(keys)})")
     raise PhysicsError(source, controller, t, name, detail, agent)

@@ -329,7 +329,7 @@ def load_run(run_dir: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
     return summary, metrics
 
 
-#: what :func:`load_run` requires of a results folder's files (issue 23: validated on load,
+#: what :func:`load_run` requires of a results folder's files (validated on load,
 #: so a damaged or half-written folder is one message naming the file, not a later KeyError)
 SUMMARY_KEYS: dict[str, type | tuple[type, ...]] = {"scenario": str, "controller": str, "seed": int,
                                                     "scenario_definition": dict}

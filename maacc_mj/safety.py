@@ -1,4 +1,4 @@
-"""The safety layer (issue 20): the commanded velocities mapped to the closest safe ones.
+"""The safety layer: the commanded velocities mapped to the closest safe ones.
 
 ``[safety] mode = "cbf"`` adds one :class:`SafetyLayer` hook to the :class:`~maacc_mj.loop.ClosedLoop`,
 *after* every other command hook (the scenario's effects — faults — and the caller's hooks), so

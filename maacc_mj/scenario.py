@@ -638,7 +638,7 @@ def _check_vehicle(source: str, p: Mapping[str, Any]) -> None:
 
 def _check_tide(source: str, p: Mapping[str, Any]) -> None:
     """A tidal current is sampled every physics step: a period shorter than a few steps
-    aliases it (to ≈ 0 at one step per period) — refused (issue 23)."""
+    aliases it (to ≈ 0 at one step per period) — refused."""
     env, h = p["environment"], p["sim"].physics_step
     if not env.steady and env.current_period < TIDE_MIN_STEPS * h:
         raise ScenarioError(source, "environment.current_period",

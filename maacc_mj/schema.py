@@ -117,7 +117,7 @@ class Key:
     choices: tuple[str, ...] = ()  # strings
     nonempty: bool = False         # points: at least one
     doc: str = ""
-    maximum: float | None = None   # numbers: |v| ≤ maximum (a validated range; issue 23)
+    maximum: float | None = None   # numbers: |v| ≤ maximum (a validated range)
     smallest: float | None = None  # numbers: v = 0 or |v| ≥ smallest
 
     def __post_init__(self) -> None:

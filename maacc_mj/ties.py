@@ -1,4 +1,4 @@
-"""The tie rule for coincident or near-coincident generators (issue 23, class 1).
+"""The tie rule for coincident or near-coincident generators.
 
 A Voronoi partition is not defined for two generators at one point, and two generators a
 hair apart give cells of no area and Jacobians ∝ 1/distance. Such generators do occur in

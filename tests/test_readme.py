@@ -55,7 +55,9 @@ def test_no_references_to_documents_outside_the_repository():
     """DESIGN.md and the internal tracker's issue numbers mean nothing to a reader of a clone."""
     bad = re.compile(r"DESIGN\.md|\b[Ii]ssues? #?\d+")
     paths = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "maacc_mj").rglob("*.py")),
-             *sorted((ROOT / "benchmarks").glob("*.py")), *sorted((ROOT / "scripts").glob("*"))]
+             *sorted((ROOT / "benchmarks").glob("*.py")), *sorted((ROOT / "scripts").glob("*")),
+             *sorted((ROOT / "maacc_mj" / "assets" / "scenarios").glob("*.toml")),
+             *sorted((ROOT / "examples").glob("*.py"))]
     hits = [f"{p.relative_to(ROOT)}:{i}" for p in paths if p.is_file()
             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if bad.search(line)]
     assert not hits, hits

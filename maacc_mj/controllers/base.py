@@ -189,7 +189,7 @@ MAX_PARAM = 1e6
 def real_param(name: str, v: Any, *, positive: bool = False, nonneg: bool = False,
                none_ok: bool = False, maximum: float = MAX_PARAM) -> float | None:
     """A controller's numeric parameter, checked, never converted from another kind (a string
-    ``"0.5"`` or ``true`` is refused; issue 23): TypeError/ValueError naming ``name``."""
+    ``"0.5"`` or ``true`` is refused): TypeError/ValueError naming ``name``."""
     if v is None and none_ok:
         return None
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):

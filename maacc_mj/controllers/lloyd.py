@@ -9,7 +9,7 @@ from .base import BaseController, Observation
 class Lloyd(BaseController):
     """Continuous-time Lloyd: u_i = k_p (c_i − p_i) (thesis 2.9, SPEC §4).
 
-    ``age_scaled = true`` (issue 23; distributed execution): agent i's gain is divided by
+    ``age_scaled = true`` (distributed execution): agent i's gain is divided by
     1 + d_i, d_i the mean age of the information on its partition's other members, in control
     periods. The scalar model of a delayed step, x_{k+1} = x_k − g x_{k−d}, is stable only for
     g < 2 sin(π / (2(2d + 1))) (≈ 1.57 / d for large d); the scaled step k_p Δ / (1 + d) stays

@@ -1,4 +1,4 @@
-"""The environments' argument checks (issue 23, classes 5 and 6): every constructor argument,
+"""The environments' argument checks: every constructor argument,
 reset option and action that is wrong raises a ``ValueError`` (``TypeError`` for a wrong kind)
 naming the argument, before anything is built or stepped."""
 from __future__ import annotations

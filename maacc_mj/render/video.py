@@ -75,7 +75,7 @@ class RenderOptions:
     gif_width: int = 320  # GIFs are large: scaled down to this width (never up) ...
     gif_fps: int = 15     # ... and at most this many frames per second
     believed_cells: bool = False  # faults/comms runs: each agent's own (believed) cell too
-    safety_radii: bool = True  # safety-layer runs: each vehicle's safety radius (issue 20)
+    safety_radii: bool = True  # safety-layer runs: each vehicle's safety radius
 
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> "RenderOptions":

@@ -332,7 +332,7 @@ class Otter(VehicleModel):
             warnings.warn(f"{source}: agents.autopilot_rate: {rate:g} Hz is not a whole number of physics steps of "
                           f"{h:g} s; the autopilot runs every {k} steps, at {1.0 / (k * h):g} Hz",
                           ScenarioWarning, stacklevel=2)
-    #: hulls collide with each other unless ``[agents] collide = false`` (issue 20): a failure
+    #: hulls collide with each other unless ``[agents] collide = false``: a failure
     #: of the safety layer shows as a real contact
     collide_default: ClassVar[bool] = True
     #: the safety layer's constraint must allow for the autopilot (maacc_mj.safety)

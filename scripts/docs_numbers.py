@@ -175,8 +175,9 @@ def _kv_render(v: Values) -> str:
     return (f"with a near-ideal actuator (`--set agents.kv=2000 --set sim.physics_step=0.0005`, "
             f"τ = 0.5 ms; the finer step lets the walls hold the same speeds) the same run gives "
             f"{_f4(v['fine'])} — at the default 5 ms step such a stiff actuator is held to "
-            f"{v['bound']:.2g} m/s, {v['clamped']} commands are clamped (a warning, and "
-            f"`summary.json`'s `clamped`) and the run gives {_f4(v['default_step'])} —")
+            f"{v['bound']:.2g} m/s, {v['clamped']} commands are clamped (a warning; "
+            f"`summary.json` says `clamped = true` and counts them in `clamping`) and the run gives "
+            f"{_f4(v['default_step'])} —")
 
 
 @figure("kv2000", _kv_render)

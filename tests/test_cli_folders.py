@@ -62,3 +62,12 @@ def test_render_writes_beside_the_runs_video(tmp_path):
     assert default_video(tmp_path, _ns(width=1280, height=960, camera="oblique")) == \
         tmp_path / "video-1280x960-oblique.mp4"
     assert default_video(tmp_path, _ns(overwrite=True)) == tmp_path / "video.mp4"
+
+
+def test_a_folder_from_an_old_version_without_a_definition_is_replaced(tmp_path):
+    out = tmp_path / "r"
+    assert cli(["run", "static_density", *SHORT, "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    s.pop("scenario_definition")
+    (out / "summary.json").write_text(json.dumps(s))
+    assert cli(["run", "static_density", *SHORT, "--out", str(out)]) == 0

@@ -87,7 +87,7 @@ def check_same_run(out: Path, scenario, controller: str) -> None:
     if old.get("controller") != controller:
         what.append(f"controller {old.get('controller')!r}, not {controller!r}")
     old_def = dict(old.get("scenario_definition") or {})
-    if old_def != new_def:
+    if old_def and old_def != new_def:  # (a summary without one, from an old version: not judged)
         keys = _differing_keys(old_def, new_def)
         what.append(f"scenario {old.get('scenario')!r} with another {', '.join(keys[:4])}"
                     + (f" (and {len(keys) - 4} more)" if len(keys) > 4 else ""))

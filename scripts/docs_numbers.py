@@ -209,6 +209,19 @@ _learner_energy("pi-consistent-guard-osc", "thesis_one_target_oscillating", "maa
                 {"error_model": "consistent"})
 
 
+@figure("learner-are-error", lambda v: f"≈ {sci(v['pi'], 0)} for PI, ≈ {sci(v['nn'], 0)} for NN",
+        rtol=0.0, atol=1e-6, why="differences of nearly equal matrices at round-off: the order of magnitude "
+                                 "is published, and checked only to stay below 1e-6")
+def learner_are_error() -> Values:
+    """The worst relative error of the learned P against SciPy's Riccati solution over the
+    thesis runs (consistent model), per learner."""
+    out: Values = {}
+    for key, c in (("pi", "maacc_pi"), ("nn", "maacc_nn")):
+        out[key] = max(float(_run(sname, c, _key({"error_model": "consistent"}))["max_are_rel_error"])
+                       for sname in THESIS)
+    return out
+
+
 # ------------------------------------------------------------------------ docs/faults.md
 def _fault_scenario(agent: int, *, silent: bool, announce: bool = False, duration: float | None = None,
                     reference: str | None = None) -> Any:

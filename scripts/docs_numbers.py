@@ -31,7 +31,7 @@ import re
 import sys
 import tempfile
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +66,10 @@ class Figure:
 FIGURES: dict[str, Figure] = {}
 
 
-def figure(name: str, render: Callable[[Values], str], **kw: Any) -> Callable[[Callable[[], Values]], Callable[[], Values]]:
+Compute = Callable[[], Values]
+
+
+def figure(name: str, render: Callable[[Values], str], **kw: Any) -> Callable[[Compute], Compute]:
     def deco(fn: Callable[[], Values]) -> Callable[[], Values]:
         FIGURES[name] = Figure(name, fn, render, **kw)
         return fn
@@ -78,7 +81,7 @@ def _key(d: Mapping[str, Any] | None) -> str:
     return json.dumps(dict(d or {}), sort_keys=True)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _run(scenario: str, controller: str, params: str = "{}", overrides: str = "{}") -> dict[str, Any]:
     """One run's summary (memoised: figures that share a run share it)."""
     import warnings
@@ -142,6 +145,18 @@ def thesis_energy_table() -> Values:
     return out
 
 
+def _j0_render(v: Values) -> str:
+    lin = max(abs(v["thesis_one_target_linear"]), abs(v["thesis_three_targets_linear"]))
+    return (f"PI team energy within {100 * lin:.1f} % of Table 4.5 on the linear scenarios, "
+            f"{100 * v['thesis_one_target_oscillating']:+.0f} % on the oscillating one")
+
+
+@figure("pi-j0-vs-thesis", _j0_render, atol=1e-4, why="ratios of deterministic energies (≈ 1e-12)")
+def pi_j0_vs_thesis() -> Values:
+    t = thesis_energy_table()
+    return {s: t[s]["pi_thesis_j0"] / t[s]["pi_thesis"] - 1.0 for s in THESIS}
+
+
 @figure("cortes-one-target", lambda v: _f4(v["energy"]))
 def cortes_one_target() -> Values:
     return {"energy": energy("thesis_one_target_linear", "cortes")}
@@ -160,8 +175,9 @@ def _kv_render(v: Values) -> str:
     return (f"with a near-ideal actuator (`--set agents.kv=2000 --set sim.physics_step=0.0005`, "
             f"τ = 0.5 ms; the finer step lets the walls hold the same speeds) the same run gives "
             f"{_f4(v['fine'])} — at the default 5 ms step such a stiff actuator is held to "
-            f"{v['bound']:.2g} m/s, {v['clamped']} commands are clamped (a warning, and "
-            f"`summary.json`'s `clamped`) and the run gives {_f4(v['default_step'])} —")
+            f"{v['bound']:.2g} m/s, {v['clamped']} commands are clamped (a warning; "
+            f"`summary.json` says `clamped = true` and counts them in `clamping`) and the run gives "
+            f"{_f4(v['default_step'])} —")
 
 
 @figure("kv2000", _kv_render)
@@ -191,6 +207,19 @@ _learner_energy("pi-consistent-noguard-osc", "thesis_one_target_oscillating", "m
                 {"error_model": "consistent", "require_ascent": False})
 _learner_energy("pi-consistent-guard-osc", "thesis_one_target_oscillating", "maacc_pi",
                 {"error_model": "consistent"})
+
+
+@figure("learner-are-error", lambda v: f"≈ {sci(v['pi'], 0)} for PI, ≈ {sci(v['nn'], 0)} for NN",
+        rtol=0.0, atol=1e-6, why="differences of nearly equal matrices at round-off: the order of magnitude "
+                                 "is published, and checked only to stay below 1e-6")
+def learner_are_error() -> Values:
+    """The worst relative error of the learned P against SciPy's Riccati solution over the
+    thesis runs (consistent model), per learner."""
+    out: Values = {}
+    for key, c in (("pi", "maacc_pi"), ("nn", "maacc_nn")):
+        out[key] = max(float(_run(sname, c, _key({"error_model": "consistent"}))["max_are_rel_error"])
+                       for sname in THESIS)
+    return out
 
 
 # ------------------------------------------------------------------------ docs/faults.md
@@ -293,6 +322,147 @@ def faults_survivor_cvt() -> Values:
         why="as faults-loss-table")
 def faults_readme() -> Values:
     return {"silent": faults_loss_table()["silent"]["final"]}
+
+
+@functools.cache
+def _effects(scenario: str, overrides: str = "{}") -> dict[str, Any]:
+    return dict(_run(scenario, "cortes", "{}", overrides)["effects"])
+
+
+def _tracking(v: Values) -> str:
+    return (f"Measured on `thesis_one_target_noisy_tracking` (seed 0, {v['runs']} replays): average NEES "
+            f"{v['anees']:.2f}, inside its 95 % interval [{v['lo']:.2f}, {v['hi']:.2f}] at "
+            f"{100 * v['inside']:.0f} % of the {v['instants']} instants; position RMSE {1e3 * v['rmse_p']:.1f} mm "
+            f"and velocity RMSE {1e3 * v['rmse_v']:.1f} mm/s against a raw σ of {1e3 * v['sigma']:.0f} mm; "
+            f"coverage loss {v['loss']:.2g} s (of H_norm ≈ {v['h']:.2f} over 150 s) against the run that knows "
+            f"the threat exactly. The scenario sets `process_noise = 0` because its threat does move at constant "
+            f"velocity; with the default 1e-6 the same filter is conservative (average NEES "
+            f"{v['anees_default_q']:.1f}, {_where(v['anees_default_q'], v['lo'], v['hi'])})")
+
+
+def _where(x: float, lo: float, hi: float) -> str:
+    return "outside the interval from below" if x < lo else "outside the interval from above" if x > hi \
+        else "inside the interval"
+
+
+@figure("faults-tracking", _tracking, rtol=1e-2, atol=1e-6,
+        why="a seeded Kalman filter and Monte Carlo: the same random streams on every machine, the linear "
+            "algebra to ≈ 1e-12; 2–3 significant figures published")
+def faults_tracking() -> Values:
+    e = _effects("thesis_one_target_noisy_tracking")
+    tr, mc = e["tracking"], e["tracking"]["monte_carlo"]
+    d = _effects("thesis_one_target_noisy_tracking", _key({"tracking.process_noise": 1e-6}))
+    return {"runs": mc["runs"], "anees": mc["anees_mean"], "lo": mc["bounds_95"][0], "hi": mc["bounds_95"][1],
+            "inside": mc["fraction_inside"], "instants": mc["instants"], "rmse_p": tr["rmse_position"],
+            "rmse_v": tr["rmse_velocity"], "sigma": tr["measurement_sigma"], "loss": e["coverage_loss"],
+            "h": e["H_norm_true_mean"], "anees_default_q": d["tracking"]["monte_carlo"]["anees_mean"]}
+
+
+@figure("faults-tracking-readme", lambda v: f"{1e3 * v['rmse_p']:.1f} mm from {1e3 * v['sigma']:.0f} mm detections",
+        rtol=1e-2, why="as faults-tracking")
+def faults_tracking_readme() -> Values:
+    tr = _effects("thesis_one_target_noisy_tracking")["tracking"]
+    return {"rmse_p": tr["rmse_position"], "sigma": tr["measurement_sigma"]}
+
+
+def _bundled(v: Values) -> str:
+    a, c = v["loss"], v["comms"]
+    settled = (f"largest true error {sci(c['final'])} m at the end (not settled below 0.01 m)" if c["settling"] is None
+               else f"settled below 0.01 m from {c['settling']:.0f} s")
+    return (f"Bundled scenarios (CORTES, 150 s): `thesis_one_target_agent_loss` — coverage loss {a['loss']:.2f} s "
+            f"against five agents with perfect comms, {a['loss_opt']:.2f} s against the four survivors' optimum, "
+            f"H_norm back within 1 % of it {a['recovery']:.0f} s after the loss, {100 * (a['ratio'] - 1):.0f} % more "
+            f"energy; `thesis_one_target_lossy_comms` — {100 * c['delivered']:.0f} % of {c['sent']} messages "
+            f"delivered, information {c['age']:.1f} s old on average, coverage loss {c['loss']:.2f} s and "
+            f"{c['ratio']:.1f} × the energy of the ideal run (stale positions make the team jitter); {settled}.")
+
+
+def _agent_loss() -> Values:
+    a = _effects("thesis_one_target_agent_loss")
+    return {"loss": a["coverage_loss"], "loss_opt": a["coverage_loss_vs_optimum"],
+            "recovery": a["faults"][0]["recovery_time"], "ratio": a["team_energy_ratio"]}
+
+
+def faults_bundled() -> Values:
+    """The two bundled fault/comms scenarios (≈ 35 s CPU: the lossy radio makes every agent
+    partition Ω itself); the test recomputes the agent-loss half (:func:`_agent_loss`)."""
+    c = _effects("thesis_one_target_lossy_comms")
+    return {"loss": _agent_loss(),
+            "comms": {"delivered": c["comms"]["delivered_fraction"], "sent": c["comms"]["sent"],
+                      "age": c["comms"]["mean_age"], "loss": c["coverage_loss"], "ratio": c["team_energy_ratio"],
+                      "final": c["true_final_max_error"], "settling": c["true_settling_time"]}}
+
+
+DROPS = {"execution.mode": "distributed", "comms.drop": 0.5, "comms.latency": 2.0, "sim.duration": 120.0}
+
+
+def _static(seed: int = 0, **ov: Any) -> dict[str, Any]:
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    return dict(run(load_scenario("static_density", ov), "lloyd", seed=seed, progress=False).summary["effects"])
+
+
+def _drops_stats(effects: list[dict[str, Any]]) -> Values:
+    from maacc_mj.sweep.stats import mean_ci
+
+    st = [e["true_settling_time"] for e in effects]
+    conv = [x for x in st if x is not None]
+    ci = mean_ci(conv)
+    return {"n": len(st), "converged": len(conv), "mean": ci["mean"], "lo": ci["ci_low"], "hi": ci["ci_high"],
+            "final": sum(e["true_final_max_error"] for e in effects) / len(effects), "settling": st}
+
+
+FIGURES["faults-bundled"] = Figure(
+    "faults-bundled", faults_bundled, _bundled, rtol=1e-2, atol=1e-6, cheap=False,
+    subset=lambda: {"loss": _agent_loss()},
+    why="seeded drops and a scripted fault: the same random streams on every machine; 2–3 significant "
+        "figures published")
+
+
+def faults_drops() -> Values:
+    """Lloyd on static_density over a lossy radio: 8 seeds of 120 s, the perfect-comms run, and
+    seed 0 for 200 s (k_p = 1 and 0.5) and with 3 s latency and no drops."""
+    import numpy as np
+
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    out = _drops_stats([_static(seed, **DROPS) for seed in range(8)])
+    out["perfect"] = _static(0, **{**DROPS, "comms.drop": 0.0, "comms.latency": 0.0})["true_settling_time"]
+    long = {**DROPS, "sim.duration": 200.0}
+    r = run(load_scenario("static_density", long), "lloyd", progress=False)
+    out["s0_settle"] = r.summary["effects"]["true_settling_time"]
+    out["s0_at60"] = float(r.metrics["true_max_error"][int(np.searchsorted(r.metrics["t"], 60.0))])
+    half = _static(0, **{**long, "controller.kp": 0.5})
+    out["half_settle"], out["half_final"] = half["true_settling_time"], half["true_final_max_error"]
+    out["lat3"] = _static(0, **{**long, "comms.drop": 0.0, "comms.latency": 3.0})["true_settling_time"]
+    return out
+
+
+def faults_drops_subset() -> Values:
+    """Seed 0 of the 8 and the perfect-comms run, for real."""
+    e0 = _static(0, **DROPS)
+    return {"settling0": e0["true_settling_time"],
+            "perfect": _static(0, **{**DROPS, "comms.drop": 0.0, "comms.latency": 0.0})["true_settling_time"]}
+
+
+def _drops(v: Values) -> str:
+    def s(x: float | None) -> str:
+        return "never" if x is None else f"{x:.0f} s"
+    return (f"Lloyd on `static_density` with 50 % drops and 2 s latency (distributed) converges: over {v['n']} "
+            f"seeds of a 120 s run, {v['converged']} reach and keep a largest true error below 0.01 m, at "
+            f"{v['mean']:.1f} s on average (95 % interval [{v['lo']:.1f}, {v['hi']:.1f}] s; {s(v['perfect'])} with "
+            f"perfect communication), ending at {sci(v['final'])} m; seed 0 alone, run for 200 s, stays below "
+            f"0.01 m from {s(v['s0_settle'])} on ({sci(v['s0_at60'])} m at 60 s), and with k_p = 0.5 from "
+            f"{s(v['half_settle'])} ({sci(v['half_final'], 0)} m at 200 s). The full-step law (k_p Δ = 1) is "
+            f"sensitive to late information: with 3 s latency and no drops it takes {s(v['lat3'])}")
+
+
+FIGURES["faults-drops"] = Figure(
+    "faults-drops", faults_drops, _drops, rtol=1e-2, atol=1.0, cheap=False, subset=faults_drops_subset,
+    why="seeded drops (the same streams everywhere); settling times are whole control periods (±1 s), "
+        "2–3 significant figures otherwise")
 
 
 # ------------------------------------------------------------- docs/sweeps.md: the gains study
@@ -423,13 +593,14 @@ def rewrite(cache: Mapping[str, Any]) -> list[Path]:
     changed = []
     for doc in documents():
         text = doc.read_text(encoding="utf-8")
+        where = doc.relative_to(ROOT)
 
-        def sub(m: re.Match[str]) -> str:
+        def sub(m: re.Match[str], where: Path = where) -> str:
             name = m.group(1)
             if name not in FIGURES:
-                raise SystemExit(f"{doc.relative_to(ROOT)}: unknown figure {name!r}")
+                raise SystemExit(f"{where}: unknown figure {name!r}")
             if name not in cache["figures"]:
-                raise SystemExit(f"{doc.relative_to(ROOT)}: figure {name!r} not computed yet (run without --from-cache)")
+                raise SystemExit(f"{where}: figure {name!r} not computed yet (run without --from-cache)")
             body = FIGURES[name].render(cache["figures"][name]["values"])
             return f"<!-- docs-numbers:{name} -->{body}<!-- /docs-numbers -->"
 
@@ -490,7 +661,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown figure(s) {unknown}; known: {', '.join(FIGURES)}")
     if not args.from_cache:
-        if any(not FIGURES[n].cheap for n in names):
+        if any(n.startswith("gains-") for n in names):
             print("gains study (240 runs) …", flush=True)
             _GAINS_CACHE["v"] = gains_study(Path(args.gains_dir) if args.gains_dir else None,
                                             images=not args.check)

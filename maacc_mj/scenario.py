@@ -49,7 +49,26 @@ from .vehicles.base import get_vehicle, vehicle_names  # the registry (the packa
 
 @dataclass(frozen=True)
 class WorkspaceSpec:
-    vertices: tuple[tuple[float, float], ...] = key("points", doc="convex polygon, m")
+    """``[workspace]``: the water. ``vertices`` (any simple polygon, m) with optional
+    ``[[workspace.obstacles]]`` (``vertices``, ``name``), or ``geojson`` (a chart file, path
+    relative to the scenario file) in ``crs`` projected about ``origin`` (lon, lat; default
+    the chart's centre) — :mod:`maacc_mj.harbour`, docs/harbours.md. A convex outline
+    without obstacles is today's convex ``Workspace``."""
+
+    vertices: tuple[tuple[float, float], ...] = key("points", (), doc="simple polygon, m")
+    geojson: str = key("string", "", doc="GeoJSON chart of the water, relative to the scenario file")
+    crs: str = key("string", "EPSG:4326", doc="CRS of the GeoJSON (and of positions_crs positions)")
+    origin: tuple[float, float] | None = key("point", None, doc="lon, lat of the local frame's origin")
+    positions_crs: str = key("string", "", doc="CRS of agents.positions, targets' start/points; "
+                             "default: metres in the local frame")
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """One ``[[workspace.obstacles]]`` table: land inside the water (a pier, a moored hull, an island)."""
+
+    vertices: tuple[tuple[float, float], ...] = key("points", doc="simple polygon, m")
+    name: str = key("string", "", doc="default: obstacles[i]")
 
 
 @dataclass(frozen=True)
@@ -225,14 +244,22 @@ class Scenario:
     localization: LocalizationSpec | None = None
     tracking: TrackingSpec | None = None
     environment: EnvironmentSpec = field(default_factory=EnvironmentSpec)
+    #: the folder the scenario file is in (a chart's ``geojson`` path is relative to it)
+    base: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def projection(self) -> Any:
+        """The chart's :class:`~maacc_mj.harbour.Projection` (lon/lat ↔ metres), or None."""
+        return getattr(self.workspace, "projection", None)
 
     def target_paths(self) -> tuple[TargetPath, ...]:
         """The targets' paths; those with ``on_boundary = "stop"`` stop where they would leave Ω."""
         out: list[TargetPath] = []
         for t in self.targets:
             p = t.path
-            if t.on_boundary == "stop":
-                p = BoundedPath.build(p, self.workspace.inside, self.sim.duration)
+            if t.on_boundary == "stop":  # at the outline: obstacles on the way are refused (_check_targets)
+                inside = getattr(self.workspace, "inside_outline", self.workspace.inside)
+                p = BoundedPath.build(p, inside, self.sim.duration)
             out.append(p)
         return tuple(out)
 
@@ -240,7 +267,7 @@ class Scenario:
         """A new, re-validated scenario with dotted-key overrides applied (``controller.kp``)."""
         raw = copy.deepcopy(dict(self.raw))
         apply_overrides(raw, overrides, self.source)
-        return parse_scenario(raw, self.source)
+        return parse_scenario(raw, self.source, base=self.base)
 
     def to_dict(self) -> dict[str, Any]:
         """The validated scenario as plain TOML-like data (for ``summary.json``)."""
@@ -313,17 +340,246 @@ def _parse_name(top: TableReader) -> str:
 NAME_MAX_BYTES = 120
 
 
-def _parse_workspace(source: str, raw: Mapping[str, Any]) -> Any:
+def _parse_workspace(source: str, raw: Mapping[str, Any], chart: Any = None) -> Any:
+    """``[workspace]``: a convex outline without obstacles is today's ``Workspace`` (its own
+    checks, the same errors); anything else is a :class:`~maacc_mj.harbour.Harbour`."""
     from .geometry import Workspace
 
     r = _section(source, raw, "workspace")
-    verts = _read_section(r, WorkspaceSpec).vertices
+    problems = Problems()
+    problems.call(r.check_keys, {*spec_keys(WorkspaceSpec), "obstacles"})
+    spec = problems.call(read_spec, r, WorkspaceSpec)
+    problems.raise_if_any()
+    verts = spec.vertices
+    obstacles_raw = r.table.get("obstacles", [])
+    if spec.geojson:
+        if verts or obstacles_raw:
+            raise r.err("geojson", "give either geojson or vertices (and obstacles), not both")
+        return _chart_workspace(source, raw, r, chart)
+    if spec.positions_crs and spec.origin is None:
+        raise r.err("positions_crs", "needs workspace.origin = [lon, lat] (the local frame's origin) "
+                    "when there is no geojson")
+    if not r.has("vertices"):
+        raise r.err("vertices", "is required (or give geojson)")
     if len(verts) < 3:
         raise r.err("vertices", f"a polygon needs at least 3 vertices, got {len(verts)}")
+    if not isinstance(obstacles_raw, list):
+        raise r.err("obstacles", "must be an array of tables ([[workspace.obstacles]])")
+    if not obstacles_raw:
+        try:
+            return Workspace(np.array(verts))
+        except ValueError as exc:
+            if "not convex" not in str(exc):
+                raise r.err("vertices", str(exc)) from None
+    return _polygon_workspace(source, raw, r, verts, obstacles_raw)
+
+
+def _polygon_workspace(source: str, raw: Mapping[str, Any], r: TableReader, verts: Any,
+                       obstacles_raw: list[Any]) -> Any:
+    from .harbour import LandError, _simple_polygon, build_water
+
+    problems = Problems()
     try:
-        return Workspace(np.array(verts))
-    except ValueError as exc:
-        raise r.err("vertices", str(exc)) from None
+        outline = _simple_polygon(verts, "outline")
+    except LandError as exc:
+        raise r.err("vertices", exc.reason) from None
+    obstacles, keys = [], {}
+    for i, t in enumerate(obstacles_raw):
+        orr = TableReader(source, f"workspace.obstacles[{i}]", t)
+        o = problems.call(_read_obstacle, orr)
+        if o is None:
+            continue
+        name = o.name or f"obstacles[{i}]"
+        keys[name] = orr.prefix
+        try:
+            obstacles.append((name, _simple_polygon(o.vertices, name)))
+        except LandError as exc:
+            problems.add(ScenarioError(source, f"{orr.prefix}.vertices", exc.reason))
+    problems.raise_if_any()
+    try:
+        wp = build_water(outline, obstacles, merge_overlaps=False)
+    except LandError as exc:
+        raise ScenarioError(source, keys.get(exc.where, "workspace.obstacles"),
+                            f"obstacle {exc.where!r} {exc.reason}") from None
+    return _one_water(source, raw, wp, None, "workspace.obstacles")
+
+
+def _read_obstacle(r: TableReader) -> "ObstacleSpec":
+    return read_section(r.source, {r.prefix: r.table}, r.prefix, ObstacleSpec)
+
+
+def _chart_workspace(source: str, raw: Mapping[str, Any], r: TableReader, chart: Any) -> Any:
+    """The water of a GeoJSON chart (already read and projected: :func:`_read_chart`)."""
+    from .geometry import Workspace
+    from .harbour import LandError, build_water, is_convex_polygon
+
+    if chart is None:
+        chart = _read_chart(source, raw)
+    features, proj = chart
+    import shapely
+
+    water, land = [], []
+    for f in features:
+        for k, rings in enumerate(f.polygons):
+            where = f"feature {f.name!r}" + (f" polygon {k}" if len(f.polygons) > 1 else "")
+            try:
+                poly = shapely.Polygon(proj.forward(np.asarray(rings[0], float)),
+                                       [proj.forward(np.asarray(h, float)) for h in rings[1:]])
+            except (ValueError, TypeError, IndexError) as exc:
+                raise r.err("geojson", f"{where}: not a polygon ({exc})") from None
+            if not poly.is_valid:
+                from shapely.validation import explain_validity
+
+                raise r.err("geojson", f"{where} is not a simple polygon: {explain_validity(poly)}")
+            (water if f.kind == "water" else land).append((f.name, poly))
+    outline = shapely.union_all([p for _, p in water])
+    holes = []
+    for g in getattr(outline, "geoms", [outline]):
+        holes += [shapely.Polygon(ring) for ring in g.interiors]
+    outline_parts = list(getattr(outline, "geoms", [outline]))
+    if len(outline_parts) == 1 and not land and not holes and is_convex_polygon(outline_parts[0]):
+        ring = np.asarray(outline_parts[0].exterior.coords)[:-1]
+        return Workspace(ring)
+    named_holes = [(f"island {k}", h) for k, h in enumerate(holes)]
+    try:
+        outer = shapely.union_all([shapely.Polygon(g.exterior) for g in outline_parts])
+        wp = build_water(outer, [*land, *named_holes] if len(outline_parts) == 1 else land, merge_overlaps=True)
+        if len(outline_parts) > 1:  # several water features' holes: subtract after the union
+            wp.parts = [q for part in wp.parts for q in getattr(part.intersection(outline), "geoms",
+                                                               [part.intersection(outline)]) if q.area > 0]
+    except LandError as exc:
+        raise r.err("geojson", f"land feature {exc.where!r} {exc.reason}") from None
+    for note in wp.merged:
+        warnings.warn(f"{source}: workspace.geojson: {note}", ScenarioWarning, stacklevel=2)
+    return _one_water(source, raw, wp, proj, "workspace.geojson")
+
+
+def _one_water(source: str, raw: Mapping[str, Any], wp: Any, proj: Any, key_: str) -> Any:
+    """The Harbour of ``wp``, or the error naming the water parts no agent can reach."""
+    from .harbour import assign_parts, harbour_from_parts, part_label
+
+    if not wp.parts:
+        raise ScenarioError(source, key_, "the obstacles cover all of the water")
+    if len(wp.parts) > 1:
+        pos = _raw_agent_positions(raw)
+        counts = np.zeros(len(wp.parts), int)
+        if pos is not None and len(pos):
+            k = assign_parts(wp.parts, pos)
+            counts = np.bincount(k[k >= 0], minlength=len(wp.parts))
+        main = int(np.argmax(counts)) if counts.any() else int(np.argmax([p.area for p in wp.parts]))
+        problems = Problems()
+        for k, part in enumerate(wp.parts):
+            if k == main:
+                continue
+            why = ("no agent can reach it" if counts[k] == 0 else
+                   f"{counts[k]} agent(s) start there, cut off from the {counts[main]} in {part_label(wp.parts[main], proj)}")
+            problems.add(ScenarioError(source, key_, f"the land splits the water into {len(wp.parts)} parts: "
+                                       f"part {k} ({part_label(part, proj)}) is cut off and {why}; "
+                                       f"the water must be one connected part (open a passage, or remove the part)"))
+        problems.raise_if_any()
+    h = harbour_from_parts(wp, proj)
+    for note in wp.merged:
+        if key_ != "workspace.geojson":
+            warnings.warn(f"{source}: {key_}: {note}", ScenarioWarning, stacklevel=3)
+    return h
+
+
+def _raw_agent_positions(raw: Mapping[str, Any]) -> np.ndarray | None:
+    """``agents.positions`` as an (n, 2) array if they read as numbers (else None: [agents] reports it)."""
+    try:
+        pos = np.asarray(raw["agents"]["positions"], float)
+        return pos if pos.ndim == 2 and pos.shape[1] == 2 else None
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _read_chart(source: str, raw: Mapping[str, Any], base: Any = None) -> Any:
+    """(GeoJSON features, Projection) of ``[workspace] geojson`` / ``positions_crs``, or None
+    when the scenario is metric. The origin defaults to the chart's bounding-box centre."""
+    from .harbour import LandError, Projection, load_geojson_file, read_geojson
+
+    ws = raw.get("workspace", {})
+    if not isinstance(ws, Mapping) or not (ws.get("geojson") or ws.get("positions_crs")):
+        return None
+    r = TableReader(source, "workspace", ws)
+    spec = read_spec(r, WorkspaceSpec)
+    features: list[Any] = []
+    if spec.geojson:
+        if base is None:
+            base = FsPath(source).parent
+        path = base / spec.geojson
+        try:
+            data = load_geojson_file(path)
+        except FileNotFoundError:
+            raise r.err("geojson", f"no such file: {spec.geojson!r} (relative to the scenario's folder {base})") from None
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise r.err("geojson", f"{spec.geojson!r} is not a readable GeoJSON file: {exc}") from None
+        try:
+            features = read_geojson(data)
+        except LandError as exc:
+            raise r.err("geojson", f"{spec.geojson!r}: {exc}") from None
+    origin = spec.origin
+    try:
+        if origin is None:
+            if not features:
+                raise r.err("origin", "is required with positions_crs when there is no geojson")
+            pts = np.concatenate([np.asarray(ring, float).reshape(-1, 2) for f in features
+                                  for poly in f.polygons for ring in poly])
+            centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            origin = _to_lonlat(spec.crs, centre)
+        proj = Projection.make(spec.crs, origin)
+    except ScenarioError:
+        raise
+    except Exception as exc:  # pyproj's CRSError and friends
+        raise r.err("crs", f"cannot set up the projection from {spec.crs!r} about origin {origin}: {exc}") from None
+    return features, proj
+
+
+def _to_lonlat(crs: str, pt: np.ndarray) -> tuple[float, float]:
+    from pyproj import CRS, Transformer
+
+    t = Transformer.from_crs(CRS.from_user_input(crs), CRS.from_epsg(4326), always_xy=True)
+    lon, lat = t.transform(float(pt[0]), float(pt[1]))
+    return float(lon), float(lat)
+
+
+def _metric_positions(source: str, raw: Mapping[str, Any], chart: Any) -> Mapping[str, Any]:
+    """``raw`` with agents' positions and targets' ``start``/``points`` projected to metres
+    when ``[workspace] positions_crs`` is set (velocities, speeds, amplitudes stay in m/s, m)."""
+    ws = raw.get("workspace", {})
+    pcrs = ws.get("positions_crs") if isinstance(ws, Mapping) else None
+    if not pcrs or chart is None:
+        return raw
+    from pyproj import CRS, Transformer
+
+    proj = chart[1]
+    try:
+        t = Transformer.from_crs(CRS.from_user_input(pcrs), CRS.from_proj4(proj.local), always_xy=True)
+    except Exception as exc:
+        raise ScenarioError(source, "workspace.positions_crs", f"unknown CRS {pcrs!r}: {exc}") from None
+
+    def conv(v: Any) -> Any:
+        try:
+            a = np.asarray(v, float)
+        except (TypeError, ValueError):
+            return v  # the section's parser reports it
+        if a.ndim == 1 and a.shape == (2,):
+            return list(map(float, t.transform(a[0], a[1])))
+        if a.ndim == 2 and a.shape[1] == 2:
+            x, y = t.transform(a[:, 0], a[:, 1])
+            return [[float(p), float(q)] for p, q in zip(x, y)]
+        return v
+
+    out = copy.deepcopy(dict(raw))
+    ag = out.get("agents")
+    if isinstance(ag, dict) and "positions" in ag:
+        ag["positions"] = conv(ag["positions"])
+    for tg in out.get("targets", []) if isinstance(out.get("targets"), list) else []:
+        if isinstance(tg, dict):
+            for k in ("start", "points"):
+                if k in tg:
+                    tg[k] = conv(tg[k])
+    return out
 
 
 def _coincident_pairs(p: np.ndarray, r: float) -> set[tuple[int, int]]:
@@ -458,9 +714,11 @@ def _check_agents_inside(source: str, p: Mapping[str, Any]) -> None:
     ws, pos = p["workspace"], p["agents"].positions
     inside = ws.inside(np.array(pos))
     problems = Problems()
+    land = getattr(ws, "land_at", None)
     for i in np.flatnonzero(~inside).tolist():
+        where = "outside the workspace polygon" if land is None else f"on land ({land(pos[i])})"
         problems.add(ScenarioError(source, f"agents.positions[{i}]",
-                                   f"agent {i} at {list(pos[i])} is outside the workspace polygon "
+                                   f"agent {i} at {list(pos[i])} is {where} "
                                    f"(by {ws.distance_outside(np.array(pos[i])):.3g} m)"))
     problems.raise_if_any()
 
@@ -492,6 +750,8 @@ def _check_targets(source: str, p: Mapping[str, Any]) -> None:
                                            f"({arr[k].tolist()}): check its keys ({keys})"))
                 break
         else:
+            if hasattr(ws, "first_land_crossing"):
+                problems.call(_check_target_land, source, h, tgt, ws, T)
             d0 = float(ws.distance_outside(np.asarray(tgt.start, float)))
             if d0 > reach:
                 dmin = float(ws.distance_outside(pos).min())
@@ -502,6 +762,34 @@ def _check_targets(source: str, p: Mapping[str, Any]) -> None:
                               f"workspace, beyond the reach of its risk ({NEAR_SIGMAS:g} β = {reach:.3g} m): it is "
                               f"invisible at t = 0, {fate}", ScenarioWarning, stacklevel=2)
     problems.raise_if_any()
+
+
+#: a target path is checked against the land at this spacing (× the smallest obstacle's size)
+LAND_SAMPLES_PER_OBSTACLE = 8
+
+
+def _check_target_land(source: str, h: int, tgt: Any, ws: Any, T: float) -> None:
+    """Non-convex water: a target must not start on land nor cross an obstacle before it
+    stops (``on_boundary = "stop"``: at the outline) or the run ends. Refused, not routed:
+    the path is the user's script, and a threat that sails through a pier is a mistake in it."""
+    if not ws.inside(np.asarray([tgt.start], float))[0]:
+        raise ScenarioError(source, f"targets[{h}].start", f"target {h} starts on land "
+                            f"({ws.land_at(tgt.start)}) at {list(tgt.start)}")
+    path = BoundedPath.build(tgt.path, ws.inside_outline, T) if tgt.on_boundary == "stop" else tgt.path
+    sizes = [float(np.min(np.ptp(v, axis=0))) for _, v in ws.obstacles] or [ws.diameter_scale]
+    ts = np.linspace(0.0, T, PATH_SAMPLES)
+    pos = np.asarray(path.positions(ts), float)
+    step = float(np.max(np.linalg.norm(np.diff(pos, axis=0), axis=1))) if len(pos) > 1 else 0.0
+    dense = int(min(200_000, max(PATH_SAMPLES, PATH_SAMPLES * step * LAND_SAMPLES_PER_OBSTACLE / max(min(sizes), 1e-9))))
+    if dense > PATH_SAMPLES:
+        ts = np.linspace(0.0, T, dense)
+        pos = np.asarray(path.positions(ts), float)
+    hit = ws.first_land_crossing(pos)
+    if hit is not None:
+        k, name, p = hit
+        raise ScenarioError(source, f"targets[{h}]", f"target {h}'s {tgt.kind!r} path crosses land (obstacle "
+                            f"{name!r}) near ({p[0]:.4g}, {p[1]:.4g}) m at t ≈ {ts[k]:.4g} s: paths are not routed "
+                            f"around obstacles; move its start or waypoints, or let it stop at the shore")
 
 
 #: the coverage integrals (∫φ, ∫qφ, ∫f φ q qᵀ, ... over Ω) must stay far from float overflow
@@ -549,7 +837,7 @@ CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], 
 )
 
 
-def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>", base: Any = None) -> Scenario:
     """Validate a TOML-like mapping into a :class:`Scenario` (see the module docstring).
 
     Every section is parsed on its own and the checks across sections run on those that
@@ -562,14 +850,22 @@ def parse_scenario(raw: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     missing = [s for s in REQUIRED_SECTIONS if s not in raw]
     for section in missing:
         problems.add(ScenarioError(source, section, "section is required"))
-    parts = {field_: problems.call(parse, source, raw)
+    # a chart (GeoJSON, lon/lat positions): read and projected once; positions become metres
+    chart = problems.call(_read_chart, source, raw, base) if "workspace" in raw else None
+    metric = problems.call(_metric_positions, source, raw, chart)
+    metric = raw if metric is None else metric
+    parts = {field_: problems.call(_parse_workspace, source, metric, chart) if field_ == "workspace"
+             else problems.call(parse, source, metric)
              for field_, parse in PARSERS.items() if field_ not in missing}
+    if chart is None and "workspace" in parts and isinstance(raw.get("workspace"), Mapping) \
+            and raw["workspace"].get("geojson"):
+        parts["workspace"] = None  # the chart could not be read (reported)
     for needs, check in CHECKS:
         if all(parts.get(f) is not None for f in needs):
             problems.call(check, source, parts)
     problems.raise_if_any()
     return Scenario(name=name, source=source, description=description,
-                    raw=MappingProxyType(copy.deepcopy(dict(raw))), **parts)
+                    raw=MappingProxyType(copy.deepcopy(dict(raw))), base=base, **parts)
 
 
 def _check_finite(source: str, key: str, v: Any) -> None:
@@ -619,10 +915,21 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], source: s
 def load_scenario(path: str | FsPath | Traversable, overrides: Mapping[str, Any] | None = None) -> Scenario:
     """Read, override and validate a scenario file. Bundled names (``thesis_one_target_linear``) work too."""
     source = str(path)
-    raw = read_toml_file(resolve_scenario_path(path), source)
+    resolved = resolve_scenario_path(path)
+    raw = read_toml_file(resolved, source)
     if overrides:
         apply_overrides(raw, overrides, source)
-    return parse_scenario(raw, source)
+    return parse_scenario(raw, source, base=_folder_of(resolved))
+
+
+def _folder_of(path: Any) -> Any:
+    """The folder of a scenario file (a path, or a bundled resource: its package folder)."""
+    parent = getattr(path, "parent", None)
+    if parent is not None:
+        return parent
+    from importlib import resources
+
+    return resources.files("maacc_mj.assets") / "scenarios"
 
 
 def as_scenario(scenario: "str | FsPath | Scenario", overrides: Mapping[str, Any] | None = None) -> Scenario:
@@ -653,5 +960,5 @@ def resolve_scenario_path(path: str | FsPath | Traversable) -> FsPath | Traversa
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_scenario", "parse_value",
            "apply_overrides", "bundled_scenarios", "as_scenario", "AgentsSpec", "DensitySpec",
-           "SensingSpec", "SimSpec", "ControllerSpec", "RenderSpec", "TargetSpec", "WorkspaceSpec",
+           "SensingSpec", "SimSpec", "ControllerSpec", "RenderSpec", "TargetSpec", "WorkspaceSpec", "ObstacleSpec",
            "EnvironmentSpec"]

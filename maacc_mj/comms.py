@@ -201,7 +201,10 @@ class Network:
 def _line_of_sight(p: np.ndarray, workspace: Any) -> np.ndarray:
     """(n, n) bool: the segment p_i–p_j stays inside Ω (checked at its end points and 16
     interior points; exact for the convex workspaces of today, where it is always true for
-    agents inside Ω)."""
+    agents inside Ω). In non-convex water the segment must not cross land or an obstacle
+    (exactly, with shapely; a segment along the shore is clear)."""
+    if hasattr(workspace, "segments_clear"):  # non-convex water: land and obstacles block (exact, shapely)
+        return workspace.segments_clear(p[:, None, :], p[None, :, :])
     s = np.linspace(0.0, 1.0, 18)
     seg = p[:, None, None, :] + s[None, None, :, None] * (p[None, :, None, :] - p[:, None, None, :])
     inside = workspace.contains(seg.reshape(-1, 2), tol=1e-9).reshape(len(p), len(p), len(s))

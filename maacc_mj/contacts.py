@@ -52,8 +52,11 @@ class WallContacts:
     def __init__(self, model: "mujoco.MjModel", index: "AgentIndex", workspace, collide: bool):
         self.model, self.collide = model, bool(collide)
         n = index.n_agents
-        A, b = workspace.halfplanes()  # unit outward normals: q ∈ Ω ⇔ A q ≤ b
-        self._A, self._b = A, b
+        #: non-convex water (maacc_mj.harbour.Harbour): clearance is the distance to its land
+        self._land = workspace if hasattr(workspace, "wall_edges") else None
+        if self._land is None:
+            A, b = workspace.halfplanes()  # unit outward normals: q ∈ Ω ⇔ A q ≤ b
+            self._A, self._b = A, b
         bodies = np.asarray(index.bodies)
         geoms, owner = [], []
         for i, body in enumerate(bodies):
@@ -83,6 +86,8 @@ class WallContacts:
         """(n,) distance (m) from each agent's collision extent to the nearest edge line of Ω
         (negative when it overlaps one)."""
         p = np.asarray(positions, float)
+        if self._land is not None:  # every wall box lies in the land, behind the edges
+            return self._land.clearance(p) - self.extent
         return (self._b[None, :] - p @ self._A.T).min(axis=1) - self.extent
 
     def update(self, positions: np.ndarray, reach: np.ndarray | None) -> None:

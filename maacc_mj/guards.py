@@ -73,21 +73,24 @@ class ContainmentError(RunError):
     """An agent's position left the workspace Ω during a physics step."""
 
     def __init__(self, source: str, controller: str, t: float, agent: int, position: Any, outside: float,
-                 speed_bound: float | None = None):
+                 speed_bound: float | None = None, land: str | None = None):
         self.agent = int(agent)
         self.position = [float(x) for x in position]
         self.outside, self.speed_bound = float(outside), speed_bound
+        #: non-convex water: which land the agent is on (``obstacle 'pier'``, ...)
+        self.land = land
         hint = "" if speed_bound is None else (
             f"; the walls hold hulls commanded up to {speed_bound:.3g} m/s (commands are clamped to it), "
             f"so something pushed harder: a stiff vehicle (kv, max_force), a collision with another "
             f"agent, or a hook moving agents")
+        what = "left the workspace" if land is None else f"is on land ({land})"
         super().__init__(source, controller, t,
-                         f"agent {self.agent} left the workspace: at ({self.position[0]:.4f}, "
+                         f"agent {self.agent} {what}: at ({self.position[0]:.4f}, "
                          f"{self.position[1]:.4f}) m, {self.outside:.3g} m outside Ω{hint}", (self.agent,))
 
     def __reduce__(self):
         return (type(self), (self.source, self.controller, self.t, self.agent, self.position, self.outside,
-                             self.speed_bound))
+                             self.speed_bound, self.land))
 
 
 class PhysicsError(RunError):
@@ -123,6 +126,9 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
     (steps, n, 2) outside ``workspace``: beyond an edge's line by more than the workspace's
     boundary tolerance (``Workspace.boundary_tol``, the one rule of ``Workspace.inside``)."""
     q = np.asarray(positions, dtype=float)
+    if hasattr(workspace, "land_at"):  # non-convex water (maacc_mj.harbour.Harbour): land, obstacles
+        _check_land(workspace, q, times, controller, speed_bound, source)
+        return
     A, b = workspace.halfplanes()
     tol = float(getattr(workspace, "boundary_tol", 0.0))
     qx, qy = q[..., 0], q[..., 1]
@@ -143,6 +149,22 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
     outside = float(worst[first])
     raise ContainmentError(source, controller, float(times[s]), int(i), p,
                            outside if np.isfinite(outside) else np.inf, speed_bound)
+
+
+def _check_land(water: Any, q: np.ndarray, times: np.ndarray, controller: str, speed_bound: float | None,
+                source: str) -> None:
+    """:func:`check_containment` in non-convex water: every point in the water (closed, to
+    its boundary tolerance), else the error names the land the first one is on."""
+    flat = q.reshape(-1, 2)
+    ok = water.inside(flat)
+    if ok.all():
+        return
+    first = int(np.argmax(~ok))
+    s, i = divmod(first, q.shape[1])
+    p = q[s, i]
+    outside = float(water.distance_outside(p[None])[0]) if np.isfinite(p).all() else np.inf
+    land = water.land_at(p) if np.isfinite(p).all() else "not a finite position"
+    raise ContainmentError(source, controller, float(times[s]), int(i), p, outside, speed_bound, land)
 
 
 # --------------------------------------------------------------------------- MuJoCo warnings

@@ -330,6 +330,32 @@ class Harbour:
             out.append(np.stack([ring, np.roll(ring, -1, axis=0)], axis=1))
         return np.concatenate(out)
 
+    def wall_edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """(edges (k, 2, 2), unit normals (k, 2) pointing from the water into the land)."""
+        e = self.edges()
+        d = e[:, 1] - e[:, 0]
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        right = np.stack([d[:, 1], -d[:, 0]], axis=1)
+        n_out = len(self.vertices)
+        normals = right.copy()
+        normals[n_out:] *= -1.0  # an obstacle's own CCW edges have its land on their left
+        return e, normals
+
+    def land_depth(self, a: np.ndarray, b: np.ndarray, normal: np.ndarray, want: float) -> float:
+        """The largest thickness ≤ ``want`` (halving) of the rectangle on a–b extending along
+        ``normal`` that stays in the land (meets the water in no area): a wall box there
+        cannot stick out into the water on the other side of a thin pier."""
+        import shapely
+
+        th = float(want)
+        L = float(np.linalg.norm(b - a))
+        for _ in range(40):
+            rect = shapely.Polygon([a, b, b + normal * th, a + normal * th])
+            if shapely.intersection(self.polygon, rect).area <= 1e-9 * L * th:
+                return th
+            th *= 0.5
+        return th
+
     def contains(self, points: Any, tol: float = 0.0) -> np.ndarray:
         """(...,) in the water (closed) or within ``tol`` metres of it."""
         import shapely

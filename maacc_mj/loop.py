@@ -47,6 +47,7 @@ from .guards import (
     warn_speed_limited,
     warning_counts,
 )
+from .harbour import is_harbour
 from .partition import CoverageState, compute_coverage
 from .scenario import Scenario
 from .world import StepLog, World
@@ -181,7 +182,13 @@ class ClosedLoop:
         """The coverage quantities of SPEC §2–3 for ``positions`` and ``density`` at ``t`` in
         this run's workspace, sensing and accuracy (``[sim] partition_rtol``): every partition
         of a run goes through here."""
-        return compute_coverage(positions, self.scenario.workspace, density, sensing=self.sensing, t=t,
+        ws = self.scenario.workspace
+        if is_harbour(ws):  # non-convex water: geodesic cells (maacc_mj.geodesic); convex: untouched
+            from .geodesic import compute_geodesic_coverage
+
+            return compute_geodesic_coverage(positions, ws.water, density, self.sensing, t,
+                                             rtol=self.scenario.sim.partition_rtol)
+        return compute_coverage(positions, ws, density, sensing=self.sensing, t=t,
                                 rtol=self.scenario.sim.partition_rtol)
 
     def coverage(self, positions: np.ndarray, t: float) -> CoverageState:

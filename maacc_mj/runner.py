@@ -120,6 +120,51 @@ def resolve_controller(scenario: Scenario, controller: str | Any | None = None,
     return ctrl, controller_name(ctrl, cname), cparams
 
 
+#: what each coverage-state requirement of a controller (``requires``) is, for messages
+REQUIREMENTS = {"centroids": "the centroid error (c_i − p_i, geodesically p_i + G_i)",
+                "dcdt": "∂_t of the centroid (∂_t c_i)", "dmdt": "∂_t of the cell mass (∂_t m_i)",
+                "jacobian": "the Jacobian blocks ∂c_i/∂p_j of the centroid term"}
+
+
+def geodesic_provides() -> frozenset[str]:
+    """What the geodesic partition (:mod:`maacc_mj.geodesic`) provides of :data:`REQUIREMENTS`:
+    its ``PROVIDES`` if it says, else what its state's fields carry."""
+    import dataclasses
+
+    from . import geodesic
+
+    declared = getattr(geodesic, "PROVIDES", None)
+    if declared is not None:
+        return frozenset(declared)
+    cls = geodesic.GeodesicCoverageState
+    names = ({f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set(dir(cls)))
+    have = {"centroids"}
+    if {"dcdt", "plain_dcdt"} & names:
+        have.add("dcdt")
+    if {"dmdt", "plain_dmdt"} & names:
+        have.add("dmdt")
+    if {"jac_blocks", "plain_jac_blocks"} & names:
+        have.add("jacobian")
+    return frozenset(have)
+
+
+def check_supported(ctrl: Any, cname: str, scenario: Scenario) -> None:
+    """Refuse, before the run, a controller whose law cannot be posed on the geodesic
+    partition of non-convex water (naming it and what is missing); convex water: nothing."""
+    from .harbour import is_harbour
+
+    if not is_harbour(scenario.workspace):
+        return
+    need = tuple(getattr(ctrl, "requires", ("centroids",)))
+    missing = [r for r in need if r not in geodesic_provides()]
+    if missing:
+        what = "; ".join(REQUIREMENTS.get(m, m) for m in missing)
+        raise ScenarioError(scenario.source, "controller.name",
+                            f"controller {cname!r} cannot run in non-convex water: its law needs {what}, "
+                            f"which the geodesic partition does not provide (docs/controllers.md, "
+                            f"'Non-convex water'); use lloyd, energy_efficient or cortes")
+
+
 def start_controller(ctrl: Any, cname: str, loop: ClosedLoop, seed: int) -> ControllerContext:
     """``ctrl.reset`` with the run's context: the run's seeded generator and a plant probe on
     ``loop`` (failures name the controller)."""
@@ -213,6 +258,7 @@ def run(
     kind = getattr(ctrl, "centroid", "generalized")
     if kind not in CENTROID_KINDS:
         raise ControllerError(cname, 0.0, f"its centroid is {kind!r}, not one of {', '.join(CENTROID_KINDS)}")
+    check_supported(ctrl, cname, scenario)
     from . import budget
     from .outputs import check_out_dir
 

@@ -167,6 +167,7 @@ class RenderSpec:
                             doc="multiplies the overlay line widths (cell edges, outline, trails)")
     centroid_scale: float = key("number", 1.0, nonneg=True,
                                 doc="multiplies the centroid markers' size (0 hides them)")
+    paths: bool = key("boolean", False, doc="non-convex water: draw each agent's geodesic path to its goal")
 
     def trails(self, n_agents: int) -> float:
         """The trail length (s) for ``n_agents`` agents: ``trail_seconds`` or its default."""

@@ -13,11 +13,13 @@ Facts this relies on (measured, DESIGN.md): planar bodies on slide joints, gravi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from .contacts import WallContacts
+from .harbour import is_harbour
 from .resources import mjcf_text
 from .targets import TargetPath, targets_positions, targets_state
 from .vehicles.base import WALL_BIT, VehicleModel, get_vehicle
@@ -91,7 +93,7 @@ def build_spec(scenario, vehicle: VehicleModel | None = None) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_string(mjcf_text("scene.xml"))
     spec.option.timestep = scenario.sim.physics_step
     ws = scenario.workspace
-    verts = np.asarray(ws.vertices)
+    verts = np.asarray(ws.vertices)  # non-convex water: its outline
     center = verts.mean(axis=0)
     extent = float(np.max(verts.max(axis=0) - verts.min(axis=0)))
 
@@ -99,6 +101,9 @@ def build_spec(scenario, vehicle: VehicleModel | None = None) -> mujoco.MjSpec:
     water.size = [extent, extent, 0.1]
     water.pos = [center[0], center[1], 0.0]
 
+    if is_harbour(ws):  # non-convex water: finite walls on the land side of every edge
+        add_land_walls(spec, ws, scenario.sim.physics_step, scenario.agents.radius)
+        verts = np.zeros((0, 2))
     # One box wall outside each edge (DESIGN.md): inner face on the edge, overlapping corners.
     for k in range(len(verts)):
         a, b = verts[k], verts[(k + 1) % len(verts)]
@@ -113,7 +118,8 @@ def build_spec(scenario, vehicle: VehicleModel | None = None) -> mujoco.MjSpec:
             pos=[mid[0], mid[1], WALL_HEIGHT], quat=[np.cos(ang / 2), 0, 0, np.sin(ang / 2)],
             rgba=[0.45, 0.42, 0.38, 1], contype=WALL_BIT, conaffinity=0,
         )
-    add_containment_walls(spec, verts, scenario.sim.physics_step, WALL_PLANE_OFFSET * scenario.agents.radius)
+    if len(verts):
+        add_containment_walls(spec, verts, scenario.sim.physics_step, WALL_PLANE_OFFSET * scenario.agents.radius)
 
     vehicle.add_agents(spec, mujoco.MjSpec.from_string(mjcf_text(vehicle.mjcf)), scenario.agents.n)
 
@@ -172,6 +178,45 @@ def add_containment_walls(spec: mujoco.MjSpec, verts: np.ndarray, physics_step: 
             pos=[*(0.5 * (a + b) - offset * z[:2]), 0.0], quat=quat, contype=WALL_BIT, conaffinity=0, group=3,
             rgba=[0, 0, 0, 0], priority=1, solref=solref, solimp=WALL_SOLIMP,
         )
+
+
+#: land walls (non-convex water): wanted thickness in hull radii (thinner where the land is,
+#: :meth:`~maacc_mj.harbour.Harbour.land_depth`) and half-height in hull radii (at least WALL_HEIGHT)
+LAND_WALL_RADII = 4.0
+LAND_WALL_HEIGHT_RADII = 1.0
+#: land walls' colour (also the renderer's land)
+LAND_RGBA = [0.55, 0.50, 0.42, 1.0]
+
+
+def add_land_walls(spec: mujoco.MjSpec, harbour: Any, physics_step: float, radius: float) -> int:
+    """The walls of non-convex water: one box per edge of the outline and of every obstacle,
+    its water face exactly on the edge, spanning the edge, extending into the land by
+    :data:`LAND_WALL_RADII` hull radii or less where the land is thinner (a pier narrower
+    than that: the box never sticks out into the water beyond). Half-spaces cannot be used
+    (they would cut the water on the other side of a pier).
+
+    Nothing tunnels at the containment speed: a box's contact pushes a hull back to the
+    water side until the hull's centre passes the box's mid-plane, i.e. for a penetration
+    up to r + thickness/2, while commands are clamped so that one step moves a hull at most
+    0.5 r (:func:`maacc_mj.guards.containment_speed`; measured deepest penetration ≈ 0.9 ×
+    a step's travel ≈ 0.45 r with these stiff contacts). The contacts are as stiff as the
+    half-space walls' (``solref``, ``solimp``, ``priority``). Returns the number of boxes."""
+    solref = [WALL_TIMECONST_STEPS * physics_step, 1.0]
+    want = max(WALL_THICKNESS, LAND_WALL_RADII * radius)
+    half_h = max(WALL_HEIGHT, LAND_WALL_HEIGHT_RADII * radius)
+    edges, normals = harbour.wall_edges()
+    for k, ((a, b), n) in enumerate(zip(edges, normals)):
+        th = harbour.land_depth(a, b, n, want)
+        d = b - a
+        length = float(np.linalg.norm(d))
+        mid = 0.5 * (a + b) + n * (th / 2)
+        ang = float(np.arctan2(d[1], d[0]))
+        spec.worldbody.add_geom(
+            name=f"land{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[length / 2, th / 2, half_h],
+            pos=[mid[0], mid[1], half_h], quat=[np.cos(ang / 2), 0, 0, np.sin(ang / 2)],
+            rgba=LAND_RGBA, contype=WALL_BIT, conaffinity=0, priority=1, solref=solref, solimp=WALL_SOLIMP,
+        )
+    return len(edges)
 
 
 def agent_index(model: mujoco.MjModel, scenario, vehicle: VehicleModel | None = None) -> AgentIndex:

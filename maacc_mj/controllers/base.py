@@ -185,6 +185,9 @@ class BaseController:
     """Convenience base: stores the centroid kind and gain, gives ``name`` and empty ``info``."""
 
     name = "base"
+    #: what the law reads from the coverage state (checked before a run in non-convex water,
+    #: where the geodesic partition may not provide everything: maacc_mj.runner.check_supported)
+    requires: tuple[str, ...] = ("centroids",)
 
     def __init__(self, *, centroid: str = "generalized", kp: float = 1.0):
         if centroid not in CENTROID_KINDS:

@@ -10,6 +10,7 @@ class Cortes(BaseController):
     """u_i = ∂_t c_i + (k_p + ∂_t m_i / m_i)(c_i − p_i) (thesis 3.2; Cortés et al.)."""
 
     name = "cortes"
+    requires = ("centroids", "dcdt", "dmdt")
 
     def act(self, obs: Observation) -> np.ndarray:
         cs = obs.coverage.centroid_set(self.centroid)

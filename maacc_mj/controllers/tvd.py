@@ -64,6 +64,7 @@ class TVDC(BaseController):
     """
 
     name = "tvd_c"
+    requires = ("centroids", "dcdt", "dmdt", "jacobian")
 
     def __init__(self, *, kp: float = 1.0, centroid: str = "generalized", u_max: float | None = 0.5,
                  fold_threshold: float = 0.25):
@@ -152,6 +153,7 @@ class TVDD1(BaseController):
     """
 
     name = "tvd_d1"
+    requires = ("centroids", "dcdt", "dmdt", "jacobian")
 
     def __init__(self, *, kp: float = 1.0, centroid: str = "generalized", u_max: float | None = 0.5):
         super().__init__(centroid=centroid, kp=kp)

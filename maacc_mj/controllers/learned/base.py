@@ -96,6 +96,7 @@ class LearnedController(BaseController, ABC):
     """Shared per-agent bookkeeping for the two learners (see the module docstring)."""
 
     name = "learned"
+    requires = ("centroids", "dmdt", "jacobian")
     #: the learned gain's symbol in tables and reports: ``"K"`` (continuous time, u = −K e) or
     #: ``"L"`` (discrete time, u = L e)
     gain_symbol: ClassVar[str]

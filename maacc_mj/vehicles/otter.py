@@ -406,8 +406,9 @@ class Otter(VehicleModel):
                 and np.array_equal(m.body_conaffinity[ix.bodies], self._contact[1].max(axis=1))):
             raise ValueError("otter: only the pontoons may collide (the contact pruning assumes it)")
         self._prune = not self.agents.collide
-        A, b = world.scenario.workspace.halfplanes()
-        self._walls = (A, b)
+        ws = world.scenario.workspace
+        #: convex water: the half-planes; non-convex water (maacc_mj.harbour): its land
+        self._walls = ws if hasattr(ws, "wall_edges") else ws.halfplanes()
         env = world.scenario.environment
         self._drift_max = float(np.hypot(*env.current) + np.hypot(*env.current_amplitude))
         self._reach = 2.0 * h.length + (0.25 + 1.0) * self.agents.radius  # hull, plane offset, slack
@@ -492,8 +493,11 @@ class Otter(VehicleModel):
         wall plane each step — three quarters of a 100-boat step — and a boat further than
         1.5 × its top speed through the water plus the current, times the advance, cannot
         touch one (``ClosedLoop`` still checks every step's position)."""
-        A, b = self._walls
-        clearance = (b[None, :] - self._qpos[:, :2] @ A.T).min(axis=1)
+        if isinstance(self._walls, tuple):
+            A, b = self._walls
+            clearance = (b[None, :] - self._qpos[:, :2] @ A.T).min(axis=1)
+        else:  # every land wall box lies behind an edge of the water
+            clearance = self._walls.clearance(self._qpos[:, :2])
         reach = (1.5 * 2.0 * self.hull.thrust_max / self.hull.X_u + self._drift_max) * steps * self._dt + self._reach
         near = (clearance < reach)[:, None]
         m = world.model

@@ -234,3 +234,20 @@ def make_summary(scenario: Any, cname: str, params: Mapping[str, Any], seed: int
             raise ValueError(f"summary metric {getattr(metric, '__name__', metric)!r} would overwrite {clash}")
         summary.update(extra)
     return summary
+
+
+@register_summary_metric
+def _water_summary(scenario: Any, metrics: Mapping[str, np.ndarray], world: Any) -> Mapping[str, Any]:
+    """Non-convex water (issue 19): what the water is and, for a chart, its projection
+    (``load_run(...).to_lonlat`` reads it); convex runs: nothing (unchanged summaries)."""
+    from .harbour import is_harbour
+
+    ws = scenario.workspace
+    if not is_harbour(ws):
+        return {}
+    out: dict[str, Any] = {"water": {"kind": "non-convex (geodesic cells)", "area_m2": ws.area,
+                                     "obstacles": [name for name, _ in ws.obstacles],
+                                     "merged": list(ws.notes)}}
+    if ws.projection is not None:
+        out["projection"] = ws.projection.as_dict()
+    return out

@@ -185,9 +185,29 @@ class RunFolder:
     @property
     def scenario(self):
         """The scenario the run used (re-parsed from ``summary.json``)."""
-        from .scenario import parse_scenario
+        from .scenario import scenario_from_summary
 
-        return parse_scenario(self.summary["scenario_definition"], self.summary.get("scenario_file", str(self.path)))
+        return scenario_from_summary(self.summary, str(self.path))
+
+    @property
+    def projection(self) -> Mapping[str, Any] | None:
+        """The chart projection the run's metres are in (``summary.json``'s ``projection``:
+        a GeoJSON scenario's), or None for a metric scenario."""
+        return self.summary.get("projection")
+
+    def to_lonlat(self, xy: Any) -> np.ndarray:
+        """Positions (..., 2) in the run's metres (``metrics["positions"]``, ``final_positions``)
+        → (lon, lat) degrees, WGS84, through the recorded projection (pyproj)."""
+        proj = self.projection
+        if proj is None:
+            raise ValueError(f"{self.path}: the run's scenario has no chart projection (its positions are "
+                             f"metres in its own frame; give [workspace] geojson or origin)")
+        from pyproj import CRS, Transformer
+
+        t = Transformer.from_crs(CRS.from_proj4(proj["local"]), CRS.from_epsg(4326), always_xy=True)
+        q = np.asarray(xy, float)
+        lon, lat = t.transform(q[..., 0], q[..., 1])
+        return np.stack([np.asarray(lon, float), np.asarray(lat, float)], axis=-1)
 
     def plot(self) -> list[Path]:
         """Write the figures into the folder (:func:`maacc_mj.render.plots.plot_run`)."""

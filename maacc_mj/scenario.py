@@ -450,8 +450,8 @@ def _chart_workspace(source: str, raw: Mapping[str, Any], r: TableReader, chart:
                                                                [part.intersection(outline)]) if q.area > 0]
     except LandError as exc:
         raise r.err("geojson", f"land feature {exc.where!r} {exc.reason}") from None
-    for note in wp.merged:
-        warnings.warn(f"{source}: workspace.geojson: {note}", ScenarioWarning, stacklevel=2)
+    # a chart's land polygons overlap its water as a rule (OpenStreetMap's do): merged without
+    # a warning each, and listed in the Harbour's notes (summary.json "water": "merged")
     return _one_water(source, raw, wp, proj, "workspace.geojson")
 
 
@@ -931,6 +931,18 @@ def _folder_of(path: Any) -> Any:
     from importlib import resources
 
     return resources.files("maacc_mj.assets") / "scenarios"
+
+
+def scenario_base(source: str) -> Any:
+    """The folder a scenario's relative paths (a chart's ``geojson``) are read from, for a
+    scenario re-parsed from ``summary.json`` (its ``scenario_file``: a path or a bundled name)."""
+    return _folder_of(resolve_scenario_path(source))
+
+
+def scenario_from_summary(summary: Mapping[str, Any], fallback_source: str = "<run>") -> Scenario:
+    """The scenario a run used, re-parsed from its ``summary.json`` (``scenario_definition``)."""
+    source = str(summary.get("scenario_file", fallback_source))
+    return parse_scenario(summary["scenario_definition"], source, base=scenario_base(source))
 
 
 def as_scenario(scenario: "str | FsPath | Scenario", overrides: Mapping[str, Any] | None = None) -> Scenario:

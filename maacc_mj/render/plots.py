@@ -47,9 +47,9 @@ def save_figure(fig: Figure, path: str | Path, *, dpi: int = DPI) -> Path:
 def _scenario_from(summary: Mapping[str, Any], scenario=None):
     if scenario is not None:
         return scenario
-    from ..scenario import parse_scenario
+    from ..scenario import scenario_from_summary
 
-    return parse_scenario(summary["scenario_definition"], summary.get("scenario_file", "<run>"))
+    return scenario_from_summary(summary)
 
 
 # ----------------------------------------------------------------------------- one run

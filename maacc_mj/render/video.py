@@ -126,10 +126,9 @@ class Recording:
         if "scenario_definition" not in summary and scenario is None:
             raise OutputError(Path(run_dir) / "summary.json", "is damaged: no scenario_definition")
         if scenario is None:
-            from ..scenario import parse_scenario
+            from ..scenario import scenario_from_summary
 
-            scenario = parse_scenario(summary["scenario_definition"],
-                                      summary.get("scenario_file", str(run_dir)))
+            scenario = scenario_from_summary(summary, str(run_dir))
         if "trace_qpos" not in m:
             raise ValueError(f"{run_dir}: metrics.npz has no trace_qpos (recorded states)")
         if missing:

@@ -137,7 +137,7 @@ def geodesic_provides() -> frozenset[str]:
     if declared is not None:
         return frozenset(declared)
     cls = geodesic.GeodesicCoverageState
-    names = ({f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set(dir(cls)))
+    names = set(dir(cls)) | ({f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set())
     have = {"centroids"}
     if {"dcdt", "plain_dcdt"} & names:
         have.add("dcdt")

@@ -127,18 +127,24 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
     verts = np.asarray(sc.workspace.vertices, float)
     beta = sc.density.beta
     vmax = sc.density.phi0 + 1.0
+    from ..harbour import is_harbour
+
+    harbour = is_harbour(sc.workspace)
     for ax, k in zip(axs, idx):
         X, Y, phi = _density_grid(sc, T[k][np.isfinite(T[k]).all(axis=1)])
         ax.imshow(phi, cmap="Reds", vmin=0.0, vmax=vmax, origin="lower", interpolation="nearest",
                   extent=(X[0, 0], X[0, -1], Y[0, 0], Y[-1, 0]), aspect="auto")  # one image, not 160² quads
-        ax.add_patch(Polygon(verts, closed=True, fill=False, ec="k", lw=1.6))
-        try:
-            cells = voronoi_cells(P[k], sc.workspace)
-        except ValueError:
-            cells = []
-        for cell in cells:
-            if len(cell.vertices) >= 3:
-                ax.add_patch(Polygon(cell.vertices, closed=True, fill=False, ec="0.25", lw=0.9))
+        if harbour:  # non-convex water: land filled, geodesic (curved) cells, goal paths
+            _draw_harbour(ax, sc, P[k], C[k], T[k][np.isfinite(T[k]).all(axis=1)], float(t[k]), cols)
+        else:
+            ax.add_patch(Polygon(verts, closed=True, fill=False, ec="k", lw=1.6))
+            try:
+                cells = voronoi_cells(P[k], sc.workspace)
+            except ValueError:
+                cells = []
+            for cell in cells:
+                if len(cell.vertices) >= 3:
+                    ax.add_patch(Polygon(cell.vertices, closed=True, fill=False, ec="0.25", lw=0.9))
         for i in range(n):
             ax.plot(P[: k + 1, i, 0], P[: k + 1, i, 1], color=cols[i], lw=1.0, alpha=0.7)
             ax.plot(*P[k, i], "o", color=cols[i], ms=7, mec="k", mew=0.6)
@@ -150,7 +156,7 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
             ax.add_patch(Ellipse(T[k, h], 2 * beta[0], 2 * beta[1], fill=False, ec="crimson",
                                  lw=1.2, ls="--"))
         ax.set_aspect("equal")
-        pad = 0.05
+        pad = 0.05 if not harbour else 0.02 * sc.workspace.diameter_scale
         ax.set_xlim(verts[:, 0].min() - pad, verts[:, 0].max() + pad)
         ax.set_ylim(verts[:, 1].min() - pad, verts[:, 1].max() + pad)
         ax.set_title(f"t = {t[k]:.0f} s, H_norm = {metrics['H_norm'][k]:.3f}", y=1.0)
@@ -159,6 +165,27 @@ def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nd
     fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')}: "
                  "agents (o), centroids (x), targets (*) and risk ellipses")
     return fig
+
+
+def _draw_harbour(ax, sc, p, c, targets, t: float, cols) -> None:
+    """One snapshot's non-convex water: land filled, rings, the geodesic cells' boundary
+    curves and (``[render] paths``) each agent's shortest water path to its goal."""
+    from matplotlib.collections import LineCollection
+
+    from .land import cell_segments, fill_land, geodesic_state, goal_paths, rings
+
+    ws = sc.workspace
+    fill_land(ax, ws, 0.05 * ws.diameter_scale)
+    for ring in rings(ws):
+        ax.plot(ring[:, 0], ring[:, 1], color="k", lw=1.2, zorder=3)
+    try:
+        seg = cell_segments(geodesic_state(sc, p, targets, t))
+    except ValueError:
+        seg = np.zeros((0, 2, 2))
+    ax.add_collection(LineCollection(seg, colors="0.25", linewidths=0.9, zorder=3))
+    if sc.render.paths:
+        for i, path in enumerate(goal_paths(ws, p, c)):
+            ax.plot(path[:, 0], path[:, 1], color=cols[i], lw=1.0, ls=":", zorder=4)
 
 
 def _effects_figure(s, m, sc):

@@ -60,6 +60,7 @@ class RenderOptions:
     trail_seconds: float | None = _SPEC.trail_seconds  # None: by team size (RenderSpec.trails)
     line_scale: float = _SPEC.line_scale
     centroid_scale: float = _SPEC.centroid_scale
+    paths: bool = _SPEC.paths  # non-convex water: each agent's geodesic path to its goal
     # renderer-only options
     mp4: bool = True
     trail_step: float = 1.0  # seconds between trail vertices (geoms cost render time)
@@ -239,6 +240,10 @@ def _fit_top_camera(spec, scenario, opts: RenderOptions, margin: float = 0.04) -
     return set_top_camera_fovy(spec, fovy)
 
 
+#: more scene geoms for non-convex water: its cells' boundary chords and the agents' paths
+HARBOUR_EXTRA_GEOMS = 20000
+
+
 def scene_capacity(model, n_agents: int, opts: RenderOptions) -> int:
     """Scene geoms a frame needs: the model's, the outline and risk ellipses, ≈ 3 Voronoi
     edges and 2 centroid discs per agent, and the trails' segments (at least 4000)."""
@@ -309,7 +314,10 @@ class FrameRenderer:
         from ..world import agent_index
 
         self.index = agent_index(m, sc)
-        self.renderer = mujoco.Renderer(m, opts.height, opts.width, max_geom=scene_capacity(m, n, opts))
+        from ..harbour import is_harbour as _nonconvex
+
+        extra = HARBOUR_EXTRA_GEOMS if _nonconvex(sc.workspace) else 0  # curved cell boundaries, paths
+        self.renderer = mujoco.Renderer(m, opts.height, opts.width, max_geom=scene_capacity(m, n, opts) + extra)
         self._closed = False
         scn = self.renderer.scene
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
@@ -319,6 +327,14 @@ class FrameRenderer:
         self.vopt = mujoco.MjvOption()
         verts = np.asarray(sc.workspace.vertices, float)
         self._outline = np.vstack([verts, verts[:1]])
+        from ..harbour import is_harbour
+
+        #: non-convex water (issue 19): its rings (outline, obstacles) and geodesic cells
+        self._harbour = is_harbour(sc.workspace)
+        if self._harbour:
+            from .land import rings
+
+            self._rings = rings(sc.workspace)
         self.heat = None
         if opts.heatmap:
             center = np.asarray(m.geom_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "water")][:2])
@@ -387,17 +403,31 @@ class FrameRenderer:
         sc = self.rec.scenario
         b = GeomBatch(self.renderer.scene)
         w = self._px * self.opts.line_scale
-        b.lines(self._outline, (1.0, 1.0, 1.0, 1.0), 2.0 * w, z=0.004)
         alive = self.rec.alive_at(t)
         live = np.ones(len(pos), bool) if alive is None else alive
-        try:
-            edges = voronoi_edges(pos[live], sc.workspace)
-        except ValueError:
-            edges = np.zeros((0, 2, 2))
+        cents, _, _ = self.rec.control_at(t)
+        if self._harbour:
+            from .land import cell_segments, geodesic_state, goal_paths
+
+            for ring in self._rings:
+                b.lines(ring, (1.0, 1.0, 1.0, 1.0), 2.0 * w, z=0.004)
+            try:
+                edges = cell_segments(geodesic_state(sc, pos[live], targets, t))
+            except ValueError:
+                edges = np.zeros((0, 2, 2))
+            if self.opts.paths:
+                for i, path in zip(np.flatnonzero(live), goal_paths(sc.workspace, pos[live], cents[live])):
+                    c = self._colors[i]
+                    b.lines(path, (0.5 + 0.5 * c[0], 0.5 + 0.5 * c[1], 0.5 + 0.5 * c[2], 1.0), 1.0 * w, z=0.0045)
+        else:
+            b.lines(self._outline, (1.0, 1.0, 1.0, 1.0), 2.0 * w, z=0.004)
+            try:
+                edges = voronoi_edges(pos[live], sc.workspace)
+            except ValueError:
+                edges = np.zeros((0, 2, 2))
         b.segments(edges, (0.95, 0.95, 0.95, 1.0), 1.5 * w, z=0.003)
         for h in range(len(targets)):
             b.lines(ellipse_points(targets[h], sc.density.beta, 32), (0.9, 0.15, 0.15, 1.0), 1.5 * w, z=0.004)
-        cents, _, _ = self.rec.control_at(t)
         r = sc.agents.radius
         if self._boats:
             from .boats import draw_boats, draw_current, draw_threats

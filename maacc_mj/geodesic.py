@@ -1,0 +1,983 @@
+"""Geodesic coverage in non-convex water (issue 19; docs/spec.md "Geodesic coverage").
+
+:func:`compute_geodesic_coverage` is the non-convex counterpart of
+:func:`maacc_mj.partition.compute_coverage`; on convex water without obstacles it *is* that
+function (dispatch; today's numbers bit for bit). Its result, :class:`GeodesicCoverageState`,
+is a duck type of :class:`~maacc_mj.partition.CoverageState`.
+
+Definitions (d_g the shortest-path length through water, u_i(q) the unit direction in which
+the shortest path from p_i to q leaves p_i, w_i = 2λ f(d_g(q, p_i)) φ = 2λμ e^{−λ d_g²} φ):
+
+* cells V_i = {q : d_g(q, p_i) ≤ d_g(q, p_j) ∀ j};
+* generalized: m̃_i = ∫_{V_i} w_i, G_i = ∫_{V_i} w_i d_g u_i / m̃_i, c̃_i = p_i + G_i
+  (``gen_masses``, ``gen_centroids``); on convex water d_g u_i = q − p_i, so these are
+  today's m̃_i = ∫ φ̃_i and c̃_i = ∫ q φ̃_i / m̃_i;
+* plain: m_i = ∫_{V_i} φ, c_i = p_i + ∫_{V_i} φ d_g u_i / m_i (today's ∫ q φ / m on convex water);
+* H = Σ_i ∫_{V_i} f(d_g) φ = Σ_i m̃_i / (2λ), ∂H/∂p_i = ∫_{V_i} 2λ f φ d_g u_i = m̃_i (c̃_i − p_i)
+  (``grad_H``);
+* ∂_t m and ∂_t c as today with ∂_tφ (the cells do not move with t);
+* Jacobian blocks ∂c_i/∂p_j by central differences of the integrals on the *frozen
+  partition* (:data:`FD_STEP`): the quadrature's triangles, labels and first hops are kept,
+  the cell boundaries inside the boundary elements are re-solved, so the integrals are
+  smooth in p and the difference quotient is accurate to ≈ 1e-9 relative (tests).
+
+Quadrature. The water is triangulated (constrained Delaunay, shapely); the triangles are
+split in four until on each the *label* — the owning agent and the anchor (the last corner
+of the shortest path, or "direct") — is one (checked at 7 points), or two labels are
+separated by one curve. The integrand is smooth where the label is one (anchored: smooth in
+collapsed coordinates with the apex at the anchor corner, which is always a triangle
+vertex); in a two-label triangle the curve is found exactly on each Gauss ray from the lone
+vertex (a cell boundary or a cut locus: Newton on d_A − d_B; a shadow boundary: the line
+through the anchor and its predecessor), and each side gets its own Gauss rule. Triangles
+that are neither (triple junctions, corners on a boundary) are split down to
+:func:`min_size` and integrated with per-point labels (the only approximate elements).
+The rule sizes and orders come from the measured tables of :mod:`maacc_mj.partition` for
+``rtol``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+
+from .density import RiskDensity, Sensing
+from .partition import CentroidSet, CoverageState, compute_coverage, local_rule, local_scale, triangle_discs
+from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
+from .water import Sources, Star, Water, label_points
+
+__all__ = ["compute_geodesic_coverage", "GeodesicCoverageState", "GeodesicPartition", "build_partition",
+           "DEFAULT_RTOL", "TIGHT_RTOL", "FD_STEP", "min_size", "grid_reference"]
+
+Kind = Literal["generalized", "plain"]
+
+#: relative step (of the length scale min(1/√(2λ), diameter)) of the frozen-partition central
+#: differences that give the Jacobian blocks
+FD_STEP = 1e-6
+#: the 7-point label check is trusted on triangles up to this fraction of the water's diameter
+CHECK_FRACTION = 1.0 / 8.0
+#: refinement levels at most
+MAX_LEVELS = 40
+#: check points are the vertices moved this fraction of the way to the centroid
+NUDGE = 1e-7
+#: Newton iterations for the boundary on a ray
+NEWTON_ITERS = 30
+
+
+def min_size(rtol: float, scale: float) -> float:
+    """Size (m) below which a triangle of mixed labels is integrated with per-point labels:
+    0.1 · √rtol · scale (its misassigned area is O(size²), a relative O(rtol) of a cell)."""
+    return 0.1 * math.sqrt(rtol) * scale
+
+
+# ====================================================================== helpers
+def _longest(tri: np.ndarray) -> np.ndarray:
+    e0 = tri[:, 1] - tri[:, 0]
+    e1 = tri[:, 2] - tri[:, 1]
+    e2 = tri[:, 0] - tri[:, 2]
+    return np.sqrt(np.maximum(np.maximum((e0 * e0).sum(1), (e1 * e1).sum(1)), (e2 * e2).sum(1)))
+
+
+def _split4(tri: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle (T, 3, 2) into 4 (orientation kept); ``vc`` the corner index of each
+    vertex (−1: none), midpoints −1."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
+    out = np.stack([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1),
+                    np.stack([ca, bc, c], 1), np.stack([ab, bc, ca], 1)], 1).reshape(-1, 3, 2)
+    m = np.full(vc.shape[0], -1, dtype=np.intp)
+    ov = np.stack([np.stack([vc[:, 0], m, m], 1), np.stack([m, vc[:, 1], m], 1),
+                   np.stack([m, m, vc[:, 2]], 1), np.stack([m, m, m], 1)], 1).reshape(-1, 3)
+    return out, ov
+
+
+def _triangulate(water: Water) -> tuple[np.ndarray, np.ndarray]:
+    """Constrained Delaunay triangles of the water (T, 3, 2), CCW, and the reflex-corner index
+    of each vertex (T, 3) (−1 if the vertex is not a reflex corner)."""
+    import shapely
+
+    tris = shapely.constrained_delaunay_triangles(water.polygon)
+    coords = np.array([np.asarray(g.exterior.coords)[:3] for g in tris.geoms])
+    ar = ((coords[:, 1, 0] - coords[:, 0, 0]) * (coords[:, 2, 1] - coords[:, 0, 1])
+          - (coords[:, 1, 1] - coords[:, 0, 1]) * (coords[:, 2, 0] - coords[:, 0, 0]))
+    cw = ar < 0
+    coords[cw] = coords[cw][:, ::-1]
+    coords = coords[np.abs(ar) > 1e-14 * water.diameter ** 2]
+    C = water.reflex_vertices
+    vc = np.full(coords.shape[:2], -1, dtype=np.intp)
+    if C.shape[0]:
+        d = np.hypot(coords[:, :, None, 0] - C[None, None, :, 0], coords[:, :, None, 1] - C[None, None, :, 1])
+        hit = d <= water.tol * 10
+        k = np.argmax(hit, axis=2)
+        vc = np.where(hit.any(axis=2), k, -1)
+    return coords, vc
+
+
+class _Agents(NamedTuple):
+    """Positions and the fixed first hops: offsets and first-hop directions per (i, corner)."""
+
+    p: np.ndarray         # (n, 2)
+    off: np.ndarray       # (n, k) D_i(v) through the fixed first hop
+    hop_u: np.ndarray     # (n, k, 2) unit vector p_i -> first hop
+
+
+def _agents(p: np.ndarray, first: np.ndarray, C: np.ndarray, G: np.ndarray) -> _Agents:
+    n, k = first.shape
+    if k == 0:
+        return _Agents(p, np.zeros((n, 0)), np.zeros((n, 0, 2)))
+    H = C[first]                                              # (n, k, 2)
+    rel = H - p[:, None, :]
+    r = np.hypot(rel[..., 0], rel[..., 1])
+    off = r + G[first, np.arange(k)[None, :]]
+    hop_u = rel / np.maximum(r, 1e-300)[..., None]
+    return _Agents(p, off, hop_u)
+
+
+def _g(Q: np.ndarray, ag: _Agents, C: np.ndarray, i: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """d_g(q) of the label (agent i, anchor a) by its own formula (a = −1: |q − p_i|)."""
+    direct = a < 0
+    x = np.where(direct[:, None], ag.p[i], C[np.maximum(a, 0)] if C.shape[0] else ag.p[i])
+    off = np.where(direct, 0.0, ag.off[i, np.maximum(a, 0)] if C.shape[0] else 0.0)
+    return np.hypot(Q[:, 0] - x[:, 0], Q[:, 1] - x[:, 1]) + off
+
+
+def _anchor_pos(ag: _Agents, C: np.ndarray, i: np.ndarray, a: np.ndarray) -> np.ndarray:
+    direct = a < 0
+    if C.shape[0] == 0:
+        return ag.p[i]
+    return np.where(direct[:, None], ag.p[i], C[np.maximum(a, 0)])
+
+
+# ====================================================================== the partition
+@dataclass(frozen=True, eq=False)
+class GeodesicPartition:
+    """The frozen quadrature of one configuration: fixed points (uniform and per-point
+    labelled elements) and two-label boundary elements (apex X = tri[:, 0], lone label A,
+    the others B), with the label data (first hops) that define d_g per label."""
+
+    water: Water
+    first: np.ndarray        # (n, k) first corner on the path p_i -> v
+    pred: np.ndarray         # (n, k) corner before v (−1: p_i)
+    # fixed points
+    Q: np.ndarray            # (N, 2)
+    W: np.ndarray            # (N,)
+    qi: np.ndarray           # (N,) agent
+    qa: np.ndarray           # (N,) anchor
+    # boundary elements
+    btri: np.ndarray         # (B, 3, 2)
+    bA: np.ndarray           # (B, 2) (agent, anchor) of the apex side
+    bB: np.ndarray           # (B, 2) of the other side
+    bshadow: np.ndarray      # (B,) bool: a shadow line (same agent, anchor and predecessor)
+    border: np.ndarray       # (B,) Gauss order
+    n_leaves: int
+    n_fallback: int
+
+
+def _label_codes(water: Water, S: Sources, stars: list[Star], Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(agent, anchor, code) of the nearest source at each point; code −1 where no source
+    reaches the point."""
+    lab = label_points(water, S, Q, stars=stars)
+    k = water.reflex_vertices.shape[0]
+    i = lab.agent
+    m = np.arange(Q.shape[0])
+    a = lab.anchor[i, m]
+    ok = np.isfinite(lab.dist[i, m])
+    code = np.where(ok, i * (k + 1) + a + 1, -1)
+    return i, a, code
+
+
+def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarray, B: np.ndarray,
+           shadow: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """r* on each ray X + r D (R, 2) where label A's region ends and B's begins (see module
+    doc); NaN where the ray has no such crossing in [0, 1]."""
+    R = X.shape[0]
+    r = np.full(R, np.nan)
+    sh = np.flatnonzero(shadow)
+    if sh.size:
+        i = A[sh, 0]
+        a, b = A[sh, 1], B[sh, 1]
+        # the deeper anchor v and its predecessor
+        deep = np.where((b >= 0) & (pred[i, np.maximum(b, 0)] == a), b, a)
+        shallow = np.where(deep == b, a, b)
+        xs = _anchor_pos(ag, C, i, shallow)
+        xv = C[deep]
+        e = xv - xs
+        den = e[:, 0] * D[sh, 1] - e[:, 1] * D[sh, 0]
+        num = e[:, 0] * (xs[:, 1] - X[sh, 1]) - e[:, 1] * (xs[:, 0] - X[sh, 0])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rs = num / den
+        r[sh] = np.where((rs >= 0) & (rs <= 1), rs, np.nan)
+    rt = np.flatnonzero(~shadow)
+    if rt.size:
+        Xr, Dr = X[rt], D[rt]
+        ia, aa, ib, ab = A[rt, 0], A[rt, 1], B[rt, 0], B[rt, 1]
+        xa, xb = _anchor_pos(ag, C, ia, aa), _anchor_pos(ag, C, ib, ab)
+        oa = np.where(aa < 0, 0.0, ag.off[ia, np.maximum(aa, 0)] if C.shape[0] else 0.0)
+        ob = np.where(ab < 0, 0.0, ag.off[ib, np.maximum(ab, 0)] if C.shape[0] else 0.0)
+
+        def h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            q = Xr + t[:, None] * Dr
+            va, vb = q - xa, q - xb
+            la, lb = np.hypot(va[:, 0], va[:, 1]), np.hypot(vb[:, 0], vb[:, 1])
+            val = la + oa - lb - ob
+            da = (va * Dr).sum(1) / np.maximum(la, 1e-300)
+            db = (vb * Dr).sum(1) / np.maximum(lb, 1e-300)
+            return val, da - db
+
+        lo, hi = np.zeros(rt.size), np.ones(rt.size)
+        h0, _ = h(lo)
+        h1, _ = h(hi)
+        good = (h0 <= 0) & (h1 >= 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(good, np.clip(h0 / (h0 - h1), 0.0, 1.0), 0.5)
+        t = np.nan_to_num(t, nan=0.5)
+        for _ in range(NEWTON_ITERS):
+            v, dv = h(t)
+            neg = v < 0
+            lo = np.where(neg, t, lo)
+            hi = np.where(neg, hi, t)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tn = t - v / dv
+            bad = ~np.isfinite(tn) | (tn <= lo) | (tn >= hi)
+            tn = np.where(bad, 0.5 * (lo + hi), tn)
+            if np.all(np.abs(tn - t) <= 1e-15 * np.maximum(1.0, np.abs(t))):
+                t = tn
+                break
+            t = tn
+        r[rt] = np.where(good, t, np.nan)
+    return r
+
+
+def _duffy(tri: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Collapsed Gauss points of triangles (T, 3, 2) with the apex at vertex 0:
+    (points (T, K, 2), weights (T, K)), K = order²."""
+    x, w = gauss_legendre_01(order)
+    r = np.repeat(x, order)
+    s = np.tile(x, order)
+    wt = np.repeat(w, order) * np.tile(w, order) * r
+    X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
+    P = Y[:, None, :] + s[None, :, None] * (Z - Y)[:, None, :]
+    Q = X[:, None, :] + r[None, :, None] * (P - X[:, None, :])
+    A2 = np.abs((Y[:, 0] - X[:, 0]) * (Z[:, 1] - X[:, 1]) - (Y[:, 1] - X[:, 1]) * (Z[:, 0] - X[:, 0]))
+    return Q, A2[:, None] * wt[None, :]
+
+
+def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Points of the boundary elements at positions ``ag`` (with r* re-solved):
+    (Q, W, agent, anchor, ok) — ok False if some ray lost its crossing."""
+    water = part.water
+    C = water.reflex_vertices
+    sel = np.arange(part.btri.shape[0]) if idx is None else idx
+    outs_Q, outs_W, outs_i, outs_a = [], [], [], []
+    ok = True
+    orders = part.border[sel]
+    for o in np.unique(orders).tolist():
+        e = sel[orders == o]
+        tri = part.btri[e]
+        x, w = gauss_legendre_01(o)
+        X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
+        P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]       # (T, o, 2) ray ends
+        Dv = P - X[:, None, :]
+        T = tri.shape[0]
+        rep = np.repeat(np.arange(T), o)
+        rs = _roots(np.repeat(X, o, axis=0), Dv.reshape(-1, 2), ag, C, part.bA[e][rep], part.bB[e][rep],
+                    part.bshadow[e][rep], part.pred).reshape(T, o)
+        if not np.all(np.isfinite(rs)):
+            ok = False
+            rs = np.nan_to_num(rs, nan=0.5)
+        A2 = np.abs((Y[:, 0] - X[:, 0]) * (Z[:, 1] - X[:, 1]) - (Y[:, 1] - X[:, 1]) * (Z[:, 0] - X[:, 0]))
+        for side in (0, 1):
+            if side == 0:
+                r0, L = np.zeros_like(rs), rs
+                lab = part.bA[e]
+            else:
+                r0, L = rs, 1.0 - rs
+                lab = part.bB[e]
+            rr = r0[:, :, None] + L[:, :, None] * x[None, None, :]         # (T, o_s, o_r)
+            Q = X[:, None, None, :] + rr[..., None] * Dv[:, :, None, :]
+            W = A2[:, None, None] * w[None, :, None] * (L[:, :, None] * w[None, None, :]) * rr
+            outs_Q.append(Q.reshape(-1, 2))
+            outs_W.append(W.reshape(-1))
+            outs_i.append(np.repeat(lab[:, 0], o * o))
+            outs_a.append(np.repeat(lab[:, 1], o * o))
+    if not outs_Q:
+        z = np.zeros(0)
+        return np.zeros((0, 2)), z, z.astype(np.intp), z.astype(np.intp), np.array(ok)
+    return (np.concatenate(outs_Q), np.concatenate(outs_W), np.concatenate(outs_i), np.concatenate(outs_a),
+            np.array(ok))
+
+
+def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: Sensing,
+                    rtol: float = DEFAULT_RTOL) -> GeodesicPartition:
+    """Triangulate, refine and classify (see the module docstring)."""
+    C = water.reflex_vertices
+    k = C.shape[0]
+    G, _ = water.corner_graph
+    S = water.sources(p)
+    stars = [water.star(q) for q in p]
+    ag = _agents(p, S.first, C, G)
+    n = p.shape[0]
+    scale = min(1.0 / math.sqrt(2.0 * sensing.lam), water.diameter)
+    if density.n_targets:
+        scale = min(scale, density.length_scale)
+    hmin = min_size(rtol, scale)
+    hcheck = CHECK_FRACTION * water.diameter
+    if n > 1:
+        dd = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+        dd[np.arange(n), np.arange(n)] = np.inf
+        spacing = dd.min(axis=1)
+    else:
+        spacing = np.full(n, np.inf)
+    tri, vc = _triangulate(water)
+
+    fixQ: list[np.ndarray] = []
+    fixW: list[np.ndarray] = []
+    fixi: list[np.ndarray] = []
+    fixa: list[np.ndarray] = []
+    b_tri: list[np.ndarray] = []
+    b_A: list[np.ndarray] = []
+    b_B: list[np.ndarray] = []
+    b_sh: list[np.ndarray] = []
+    b_o: list[np.ndarray] = []
+    n_leaves = 0
+    n_fb = 0
+    # per-point-labelled fallback triangles, and uniform leaves (tri, vc, agent, anchor)
+    fb_tri: list[np.ndarray] = []
+    fb_o: list[np.ndarray] = []
+    uni: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def rule(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ctr, rad, longest = triangle_discs(t)
+        h, o = local_rule(longest, local_scale(ctr, rad, density, sensing, rtol), rtol)
+        return np.broadcast_to(np.asarray(h, dtype=float), longest.shape), \
+            np.broadcast_to(np.asarray(o, dtype=np.intp), longest.shape)
+
+    for _level in range(MAX_LEVELS):
+        if tri.shape[0] == 0:
+            break
+        T = tri.shape[0]
+        size = _longest(tri)
+        hq, order = rule(tri)
+        ctr = tri.mean(axis=1)
+        chk = np.concatenate([tri + NUDGE * (ctr[:, None, :] - tri),
+                              0.5 * (tri + np.roll(tri, -1, axis=1)) * (1 - NUDGE) + NUDGE * ctr[:, None, :],
+                              ctr[:, None, :]], axis=1)   # (T, 7, 2)
+        ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2))
+        ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
+        # a triangle holding an agent must be small against that agent's spacing
+        holds = np.zeros(T, dtype=bool)
+        for j in range(n):
+            x0, x1, x2 = tri[:, 0], tri[:, 1], tri[:, 2]
+            pj = p[j]
+            c0 = (x1[:, 0] - x0[:, 0]) * (pj[1] - x0[:, 1]) - (x1[:, 1] - x0[:, 1]) * (pj[0] - x0[:, 0])
+            c1 = (x2[:, 0] - x1[:, 0]) * (pj[1] - x1[:, 1]) - (x2[:, 1] - x1[:, 1]) * (pj[0] - x1[:, 0])
+            c2 = (x0[:, 0] - x2[:, 0]) * (pj[1] - x2[:, 1]) - (x0[:, 1] - x2[:, 1]) * (pj[0] - x2[:, 0])
+            inside = (c0 >= 0) & (c1 >= 0) & (c2 >= 0)
+            holds |= inside & (size > 0.25 * spacing[j])
+        trusted = (size <= hcheck) & ~holds
+        valid = (code >= 0).all(axis=1)
+        uniform = valid & (code == code[:, :1]).all(axis=1) & trusted
+        # ---- uniform: a leaf (children inherit the label until the rule's size is met)
+        u = np.flatnonzero(uniform)
+        if u.size:
+            uni.append((tri[u], vc[u], ci[u, 0], ca[u, 0]))
+        # ---- two labels, one lone vertex
+        rest = np.flatnonzero(~uniform)
+        cand = rest[valid[rest] & trusted[rest] & (size[rest] <= hq[rest])]
+        built = np.zeros(T, dtype=bool)
+        if cand.size:
+            cv = code[cand, :3]
+            lone = np.full(cand.size, -1)
+            for x in range(3):
+                y, z = (x + 1) % 3, (x + 2) % 3
+                m = (cv[:, y] == cv[:, z]) & (cv[:, x] != cv[:, y])
+                lone = np.where(m & (lone < 0), x, lone)
+            okc = lone >= 0
+            cand, lone = cand[okc], lone[okc]
+            if cand.size:
+                rolled = _roll_rows(tri[cand], lone)
+                rvc = _roll_rows(vc[cand][..., None], lone)[..., 0]
+                cA = code[cand, lone]
+                cB = code[cand, (lone + 1) % 3]
+                # edge midpoints: 3 + x is the midpoint of edge (x, x+1); the one opposite the
+                # lone vertex is edge (lone+1, lone+2)
+                mid_opp = code[cand, 3 + (lone + 1) % 3]
+                others = np.stack([code[cand, 3 + lone], code[cand, 3 + (lone + 2) % 3], code[cand, 6]], 1)
+                good = (mid_opp == cB) & ((others == cA[:, None]) | (others == cB[:, None])).all(axis=1)
+                Ai = np.stack([ci[cand, lone], ca[cand, lone]], 1)
+                Bi = np.stack([ci[cand, (lone + 1) % 3], ca[cand, (lone + 1) % 3]], 1)
+                same = Ai[:, 0] == Bi[:, 0]
+                pa = np.where(Bi[:, 1] >= 0, S.pred[Bi[:, 0], np.maximum(Bi[:, 1], 0)] if k else -2, -2)
+                pb = np.where(Ai[:, 1] >= 0, S.pred[Ai[:, 0], np.maximum(Ai[:, 1], 0)] if k else -2, -2)
+                shadow = same & ((pa == Ai[:, 1]) | (pb == Bi[:, 1]))
+                # corners of the labels on the element other than an apex anchor: not smooth
+                anc = np.stack([Ai[:, 1], Bi[:, 1]], 1)
+                bad_corner = np.zeros(cand.size, dtype=bool)
+                for s_ in range(2):
+                    for vtx in range(3):
+                        if s_ == 0 and vtx == 0:
+                            continue
+                        bad_corner |= (anc[:, s_] >= 0) & (rvc[:, vtx] == anc[:, s_])
+                good &= ~bad_corner | (size[cand] <= hmin)
+                g_idx = np.flatnonzero(good)
+                if g_idx.size:
+                    trial = GeodesicPartition(water, S.first, S.pred, np.zeros((0, 2)), np.zeros(0),
+                                              np.zeros(0, np.intp), np.zeros(0, np.intp), rolled[g_idx],
+                                              Ai[g_idx], Bi[g_idx], shadow[g_idx], order[cand][g_idx], 0, 0)
+                    okr = _rays_ok(trial, ag, S, stars)
+                    g_idx = g_idx[okr]
+                    if g_idx.size:
+                        ft, fA, fB, fs, fo = _fan_split(water, ag, S.pred, rolled[g_idx], Ai[g_idx], Bi[g_idx],
+                                                        shadow[g_idx], order[cand][g_idx], rtol)
+                        b_tri.append(ft)
+                        b_A.append(fA)
+                        b_B.append(fB)
+                        b_sh.append(fs)
+                        b_o.append(fo)
+                        built[cand[g_idx]] = True
+                        n_leaves += ft.shape[0]
+        # ---- the rest: split, or per-point labels at the minimum size
+        left = np.flatnonzero(~uniform & ~built)
+        small = left[size[left] <= hmin]
+        if small.size:
+            fb_tri.append(tri[small])
+            fb_o.append(order[small])
+            n_fb += small.size
+        split = left[size[left] > hmin]
+        tri, vc = _split4(tri[split], vc[split])
+    else:
+        if tri.shape[0]:
+            fb_tri.append(tri)
+            fb_o.append(rule(tri)[1])
+            n_fb += tri.shape[0]
+
+    # uniform leaves: split to the rule's size (label inherited), apex at the anchor corner
+    for t_, v_, i_, a_ in uni:
+        while t_.shape[0]:
+            hq, order = rule(t_)
+            size = _longest(t_)
+            done = size <= hq * (1 + 1e-12)
+            if done.any():
+                td, vd, idn, adn = t_[done], v_[done], i_[done], a_[done]
+                # roll the anchor corner to vertex 0
+                shift = np.zeros(td.shape[0], dtype=np.intp)
+                for x in range(3):
+                    shift = np.where((adn >= 0) & (vd[:, x] == adn), x, shift)
+                td = _roll_rows(td, shift)
+                od = order[done]
+                for o in np.unique(od).tolist():
+                    m = od == o
+                    Qp, Wp = _duffy(td[m], o)
+                    fixQ.append(Qp.reshape(-1, 2))
+                    fixW.append(Wp.reshape(-1))
+                    fixi.append(np.repeat(idn[m], o * o))
+                    fixa.append(np.repeat(adn[m], o * o))
+                n_leaves += int(done.sum())
+            nd = ~done
+            t4, v4 = _split4(t_[nd], v_[nd])
+            t_, v_, i_, a_ = t4, v4, np.repeat(i_[nd], 4), np.repeat(a_[nd], 4)
+    # fallback: per-point labels
+    if fb_tri:
+        ft, fo = np.concatenate(fb_tri), np.concatenate(fb_o)
+        for o in np.unique(fo).tolist():
+            m = fo == o
+            Qp, Wp = _duffy(ft[m], o)
+            Qp = Qp.reshape(-1, 2)
+            li, la, lc = _label_codes(water, S, stars, Qp)
+            keep = lc >= 0
+            fixQ.append(Qp[keep])
+            fixW.append(Wp.reshape(-1)[keep])
+            fixi.append(li[keep])
+            fixa.append(la[keep])
+
+    def cat(xs: list[np.ndarray], shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
+        return np.concatenate(xs) if xs else np.zeros(shape, dtype=dtype)
+
+    return GeodesicPartition(
+        water, S.first, S.pred, cat(fixQ, (0, 2)), cat(fixW, (0,)), cat(fixi, (0,), np.intp),
+        cat(fixa, (0,), np.intp), cat(b_tri, (0, 3, 2)), cat(b_A, (0, 2), np.intp), cat(b_B, (0, 2), np.intp),
+        cat(b_sh, (0,), bool), cat(b_o, (0,), np.intp), n_leaves, n_fb)
+
+
+#: a boundary element's fan is halved (in s) until Gauss orders o and 2o agree on ∫ r*² ds to
+#: FAN_SAFETY · rtol (the area on the apex side, relative to the element's area)
+FAN_SAFETY = 0.05
+MAX_FAN_SPLITS = 16
+
+
+def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: np.ndarray, B: np.ndarray,
+               shadow: np.ndarray, order: np.ndarray, rtol: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Split boundary elements (apex X = vertex 0) into fans (X, Y, M), (X, M, Z) until the
+    boundary's polar description r*(s) is resolved by the element's Gauss order."""
+    C = water.reflex_vertices
+    done: list[tuple[np.ndarray, ...]] = []
+    for _ in range(MAX_FAN_SPLITS):
+        if tri.shape[0] == 0:
+            break
+        err = np.zeros(tri.shape[0])
+        for o in np.unique(order).tolist():
+            e = np.flatnonzero(order == o)
+            X, Y, Z = tri[e, 0], tri[e, 1], tri[e, 2]
+            vals = []
+            for oo in (o, 2 * o):
+                x, w = gauss_legendre_01(oo)
+                P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]
+                Dv = (P - X[:, None, :]).reshape(-1, 2)
+                rep = np.repeat(np.arange(e.size), oo)
+                rs = _roots(np.repeat(X, oo, axis=0), Dv, ag, C, A[e][rep], B[e][rep], shadow[e][rep],
+                            pred).reshape(e.size, oo)
+                vals.append((np.nan_to_num(rs) ** 2) @ w)
+            err[e] = np.abs(vals[0] - vals[1])
+        ok = err <= FAN_SAFETY * rtol
+        done.append((tri[ok], A[ok], B[ok], shadow[ok], order[ok]))
+        bad = ~ok
+        t = tri[bad]
+        M = 0.5 * (t[:, 1] + t[:, 2])
+        t1 = np.stack([t[:, 0], t[:, 1], M], 1)
+        t2 = np.stack([t[:, 0], M, t[:, 2]], 1)
+        tri = np.concatenate([t1, t2])
+        A, B = np.tile(A[bad], (2, 1)), np.tile(B[bad], (2, 1))
+        shadow, order = np.tile(shadow[bad], 2), np.tile(order[bad], 2)
+    done.append((tri, A, B, shadow, order))
+    return tuple(np.concatenate([d[k] for d in done]) for k in range(5))  # type: ignore[return-value]
+
+
+def _roll_rows(a: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """Row t of (T, 3, ...) rolled so that element shift[t] comes first."""
+    idx = (np.arange(3)[None, :] + shift[:, None]) % 3
+    return np.take_along_axis(a, idx.reshape(idx.shape + (1,) * (a.ndim - 2)), axis=1)
+
+
+def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
+             stars: list[Star] | None = None) -> np.ndarray:
+    """Per boundary element: every Gauss ray, the two edges and the rays half-way between
+    cross the boundary once in (0, 1), as the element's labels require, and (given the
+    sources) no third label is nearer than the two at those crossing points."""
+    water = part.water
+    C = water.reflex_vertices
+    B = part.btri.shape[0]
+    out = np.ones(B, dtype=bool)
+    for o in np.unique(part.border).tolist():
+        e = np.flatnonzero(part.border == o)
+        x, _ = gauss_legendre_01(o)
+        s0 = np.concatenate([[0.0], x, [1.0]])
+        s = np.sort(np.concatenate([s0, 0.5 * (s0[1:] + s0[:-1])]))
+        tri = part.btri[e]
+        X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
+        P = Y[:, None, :] + s[None, :, None] * (Z - Y)[:, None, :]
+        Dv = (P - X[:, None, :]).reshape(-1, 2)
+        rep = np.repeat(np.arange(e.size), s.size)
+        Xr = np.repeat(X, s.size, axis=0)
+        rs = _roots(Xr, Dv, ag, C, part.bA[e][rep], part.bB[e][rep], part.bshadow[e][rep], part.pred)
+        good = np.isfinite(rs) & (rs > 0) & (rs < 1)
+        if S is not None and stars is not None:
+            q = Xr + np.nan_to_num(rs)[:, None] * Dv
+            lab = label_points(water, S, q, stars=stars)
+            m = np.arange(q.shape[0])
+            dmin = lab.dist[lab.agent, m]
+            A = part.bA[e][rep]
+            dA = _g(q, ag, C, A[:, 0], A[:, 1])
+            good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
+        out[e] = np.all(good.reshape(e.size, s.size), axis=1)
+    return out
+
+
+# ====================================================================== integrals
+#: rows of :func:`integrate`: area, φ, φ·du (2), ∂tφ, ∂tφ·du (2), w, w·du (2), ∂t w, ∂t w·du (2)
+N_ROWS = 13
+
+
+def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sensing: Sensing,
+              fixed: np.ndarray | None = None, boundary: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    """Per-agent sums (N_ROWS, n) on the frozen partition at positions ``p`` (the fixed
+    points ``fixed`` and boundary elements ``boundary`` only, if given); du = d_g u_i."""
+    water = part.water
+    C = water.reflex_vertices
+    G, _ = water.corner_graph
+    n = p.shape[0]
+    ag = _agents(p, part.first, C, G)
+    Qb, Wb, ib, ab, ok = _boundary_points(part, ag, boundary)
+    if fixed is None:
+        Qf, Wf, i_f, a_f = part.Q, part.W, part.qi, part.qa
+    else:
+        Qf, Wf, i_f, a_f = part.Q[fixed], part.W[fixed], part.qi[fixed], part.qa[fixed]
+    Q = np.concatenate([Qf, Qb])
+    W = np.concatenate([Wf, Wb])
+    ii = np.concatenate([i_f, ib]).astype(np.intp)
+    aa = np.concatenate([a_f, ab]).astype(np.intp)
+    direct = aa < 0
+    du = Q - p[ii]
+    if C.shape[0]:
+        dist = _g(Q, ag, C, ii, aa)
+        uu = ag.hop_u[ii, np.maximum(aa, 0)]
+        du = np.where(direct[:, None], du, dist[:, None] * uu)
+    d2 = du[:, 0] ** 2 + du[:, 1] ** 2
+    phi, dphi = density.phi_and_dphi(Q)
+    lf = (2.0 * sensing.lam) * sensing.f(d2)
+    rows = np.empty((N_ROWS, Q.shape[0]))
+    rows[0] = W
+    rows[1] = W * phi
+    rows[4] = W * dphi
+    rows[7] = lf * rows[1]
+    rows[10] = lf * rows[4]
+    for base in (1, 4, 7, 10):
+        rows[base + 1] = rows[base] * du[:, 0]
+        rows[base + 2] = rows[base] * du[:, 1]
+    out = np.empty((N_ROWS, n))
+    for r in range(N_ROWS):
+        out[r] = np.bincount(ii, weights=rows[r], minlength=n)
+    return out, bool(ok)
+
+
+class _Sums(NamedTuple):
+    areas: np.ndarray
+    masses: np.ndarray
+    moments: np.ndarray
+    dmdt: np.ndarray
+    dMdt: np.ndarray
+    gen_masses: np.ndarray
+    gen_moments: np.ndarray
+    gen_dmdt: np.ndarray
+    gen_dMdt: np.ndarray
+
+
+def _sums(S: np.ndarray) -> _Sums:
+    return _Sums(S[0], S[1], S[2:4].T, S[4], S[5:7].T, S[7], S[8:10].T, S[10], S[11:13].T)
+
+
+# ====================================================================== the state
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class GeodesicCoverageState:
+    """Result of :func:`compute_geodesic_coverage` on non-convex water: a duck type of
+    :class:`~maacc_mj.partition.CoverageState` (the same names and meanings, with d_g u_i in
+    place of q − p_i; see the module docstring). The Jacobian blocks, ``cells`` (polygons
+    sampled from the quadrature's elements) and :meth:`boundary_segments` are computed when
+    first read."""
+
+    t: float
+    positions: np.ndarray
+    masses: np.ndarray
+    centroids: np.ndarray
+    gen_masses: np.ndarray
+    gen_centroids: np.ndarray
+    dcdt: np.ndarray
+    dmdt: np.ndarray
+    plain_dcdt: np.ndarray
+    plain_dmdt: np.ndarray
+    H: float
+    H_norm: float
+    total_mass: float
+    areas: np.ndarray
+    mu: float
+    lam: float
+    partition: GeodesicPartition = field(repr=False)
+    density: RiskDensity = field(repr=False)
+    sensing: Sensing = field(repr=False)
+    rtol: float = DEFAULT_RTOL
+    geodesic: bool = True
+
+    @property
+    def n(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def water(self) -> Water:
+        return self.partition.water
+
+    # ------------------------------------------------------------ neighbours
+    @cached_property
+    def _pairs(self) -> np.ndarray:
+        n = self.n
+        part = self.partition
+        pa = [np.stack([np.arange(n), np.arange(n)], 1)]
+        if part.bA.shape[0]:
+            d = part.bA[:, 0] != part.bB[:, 0]
+            e = np.stack([part.bA[d, 0], part.bB[d, 0]], 1)
+            pa += [e, e[:, ::-1]]
+        allp = np.concatenate(pa)
+        key = np.unique(allp[:, 0] * n + allp[:, 1])
+        return _ro(np.stack([key // n, key % n], 1).astype(np.intp))
+
+    @cached_property
+    def neighbors(self) -> tuple[np.ndarray, ...]:
+        """Agents whose geodesic cells share a boundary curve with agent i's."""
+        pr = self._pairs
+        off = pr[:, 0] != pr[:, 1]
+        return tuple(_ro(pr[off & (pr[:, 0] == i), 1]) for i in range(self.n))
+
+    @property
+    def jac_pairs(self) -> np.ndarray:
+        return self._pairs
+
+    # ------------------------------------------------------------ Jacobians (frozen-partition FD)
+    @cached_property
+    def _jac(self) -> tuple[np.ndarray, np.ndarray]:
+        part, p = self.partition, np.array(self.positions)
+        n = self.n
+        h = FD_STEP * min(1.0 / math.sqrt(2.0 * self.lam), part.water.diameter)
+        pairs = self._pairs
+        dS = np.zeros((n, 2, N_ROWS, n))            # [j, b, row, i] ∂S_i/∂p_jb
+        for j in range(n):
+            fixed = np.flatnonzero(part.qi == j)
+            bnd = np.flatnonzero((part.bA[:, 0] == j) | (part.bB[:, 0] == j))
+            for b in range(2):
+                pp, pm = p.copy(), p.copy()
+                pp[j, b] += h
+                pm[j, b] -= h
+                Sp, _ = integrate(part, pp, self.density, self.sensing, fixed, bnd)
+                Sm, _ = integrate(part, pm, self.density, self.sensing, fixed, bnd)
+                dS[j, b] = (Sp - Sm) / (2.0 * h)
+        S = _sums(np.stack([np.zeros(n)] * N_ROWS))  # placeholder for names
+        del S
+        out = []
+        for mrow, Mrow, mass, cen in ((1, 2, self.masses, self.centroids), (7, 8, self.gen_masses, self.gen_centroids)):
+            off = np.asarray(cen) - p                    # M/m
+            i, j = pairs[:, 0], pairs[:, 1]
+            dm = dS[j, :, mrow, i]                       # (P, 2) over b
+            dM = np.stack([dS[j, :, Mrow, i], dS[j, :, Mrow + 1, i]], 1)   # (P, a, b)
+            blk = (dM - off[i][:, :, None] * dm[:, None, :]) / np.asarray(mass)[i][:, None, None]
+            blk[i == j] += np.eye(2)
+            out.append(_ro(blk))
+        return out[0], out[1]
+
+    @property
+    def jac_blocks(self) -> np.ndarray:
+        """(E, 2, 2) ∂c̃_i/∂p_j at ``jac_pairs`` (frozen-partition central differences)."""
+        return self._jac[1]
+
+    @property
+    def plain_jac_blocks(self) -> np.ndarray:
+        return self._jac[0]
+
+    def _blocks(self, kind: Kind) -> np.ndarray:
+        return CoverageState._blocks(self, kind)  # type: ignore[arg-type]
+
+    jacobian_sparse = CoverageState.jacobian_sparse
+    _dense = CoverageState._dense
+    jacobian = CoverageState.jacobian
+    plain_jacobian = CoverageState.plain_jacobian
+    jac_diag = CoverageState.jac_diag
+    jac_block = CoverageState.jac_block
+    grad_H = CoverageState.grad_H
+
+    def centroid_set(self, kind: Kind = "generalized") -> CentroidSet:
+        return CoverageState.centroid_set(self, kind)  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------ drawing
+    def boundary_segments(self, samples: int = 8, cells_only: bool = True) -> np.ndarray:
+        """(S, 2, 2) short segments along the geodesic cells' boundary curves (exact points
+        on the curves, ``samples`` + 1 per boundary element); ``cells_only=False`` adds the
+        shadow/cut curves inside cells."""
+        part = self.partition
+        water = part.water
+        sel = part.bA[:, 0] != part.bB[:, 0] if cells_only else np.ones(part.bA.shape[0], bool)
+        e = np.flatnonzero(sel)
+        if e.size == 0:
+            return np.zeros((0, 2, 2))
+        ag = _agents(np.array(self.positions), part.first, water.reflex_vertices, water.corner_graph[0])
+        s = np.linspace(0.0, 1.0, samples + 1)
+        tri = part.btri[e]
+        X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
+        P = Y[:, None, :] + s[None, :, None] * (Z - Y)[:, None, :]
+        Dv = (P - X[:, None, :])
+        rep = np.repeat(np.arange(e.size), s.size)
+        rs = _roots(np.repeat(X, s.size, axis=0), Dv.reshape(-1, 2), ag, water.reflex_vertices,
+                    part.bA[e][rep], part.bB[e][rep], part.bshadow[e][rep], part.pred).reshape(e.size, s.size)
+        pts = X[:, None, :] + np.nan_to_num(rs)[..., None] * Dv
+        return np.stack([pts[:, :-1], pts[:, 1:]], 2).reshape(-1, 2, 2)
+
+    @cached_property
+    def cell_polygons(self) -> tuple[Any, ...]:
+        """Each agent's cell as a shapely (Multi)Polygon: the union of its quadrature
+        elements, boundary curves sampled at 9 points per element."""
+        import shapely
+
+        part = self.partition
+        water = part.water
+        n = self.n
+        geoms: list[list[Any]] = [[] for _ in range(n)]
+        # fixed points belong to leaves we no longer keep as triangles: rebuild cells from a
+        # label grid of the boundary elements' complement via the water minus other cells
+        ag = _agents(np.array(self.positions), part.first, water.reflex_vertices, water.corner_graph[0])
+        s = np.linspace(0.0, 1.0, 9)
+        if part.btri.shape[0]:
+            tri = part.btri
+            X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
+            P = Y[:, None, :] + s[None, :, None] * (Z - Y)[:, None, :]
+            Dv = P - X[:, None, :]
+            rep = np.repeat(np.arange(tri.shape[0]), s.size)
+            rs = _roots(np.repeat(X, s.size, axis=0), Dv.reshape(-1, 2), ag, water.reflex_vertices,
+                        part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred).reshape(-1, s.size)
+            cur = X[:, None, :] + np.nan_to_num(rs)[..., None] * Dv
+            for t in range(tri.shape[0]):
+                a_poly = np.vstack([X[t:t + 1], cur[t]])
+                b_poly = np.vstack([cur[t], P[t, ::-1]])
+                geoms[int(part.bA[t, 0])].append(shapely.Polygon(a_poly))
+                geoms[int(part.bB[t, 0])].append(shapely.Polygon(b_poly))
+        # every other element: small triangles around the fixed points, by label
+        cells = []
+        others = self._leaf_triangles()
+        for i in range(n):
+            g = geoms[i] + others[i]
+            u = shapely.union_all(shapely.make_valid(np.array(g, dtype=object))) if g else shapely.Polygon()
+            cells.append(u.buffer(0))
+        return tuple(cells)
+
+    def _leaf_triangles(self) -> list[list[Any]]:
+        """Per agent, the uniform leaves as triangles (recovered from their Gauss points'
+        convex hulls, grouped by consecutive runs of equal labels)."""
+        import shapely
+
+        part = self.partition
+        n = self.n
+        out: list[list[Any]] = [[] for _ in range(n)]
+        if part.Q.shape[0] == 0:
+            return out
+        # points of one leaf are contiguous with a common label; a leaf's hull is slightly
+        # smaller than the leaf: the union is buffered by the hull's gap below
+        change = np.flatnonzero(np.diff(part.qi) != 0) + 1
+        for a, b in zip(np.concatenate([[0], change]), np.concatenate([change, [part.Q.shape[0]]])):
+            i = int(part.qi[a])
+            mp = shapely.multipoints(part.Q[a:b])
+            out[i].append(shapely.convex_hull(mp))
+        return out
+
+    @cached_property
+    def cells(self) -> tuple[np.ndarray, ...]:
+        """Each cell's outline (largest part's exterior ring, (k, 2)) for drawing."""
+        res = []
+        for g in self.cell_polygons:
+            if g.is_empty:
+                res.append(np.zeros((0, 2)))
+                continue
+            parts = list(g.geoms) if hasattr(g, "geoms") else [g]
+            big = max(parts, key=lambda x: x.area)
+            res.append(_ro(np.asarray(big.exterior.coords)[:-1]))
+        return tuple(res)
+
+    @property
+    def edge_labels(self) -> tuple[np.ndarray, ...]:
+        """−1 for every outline vertex (geodesic cells' edges are curves, not labelled)."""
+        return tuple(np.full(c.shape[0], -1, dtype=np.intp) for c in self.cells)
+
+
+def compute_geodesic_coverage(positions: Any, water: Water, density: RiskDensity,
+                              sensing: Sensing = Sensing(),  # noqa: B008 - frozen value object
+                              t: float = 0.0, *, rtol: float = DEFAULT_RTOL,
+                              force_geodesic: bool = False) -> CoverageState | GeodesicCoverageState:
+    """Geodesic coverage state (module docstring). Convex water without obstacles goes to
+    :func:`~maacc_mj.partition.compute_coverage` unchanged (``force_geodesic`` runs the
+    geodesic integrator there too, for tests). ValueError for bad shapes/rtol, agents not in
+    the water, coincident agents."""
+    rtol = check_rtol(rtol)
+    p = np.array(positions, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"positions must have shape (n, 2), got {p.shape}")
+    if water.is_convex and not force_geodesic:
+        return compute_coverage(p, water.as_workspace(), density, sensing, t, rtol=rtol)
+    inside = water.contains(p, water.tol * 1e3)
+    if not inside.all():
+        bad = int(np.flatnonzero(~inside)[0])
+        raise ValueError(f"agent {bad} at {p[bad].tolist()} is not in the water")
+    n = p.shape[0]
+    if n > 1:
+        dd = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+        dd[np.arange(n), np.arange(n)] = np.inf
+        if dd.min() <= water.tol:
+            i, j = np.unravel_index(int(np.argmin(dd)), dd.shape)
+            raise ValueError(f"agents {min(i, j)} and {max(i, j)} coincide")
+    part = build_partition(p, water, density, sensing, rtol)
+    S, _ = integrate(part, p, density, sensing)
+    s = _sums(S)
+    off, goff = s.moments / s.masses[:, None], s.gen_moments / s.gen_masses[:, None]
+    dcdt = (s.dMdt - off * s.dmdt[:, None]) / s.masses[:, None]
+    gdcdt = (s.gen_dMdt - goff * s.gen_dmdt[:, None]) / s.gen_masses[:, None]
+    total = float(s.masses.sum())
+    H = float(s.gen_masses.sum()) / (2.0 * sensing.lam)
+    return GeodesicCoverageState(
+        t=float(t), positions=_ro(p), masses=_ro(s.masses), centroids=_ro(p + off), gen_masses=_ro(s.gen_masses),
+        gen_centroids=_ro(p + goff), dcdt=_ro(gdcdt), dmdt=_ro(s.gen_dmdt), plain_dcdt=_ro(dcdt),
+        plain_dmdt=_ro(s.dmdt), H=H, H_norm=H / (sensing.mu * total), total_mass=total, areas=_ro(s.areas),
+        mu=sensing.mu, lam=sensing.lam, partition=part, density=density, sensing=sensing, rtol=rtol)
+
+
+# ====================================================================== independent reference
+def grid_reference(positions: np.ndarray, water: Water, density: RiskDensity, sensing: Sensing,
+                   spacing: float) -> dict[str, np.ndarray]:
+    """Midpoint-rule reference on a square grid of ``spacing``, with d_g per grid point from
+    a Dijkstra over the visibility graph of *all* water vertices plus the point (a different
+    computation from the module's: no reflex-corner shortcut, no stars; segment visibility
+    by :meth:`Water.visible`). Returns masses, gen_masses, G (n, 2), H. O(h) accurate."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    p = np.asarray(positions, dtype=np.float64)
+    n = p.shape[0]
+    x0, y0, x1, y1 = water.bounds
+    xs = np.arange(x0 + spacing / 2, x1, spacing)
+    ys = np.arange(y0 + spacing / 2, y1, spacing)
+    X, Y = np.meshgrid(xs, ys)
+    Q = np.stack([X.ravel(), Y.ravel()], 1)
+    Q = Q[water.contains(Q)]
+    V = water.vertices
+    nv = V.shape[0]
+    # graph: all vertices + agents
+    nodes = np.vstack([V, p])
+    N = nodes.shape[0]
+    ia, ib = np.triu_indices(N, 1)
+    vis = np.asarray(water.visible(nodes[ia], nodes[ib]))
+    ia, ib = ia[vis], ib[vis]
+    w = np.hypot(*(nodes[ia] - nodes[ib]).T)
+    M = csr_matrix((np.concatenate([w, w]), (np.concatenate([ia, ib]), np.concatenate([ib, ia]))), shape=(N, N))
+    Dall, Pred = dijkstra(M, directed=False, indices=np.arange(nv, N), return_predecessors=True)
+    Dv = Dall[:, :nv]                                           # (n, nv)
+    m = Q.shape[0]
+    dist = np.full((n, m), np.inf)
+    hop = np.zeros((n, m, 2))
+    visQP = np.stack([np.asarray(water.visible(Q, np.broadcast_to(p[i], Q.shape))) for i in range(n)])
+    visQV = np.stack([np.asarray(water.visible(Q, np.broadcast_to(V[v], Q.shape))) for v in range(nv)], 1)
+    for i in range(n):
+        via = np.where(visQV, np.hypot(Q[:, None, 0] - V[None, :, 0], Q[:, None, 1] - V[None, :, 1])
+                       + Dv[i][None, :], np.inf)
+        a = np.argmin(via, axis=1)
+        dv = via[np.arange(m), a]
+        dd = np.where(visQP[i], np.hypot(*(Q - p[i]).T), np.inf)
+        better = dv < dd
+        dist[i] = np.where(better, dv, dd)
+        # first hop: walk the predecessor chain from vertex a back to the agent
+        first = np.empty(m, dtype=np.intp)
+        src = nv + i
+        cache: dict[int, int] = {}
+        for k, v in enumerate(a.tolist()):
+            if v not in cache:
+                x = v
+                while Pred[i, x] != src and Pred[i, x] >= 0:
+                    x = int(Pred[i, x])
+                cache[v] = x
+            first[k] = cache[v]
+        hv = V[first] - p[i]
+        hv /= np.hypot(hv[:, 0], hv[:, 1])[:, None]
+        rel = Q - p[i]
+        hop[i] = np.where(better[:, None], hv * dist[i][:, None], rel)   # d_g u
+    own = np.argmin(dist, axis=0)
+    dg = dist[own, np.arange(m)]
+    du = hop[own, np.arange(m)]
+    phi = density.phi(Q)
+    A = spacing * spacing
+    w = 2.0 * sensing.lam * sensing.f(dg * dg) * phi * A
+    gm = np.bincount(own, weights=w, minlength=n)
+    G = np.stack([np.bincount(own, weights=w * du[:, 0], minlength=n),
+                  np.bincount(own, weights=w * du[:, 1], minlength=n)], 1) / gm[:, None]
+    masses = np.bincount(own, weights=phi * A, minlength=n)
+    return {"masses": masses, "gen_masses": gm, "G": G, "H": np.array(gm.sum() / (2 * sensing.lam)),
+            "own": own, "Q": Q, "dist": dg}

@@ -49,7 +49,8 @@ from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
 from .water import Sources, Star, Water, label_points
 
 __all__ = ["compute_geodesic_coverage", "GeodesicCoverageState", "GeodesicPartition", "build_partition",
-           "DEFAULT_RTOL", "TIGHT_RTOL", "FD_STEP", "min_size", "grid_reference"]
+           "DEFAULT_RTOL", "TIGHT_RTOL", "FD_STEP", "min_size", "grid_reference",
+           "brute_force_distance", "integrate"]
 
 Kind = Literal["generalized", "plain"]
 
@@ -226,26 +227,47 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
             db = (vb * Dr).sum(1) / np.maximum(lb, 1e-300)
             return val, da - db
 
-        lo, hi = np.zeros(rt.size), np.ones(rt.size)
-        h0, _ = h(lo)
-        h1, _ = h(hi)
-        good = (h0 <= 0) & (h1 >= 0)
+        # |q − x_a| − |q − x_b| = c on q = X + r D: squaring once leaves
+        # L(r) = |q − x_a|² − |q − x_b|² − c² = α + β r = 2c |q − x_b|, squaring again a
+        # quadratic in r (a line if c = 0); then two Newton steps polish the root
+        c = ob - oa
+        wv = Xr - xb
+        al = (2.0 * (Xr * (xb - xa)).sum(1) + (xa * xa).sum(1) - (xb * xb).sum(1)) - c * c
+        be = 2.0 * (Dr * (xb - xa)).sum(1)
+        c4 = 4.0 * c * c
+        qa_ = be * be - c4 * (Dr * Dr).sum(1)
+        qb_ = 2.0 * (al * be - c4 * (wv * Dr).sum(1))
+        qc_ = al * al - c4 * (wv * wv).sum(1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(good, np.clip(h0 / (h0 - h1), 0.0, 1.0), 0.5)
-        t = np.nan_to_num(t, nan=0.5)
-        for _ in range(NEWTON_ITERS):
+            disc = np.sqrt(np.maximum(qb_ * qb_ - 4.0 * qa_ * qc_, 0.0))
+            sq = -0.5 * (qb_ + np.copysign(disc, qb_))
+            r1 = sq / qa_
+            r2 = qc_ / sq
+            lin = -al / be
+        cands = np.stack([r1, r2, lin], 1)
+        cands = np.where(np.isfinite(cands), cands, np.nan)
+        best = np.full(rt.size, np.nan)
+        bestv = np.full(rt.size, np.inf)
+        for kk in range(3):
+            tk = cands[:, kk]
+            inb = (tk >= -1e-9) & (tk <= 1 + 1e-9)
+            tk = np.clip(np.nan_to_num(tk, nan=0.5), 0.0, 1.0)
+            v, _ = h(tk)
+            v = np.where(inb, np.abs(v), np.inf)
+            take = v < bestv
+            best = np.where(take, tk, best)
+            bestv = np.where(take, v, bestv)
+        t = np.nan_to_num(best, nan=0.5)
+        for _ in range(2):
             v, dv = h(t)
-            neg = v < 0
-            lo = np.where(neg, t, lo)
-            hi = np.where(neg, hi, t)
             with np.errstate(divide="ignore", invalid="ignore"):
                 tn = t - v / dv
-            bad = ~np.isfinite(tn) | (tn <= lo) | (tn >= hi)
-            tn = np.where(bad, 0.5 * (lo + hi), tn)
-            if np.all(np.abs(tn - t) <= 1e-15 * np.maximum(1.0, np.abs(t))):
-                t = tn
-                break
-            t = tn
+            t = np.where(np.isfinite(tn) & (np.abs(tn - t) < 1e-3), tn, t)
+        v, _ = h(t)
+        h0, _ = h(np.zeros(rt.size))
+        h1, _ = h(np.ones(rt.size))
+        scl = np.hypot(Dr[:, 0], Dr[:, 1])
+        good = (h0 <= 0) & (h1 >= 0) & (np.abs(v) <= 1e-9 * np.maximum(scl, 1e-300)) & (t >= 0) & (t <= 1)
         r[rt] = np.where(good, t, np.nan)
     return r
 
@@ -430,15 +452,12 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                     okr = _rays_ok(trial, ag, S, stars)
                     g_idx = g_idx[okr]
                     if g_idx.size:
-                        ft, fA, fB, fs, fo = _fan_split(water, ag, S.pred, rolled[g_idx], Ai[g_idx], Bi[g_idx],
-                                                        shadow[g_idx], order[cand][g_idx], rtol)
-                        b_tri.append(ft)
-                        b_A.append(fA)
-                        b_B.append(fB)
-                        b_sh.append(fs)
-                        b_o.append(fo)
+                        b_tri.append(rolled[g_idx])
+                        b_A.append(Ai[g_idx])
+                        b_B.append(Bi[g_idx])
+                        b_sh.append(shadow[g_idx])
+                        b_o.append(order[cand][g_idx])
                         built[cand[g_idx]] = True
-                        n_leaves += ft.shape[0]
         # ---- the rest: split, or per-point labels at the minimum size
         left = np.flatnonzero(~uniform & ~built)
         small = left[size[left] <= hmin]
@@ -495,6 +514,12 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
 
     def cat(xs: list[np.ndarray], shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
         return np.concatenate(xs) if xs else np.zeros(shape, dtype=dtype)
+
+    if b_tri:
+        ft, fA, fB, fs, fo = _fan_split(water, ag, S.pred, np.concatenate(b_tri), np.concatenate(b_A),
+                                        np.concatenate(b_B), np.concatenate(b_sh), np.concatenate(b_o), rtol)
+        b_tri, b_A, b_B, b_sh, b_o = [ft], [fA], [fB], [fs], [fo]
+        n_leaves += ft.shape[0]
 
     return GeodesicPartition(
         water, S.first, S.pred, cat(fixQ, (0, 2)), cat(fixW, (0,)), cat(fixi, (0,), np.intp),
@@ -912,15 +937,60 @@ def compute_geodesic_coverage(positions: Any, water: Water, density: RiskDensity
 
 
 # ====================================================================== independent reference
-def grid_reference(positions: np.ndarray, water: Water, density: RiskDensity, sensing: Sensing,
-                   spacing: float) -> dict[str, np.ndarray]:
-    """Midpoint-rule reference on a square grid of ``spacing``, with d_g per grid point from
-    a Dijkstra over the visibility graph of *all* water vertices plus the point (a different
-    computation from the module's: no reflex-corner shortcut, no stars; segment visibility
-    by :meth:`Water.visible`). Returns masses, gen_masses, G (n, 2), H. O(h) accurate."""
+def brute_force_distance(water: Water, sources: Any, points: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Independent reference for tests: (d_g (n, m), d_g·u (n, m, 2)) by Dijkstra over the
+    visibility graph of *all* water vertices plus the sources, every visibility by the
+    segment test :meth:`Water.visible` (no reflex-corner shortcut, no visibility stars)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
+    p = np.asarray(sources, dtype=np.float64).reshape(-1, 2)
+    Q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n, m = p.shape[0], Q.shape[0]
+    V = water.vertices
+    nv = V.shape[0]
+    nodes = np.vstack([V, p])
+    N = nodes.shape[0]
+    ia, ib = np.triu_indices(N, 1)
+    vis = np.asarray(water.visible(nodes[ia], nodes[ib]))
+    ia, ib = ia[vis], ib[vis]
+    wgt = np.hypot(*(nodes[ia] - nodes[ib]).T)
+    M = csr_matrix((np.concatenate([wgt, wgt]), (np.concatenate([ia, ib]), np.concatenate([ib, ia]))), shape=(N, N))
+    Dall, Pred = dijkstra(M, directed=False, indices=np.arange(nv, N), return_predecessors=True)
+    Dv = Dall[:, :nv]
+    visQV = np.stack([np.asarray(water.visible(Q, np.broadcast_to(V[v], Q.shape))) for v in range(nv)], 1)
+    dist = np.full((n, m), np.inf)
+    du = np.zeros((n, m, 2))
+    for i in range(n):
+        visQP = np.asarray(water.visible(Q, np.broadcast_to(p[i], Q.shape)))
+        via = np.where(visQV, np.hypot(Q[:, None, 0] - V[None, :, 0], Q[:, None, 1] - V[None, :, 1])
+                       + Dv[i][None, :], np.inf)
+        a = np.argmin(via, axis=1)
+        dv = via[np.arange(m), a]
+        dd = np.where(visQP, np.hypot(*(Q - p[i]).T), np.inf)
+        better = dv < dd
+        dist[i] = np.where(better, dv, dd)
+        first = np.empty(m, dtype=np.intp)
+        src = nv + i
+        memo: dict[int, int] = {}
+        for k, v in enumerate(a.tolist()):
+            if v not in memo:
+                x = v
+                while Pred[i, x] != src and Pred[i, x] >= 0:
+                    x = int(Pred[i, x])
+                memo[v] = x
+            first[k] = memo[v]
+        hv = V[first] - p[i]
+        hv /= np.maximum(np.hypot(hv[:, 0], hv[:, 1]), 1e-300)[:, None]
+        du[i] = np.where(better[:, None], hv * dist[i][:, None], Q - p[i])
+    return dist, du
+
+
+def grid_reference(positions: Any, water: Water, density: RiskDensity, sensing: Sensing,
+                   spacing: float) -> dict[str, Any]:
+    """Midpoint-rule reference on a square grid of ``spacing`` with d_g from
+    :func:`brute_force_distance`: masses, gen_masses, G (n, 2) = ∫ w d_g u / ∫ w, H.
+    O(spacing) accurate (the cell boundaries cut grid squares)."""
     p = np.asarray(positions, dtype=np.float64)
     n = p.shape[0]
     x0, y0, x1, y1 = water.bounds
@@ -929,49 +999,11 @@ def grid_reference(positions: np.ndarray, water: Water, density: RiskDensity, se
     X, Y = np.meshgrid(xs, ys)
     Q = np.stack([X.ravel(), Y.ravel()], 1)
     Q = Q[water.contains(Q)]
-    V = water.vertices
-    nv = V.shape[0]
-    # graph: all vertices + agents
-    nodes = np.vstack([V, p])
-    N = nodes.shape[0]
-    ia, ib = np.triu_indices(N, 1)
-    vis = np.asarray(water.visible(nodes[ia], nodes[ib]))
-    ia, ib = ia[vis], ib[vis]
-    w = np.hypot(*(nodes[ia] - nodes[ib]).T)
-    M = csr_matrix((np.concatenate([w, w]), (np.concatenate([ia, ib]), np.concatenate([ib, ia]))), shape=(N, N))
-    Dall, Pred = dijkstra(M, directed=False, indices=np.arange(nv, N), return_predecessors=True)
-    Dv = Dall[:, :nv]                                           # (n, nv)
+    dist, duall = brute_force_distance(water, p, Q)
     m = Q.shape[0]
-    dist = np.full((n, m), np.inf)
-    hop = np.zeros((n, m, 2))
-    visQP = np.stack([np.asarray(water.visible(Q, np.broadcast_to(p[i], Q.shape))) for i in range(n)])
-    visQV = np.stack([np.asarray(water.visible(Q, np.broadcast_to(V[v], Q.shape))) for v in range(nv)], 1)
-    for i in range(n):
-        via = np.where(visQV, np.hypot(Q[:, None, 0] - V[None, :, 0], Q[:, None, 1] - V[None, :, 1])
-                       + Dv[i][None, :], np.inf)
-        a = np.argmin(via, axis=1)
-        dv = via[np.arange(m), a]
-        dd = np.where(visQP[i], np.hypot(*(Q - p[i]).T), np.inf)
-        better = dv < dd
-        dist[i] = np.where(better, dv, dd)
-        # first hop: walk the predecessor chain from vertex a back to the agent
-        first = np.empty(m, dtype=np.intp)
-        src = nv + i
-        cache: dict[int, int] = {}
-        for k, v in enumerate(a.tolist()):
-            if v not in cache:
-                x = v
-                while Pred[i, x] != src and Pred[i, x] >= 0:
-                    x = int(Pred[i, x])
-                cache[v] = x
-            first[k] = cache[v]
-        hv = V[first] - p[i]
-        hv /= np.hypot(hv[:, 0], hv[:, 1])[:, None]
-        rel = Q - p[i]
-        hop[i] = np.where(better[:, None], hv * dist[i][:, None], rel)   # d_g u
     own = np.argmin(dist, axis=0)
     dg = dist[own, np.arange(m)]
-    du = hop[own, np.arange(m)]
+    du = duall[own, np.arange(m)]
     phi = density.phi(Q)
     A = spacing * spacing
     w = 2.0 * sensing.lam * sensing.f(dg * dg) * phi * A
@@ -979,5 +1011,4 @@ def grid_reference(positions: np.ndarray, water: Water, density: RiskDensity, se
     G = np.stack([np.bincount(own, weights=w * du[:, 0], minlength=n),
                   np.bincount(own, weights=w * du[:, 1], minlength=n)], 1) / gm[:, None]
     masses = np.bincount(own, weights=phi * A, minlength=n)
-    return {"masses": masses, "gen_masses": gm, "G": G, "H": np.array(gm.sum() / (2 * sensing.lam)),
-            "own": own, "Q": Q, "dist": dg}
+    return {"masses": masses, "gen_masses": gm, "G": G, "H": float(gm.sum() / (2 * sensing.lam))}

@@ -99,6 +99,28 @@ def _self_intersection_point(ring: np.ndarray) -> str | None:
     return why
 
 
+def _cross2(u: np.ndarray, v: np.ndarray) -> float:
+    return float(u[0] * v[1] - u[1] * v[0])
+
+
+def _has_crossing(ring: np.ndarray) -> bool:
+    """Two non-adjacent edges of the ring cross properly (a bow tie; a flat, back-and-forth
+    ring of zero area has none)."""
+    k = ring.shape[0]
+    a, b = ring, np.roll(ring, -1, axis=0)
+    for i in range(k):
+        for j in range(i + 2, k):
+            if i == 0 and j == k - 1:
+                continue
+            d1 = _cross2(b[i] - a[i], a[j] - a[i])
+            d2 = _cross2(b[i] - a[i], b[j] - a[i])
+            d3 = _cross2(b[j] - a[j], a[i] - a[j])
+            d4 = _cross2(b[j] - a[j], b[i] - a[j])
+            if d1 * d2 < 0 and d3 * d4 < 0:
+                return True
+    return False
+
+
 class Star(NamedTuple):
     """Visibility polygon of one source as a star: ray angles ``rel`` (sorted, measured from
     ``start`` counter-clockwise, in [0, 2π]) and their first hits ``hits``; ``full``: the
@@ -163,11 +185,13 @@ class Water:
         for k, (h, nm) in enumerate(zip(holes, labels)):
             what = f"obstacle {nm!r}" if names[k] else nm
             hv = _clean_ring(h, what)
+            if hv.shape[0] >= 3:
+                why = _self_intersection_point(hv)
+                if why is not None and (_has_crossing(hv)
+                                        or abs(_signed_area(hv)) > DEGENERATE_REL_AREA * abs(A_out)):
+                    raise ValueError(f"{what} is self-intersecting: {why}")
             if hv.shape[0] < 3 or abs(_signed_area(hv)) <= DEGENERATE_REL_AREA * abs(A_out):
                 continue                    # zero area: removes no water (documented)
-            why = _self_intersection_point(hv)
-            if why is not None:
-                raise ValueError(f"{what} is self-intersecting: {why}")
             if _signed_area(hv) > 0:
                 hv = hv[::-1].copy()        # holes stored clockwise
             hp = shapely.Polygon(hv)

@@ -290,8 +290,6 @@ class Harbour:
         self.projection = projection
         self.notes = tuple(notes)
         self.water = Water.from_polygons(self.vertices, holes, list(hole_names))
-        self.boundary = poly.boundary
-        shapely.prepare(self.boundary)
         self._scale = float(np.max(np.ptp(self.vertices, axis=0)))
         self._boundary_tol = BOUNDARY_REL_TOL * max(1.0, self._scale, float(np.abs(self.vertices).max()))
         self._land = [(n, shapely.Polygon(h)) for n, h in self.obstacles]
@@ -331,15 +329,12 @@ class Harbour:
         return np.concatenate(out)
 
     def wall_edges(self) -> tuple[np.ndarray, np.ndarray]:
-        """(edges (k, 2, 2), unit normals (k, 2) pointing from the water into the land)."""
-        e = self.edges()
+        """(edges (k, 2, 2), unit normals (k, 2) pointing from the water into the land): the
+        kernel's edges, which have the water on their left (outline CCW, holes CW)."""
+        e = np.asarray(self.water.edges(), float)
         d = e[:, 1] - e[:, 0]
         d /= np.linalg.norm(d, axis=1)[:, None]
-        right = np.stack([d[:, 1], -d[:, 0]], axis=1)
-        n_out = len(self.vertices)
-        normals = right.copy()
-        normals[n_out:] *= -1.0  # an obstacle's own CCW edges have its land on their left
-        return e, normals
+        return e, np.stack([d[:, 1], -d[:, 0]], axis=1)
 
     def land_depth(self, a: np.ndarray, b: np.ndarray, normal: np.ndarray, want: float) -> float:
         """The largest thickness ≤ ``want`` (halving) of the rectangle on a–b extending along
@@ -357,16 +352,8 @@ class Harbour:
         return th
 
     def contains(self, points: Any, tol: float = 0.0) -> np.ndarray:
-        """(...,) in the water (closed) or within ``tol`` metres of it."""
-        import shapely
-
-        q = np.asarray(points, float)
-        flat = q.reshape(-1, 2)
-        ok = shapely.intersects_xy(self.polygon, flat[:, 0], flat[:, 1])
-        if tol > 0 and not ok.all():
-            bad = np.flatnonzero(~ok)
-            ok[bad] = shapely.distance(self.polygon, shapely.points(flat[bad])) <= tol
-        return ok.reshape(q.shape[:-1])
+        """(...,) in the water (closed) or within ``tol`` metres of it (the kernel's)."""
+        return self.water.contains(points, tol)
 
     def inside(self, points: Any) -> np.ndarray:
         """In Ω or on ∂Ω to :attr:`boundary_tol` (the rule for starts, targets and containment)."""
@@ -386,13 +373,8 @@ class Harbour:
 
     def clearance(self, points: Any) -> np.ndarray:
         """(...,) signed distance (m) to the land: positive in the water, negative on land."""
-        import shapely
-
-        q = np.asarray(points, float)
-        flat = q.reshape(-1, 2)
-        d = shapely.distance(self.boundary, shapely.points(flat))
-        inside = shapely.intersects_xy(self.polygon, flat[:, 0], flat[:, 1])
-        return np.where(inside, d, -d).reshape(q.shape[:-1])
+        d = self.water.clearance(points)
+        return np.where(self.water.contains(points), d, -d)
 
     def project_inside(self, points: Any, margin: float = 0.0) -> np.ndarray:
         """Nearest point of the water at least ``margin`` from the land to each point (points
@@ -447,19 +429,14 @@ class Harbour:
         return out.reshape(q.shape[:-1])
 
     def segments_clear(self, a: Any, b: Any) -> np.ndarray:
-        """(...,) True where the straight segment a–b lies in the water (boundary included):
-        line of sight, a straight path."""
-        import shapely
-
+        """(...,) True where the straight segment a–b lies in the (closed) water: line of
+        sight (the kernel's :meth:`~maacc_mj.water.Water.visible`)."""
         A, B = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
         fa, fb = A.reshape(-1, 2), B.reshape(-1, 2)
-        lines = shapely.linestrings(np.stack([fa, fb], axis=1))
         same = np.all(fa == fb, axis=1)
-        ok = np.empty(len(fa), bool)
+        ok = self.water.contains(fa)  # a point sees itself where it is in the water
         if (~same).any():
-            ok[~same] = shapely.covers(self.polygon, lines[~same])
-        if same.any():
-            ok[same] = shapely.intersects_xy(self.polygon, fa[same, 0], fa[same, 1])
+            ok[~same] = np.asarray(self.water.visible(fa[~same], fb[~same]), bool).reshape(-1)
         return ok.reshape(A.shape[:-1])
 
     def first_land_crossing(self, pts: np.ndarray) -> tuple[int, str, np.ndarray] | None:

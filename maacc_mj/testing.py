@@ -137,6 +137,9 @@ def assert_stays_inside(result: Any, margin: float = 0.0, workspace: Any = None)
     ``workspace`` defaults to the run's scenario's."""
     __tracebackhide__ = True
     ws = workspace if workspace is not None else result.scenario.workspace
+    if hasattr(ws, "land_at"):  # non-convex water (maacc_mj.harbour): the signed distance to the land
+        _stays_in_water(result, ws, margin)
+        return
     A, b = (np.asarray(x, float) for x in ws.halfplanes())
     scale = np.linalg.norm(A, axis=1)
     A, b = A / scale[:, None], b / scale
@@ -154,6 +157,21 @@ def assert_stays_inside(result: Any, margin: float = 0.0, workspace: Any = None)
         f"{_label(result)}: expected every agent at least {margin:g} m inside the workspace; "
         f"agent {i} was at {p[s, i].round(4).tolist()} at t = {t[s]:.3f} s, {abs(depth[s, i]):.3g} m "
         f"{where} (edge {edge}); first violation: agent {i_first} at t = {t[s_first]:.3f} s; "
+        f"{int(bad.any(axis=1).sum())} of {len(t)} samples violate")
+
+
+def _stays_in_water(result: Any, ws: Any, margin: float) -> None:
+    __tracebackhide__ = True
+    t, p = agent_positions_trace(result)
+    depth = ws.clearance(p.reshape(-1, 2)).reshape(p.shape[:-1])  # (S, n): > 0 in the water
+    bad = depth < margin
+    if not bad.any():
+        return
+    s, i = np.unravel_index(np.argmin(np.where(bad, depth, np.inf)), depth.shape)
+    where = f"on land ({ws.land_at(p[s, i])})" if depth[s, i] < 0 else "in the water"
+    raise AssertionError(
+        f"{_label(result)}: expected every agent at least {margin:g} m from the land; agent {i} was at "
+        f"{p[s, i].round(4).tolist()} at t = {t[s]:.3f} s, {abs(depth[s, i]):.3g} m {where}; "
         f"{int(bad.any(axis=1).sum())} of {len(t)} samples violate")
 
 

@@ -47,7 +47,7 @@ def test_holonomic_agents_never_enter_the_land():
 
 
 def test_otters_never_enter_the_land():
-    sc = load_scenario("harbour_otter_piers", {"sim.duration": 8.0, "controller.kp": 1.0})
+    sc = load_scenario("harbour_otter_piers", {"sim.duration": 8.0, "controller.kp": 1.0, "sim.partition_rtol": 1e-2})
     r = run(sc, progress=False)
     assert _on_land(r) == 0
     assert r.summary["water"]["obstacles"] == ["ship at anchor (west)", "ship at anchor (east)"]

@@ -42,7 +42,11 @@ def test_static_density_ends_at_generalized_cvt(maacc_run, controller):
 
 @pytest.mark.parametrize("scenario", sorted(bundled_scenarios()))
 def test_cortes_never_leaves_the_polygon(maacc_run, scenario):
-    r = maacc_run(scenario, "cortes")
+    from maacc_mj.harbour import is_harbour
+
+    # non-convex water: a short run (its geodesic partition costs ~1 s a step; tests/test_harbour_runs.py)
+    short = {"sim.duration": 5.0} if is_harbour(load_scenario(scenario).workspace) else None
+    r = maacc_run(scenario, "cortes", overrides=short)
     assert "trace_qpos" in r.metrics and len(r.metrics["trace_t"]) > len(r.metrics["t"])
     assert_stays_inside(r, margin=0.0)  # control instants and the physics trace
 

@@ -37,7 +37,7 @@ def timed_run(name: str, duration: float, controller: str, repeats: int) -> tupl
     for _ in range(repeats):
         spent = [0.0]
 
-        def timed(self, *a, **k):
+        def timed(self, *a, spent=spent, **k):
             t0 = time.perf_counter()
             try:
                 return orig(self, *a, **k)

@@ -112,7 +112,7 @@ class Projection:
 def _rings_of(geom: Mapping[str, Any], where: str) -> list[list[Any]]:
     """A Polygon's or MultiPolygon's polygons, each a list of rings (exterior first)."""
     kind = geom.get("type")
-    coords = geom.get("coordinates")
+    coords: Any = geom.get("coordinates")
     if kind == "Polygon":
         return [coords]
     if kind == "MultiPolygon":

@@ -178,10 +178,11 @@ class ClosedLoop:
         sc = self.scenario.density
         return RiskDensity(sc.phi0, sc.beta, target_positions, target_velocities)
 
-    def partition(self, positions: np.ndarray, density: RiskDensity, t: float) -> CoverageState:
+    def partition(self, positions: np.ndarray, density: RiskDensity, t: float) -> Any:
         """The coverage quantities of SPEC §2–3 for ``positions`` and ``density`` at ``t`` in
         this run's workspace, sensing and accuracy (``[sim] partition_rtol``): every partition
-        of a run goes through here."""
+        of a run goes through here: a ``CoverageState`` on convex water, a geodesic one
+        (:class:`maacc_mj.geodesic.GeodesicCoverageState`, the same names) on non-convex water."""
         ws = self.scenario.workspace
         if is_harbour(ws):  # non-convex water: geodesic cells (maacc_mj.geodesic); convex: untouched
             from .geodesic import compute_geodesic_coverage

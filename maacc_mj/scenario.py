@@ -419,7 +419,8 @@ def _chart_workspace(source: str, raw: Mapping[str, Any], r: TableReader, chart:
     features, proj = chart
     import shapely
 
-    water, land = [], []
+    water: list[tuple[str, Any]] = []
+    land: list[tuple[str, Any]] = []
     for f in features:
         for k, rings in enumerate(f.polygons):
             where = f"feature {f.name!r}" + (f" polygon {k}" if len(f.polygons) > 1 else "")
@@ -465,15 +466,16 @@ def _one_water(source: str, raw: Mapping[str, Any], wp: Any, proj: Any, key_: st
         pos = _raw_agent_positions(raw)
         counts = np.zeros(len(wp.parts), int)
         if pos is not None and len(pos):
-            k = assign_parts(wp.parts, pos)
-            counts = np.bincount(k[k >= 0], minlength=len(wp.parts))
+            part_of = assign_parts(wp.parts, pos)
+            counts = np.bincount(part_of[part_of >= 0], minlength=len(wp.parts))
         main = int(np.argmax(counts)) if counts.any() else int(np.argmax([p.area for p in wp.parts]))
         problems = Problems()
         for k, part in enumerate(wp.parts):
             if k == main:
                 continue
             why = ("no agent can reach it" if counts[k] == 0 else
-                   f"{counts[k]} agent(s) start there, cut off from the {counts[main]} in {part_label(wp.parts[main], proj)}")
+                   f"{counts[k]} agent(s) start there, cut off from the {counts[main]} in "
+                   f"{part_label(wp.parts[main], proj)}")
             problems.add(ScenarioError(source, key_, f"the land splits the water into {len(wp.parts)} parts: "
                                        f"part {k} ({part_label(part, proj)}) is cut off and {why}; "
                                        f"the water must be one connected part (open a passage, or remove the part)"))
@@ -512,7 +514,8 @@ def _read_chart(source: str, raw: Mapping[str, Any], base: Any = None) -> Any:
         try:
             data = load_geojson_file(path)
         except FileNotFoundError:
-            raise r.err("geojson", f"no such file: {spec.geojson!r} (relative to the scenario's folder {base})") from None
+            raise r.err("geojson", f"no such file: {spec.geojson!r} (relative to the scenario's folder "
+                        f"{base})") from None
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise r.err("geojson", f"{spec.geojson!r} is not a readable GeoJSON file: {exc}") from None
         try:
@@ -781,7 +784,8 @@ def _check_target_land(source: str, h: int, tgt: Any, ws: Any, T: float) -> None
     ts = np.linspace(0.0, T, PATH_SAMPLES)
     pos = np.asarray(path.positions(ts), float)
     step = float(np.max(np.linalg.norm(np.diff(pos, axis=0), axis=1))) if len(pos) > 1 else 0.0
-    dense = int(min(200_000, max(PATH_SAMPLES, PATH_SAMPLES * step * LAND_SAMPLES_PER_OBSTACLE / max(min(sizes), 1e-9))))
+    per = LAND_SAMPLES_PER_OBSTACLE / max(min(sizes), 1e-9)  # samples per metre of path
+    dense = int(min(200_000, max(PATH_SAMPLES, PATH_SAMPLES * step * per)))
     if dense > PATH_SAMPLES:
         ts = np.linspace(0.0, T, dense)
         pos = np.asarray(path.positions(ts), float)

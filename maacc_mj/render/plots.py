@@ -182,7 +182,7 @@ def _draw_harbour(ax, sc, p, c, targets, t: float, cols) -> None:
         seg = cell_segments(geodesic_state(sc, p, targets, t))
     except ValueError:
         seg = np.zeros((0, 2, 2))
-    ax.add_collection(LineCollection(seg, colors="0.25", linewidths=0.9, zorder=3))
+    ax.add_collection(LineCollection(list(seg), colors="0.25", linewidths=0.9, zorder=3))
     if sc.render.paths:
         for i, path in enumerate(goal_paths(ws, p, c)):
             ax.plot(path[:, 0], path[:, 1], color=cols[i], lw=1.0, ls=":", zorder=4)

@@ -416,8 +416,8 @@ class FrameRenderer:
             except ValueError:
                 edges = np.zeros((0, 2, 2))
             if self.opts.paths:
-                for i, path in zip(np.flatnonzero(live), goal_paths(sc.workspace, pos[live], cents[live])):
-                    c = self._colors[i]
+                for a, path in zip(np.flatnonzero(live).tolist(), goal_paths(sc.workspace, pos[live], cents[live])):
+                    c = self._colors[a]
                     b.lines(path, (0.5 + 0.5 * c[0], 0.5 + 0.5 * c[1], 0.5 + 0.5 * c[2], 1.0), 1.0 * w, z=0.0045)
         else:
             b.lines(self._outline, (1.0, 1.0, 1.0, 1.0), 2.0 * w, z=0.004)

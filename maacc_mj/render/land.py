@@ -21,7 +21,11 @@ import numpy as np
 __all__ = ["rings", "geodesic_state", "cell_segments", "goal_paths", "land_shapes"]
 
 #: samples per boundary element of the drawn cell boundaries
-BOUNDARY_SAMPLES = 4
+BOUNDARY_SAMPLES = 6
+#: the drawn partition's tolerance (at least): its boundary points are exact on the curves
+#: whatever the tolerance (fewer, larger boundary elements when looser); a frame needs no
+#: 1e-6 integrals, and the partition is recomputed for every frame
+DRAW_RTOL = 1e-3
 
 
 def rings(ws: Any) -> list[np.ndarray]:
@@ -43,7 +47,7 @@ def geodesic_state(scenario: Any, positions: np.ndarray, targets: np.ndarray, t:
     density = RiskDensity(sc.density.phi0, sc.density.beta, np.asarray(targets, float).reshape(-1, 2))
     return compute_geodesic_coverage(np.asarray(positions, float), sc.workspace.water, density,
                                      Sensing(sc.sensing.mu, sc.sensing.lam), float(t),
-                                     rtol=sc.sim.partition_rtol)
+                                     rtol=max(sc.sim.partition_rtol, DRAW_RTOL))
 
 
 def cell_segments(state: Any) -> np.ndarray:

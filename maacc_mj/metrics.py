@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .controllers.base import centroid_terms
 from .learning.status import LearnerStatus, freshly_learned, kept_last_gain
 
 
@@ -52,14 +53,14 @@ class Recorder:
     def log(self, k: int, *, t: float, positions, velocities, coverage, centroid_kind: str,
             targets, target_velocities, commands, applied) -> None:
         r = self.rows
-        cs = coverage.centroid_set(centroid_kind)
+        centroids = centroid_terms(coverage, centroid_kind)[1]  # (not the Jacobian blocks)
         r["t"][k] = t
         r["positions"][k] = positions
         r["velocities"][k] = velocities
-        r["centroids"][k] = cs.centroids
+        r["centroids"][k] = centroids
         r["gen_centroids"][k] = coverage.gen_centroids
         r["plain_centroids"][k] = coverage.centroids
-        r["errors"][k] = cs.centroids - positions
+        r["errors"][k] = centroids - positions
         r["masses"][k] = coverage.masses
         r["gen_masses"][k] = coverage.gen_masses
         r["H"][k] = coverage.H

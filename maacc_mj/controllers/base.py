@@ -96,6 +96,19 @@ class LocalView:
         return self.neighbor_centroids - self.neighbor_positions
 
 
+def centroid_terms(coverage: Any, kind: str = "generalized") -> tuple[Any, Any, Any, Any]:
+    """(masses, centroids, dcdt, dmdt) of one centroid kind, the same arrays as
+    ``coverage.centroid_set(kind)`` holds, without building the set: on non-convex water
+    the set's Jacobian blocks are finite differences computed when first read, which the
+    laws that do not use them (Lloyd, CORTES) and the recorder should not pay for."""
+    if kind == "generalized" and hasattr(coverage, "gen_centroids"):
+        return coverage.gen_masses, coverage.gen_centroids, coverage.dcdt, coverage.dmdt
+    if kind == "plain" and hasattr(coverage, "plain_dcdt"):
+        return coverage.masses, coverage.centroids, coverage.plain_dcdt, coverage.plain_dmdt
+    cs = coverage.centroid_set(kind)  # anything else (or a bad kind: its ValueError)
+    return cs.masses, cs.centroids, cs.dcdt, cs.dmdt
+
+
 @dataclass(frozen=True)
 class Observation:
     """The team's state at one control instant, with its coverage quantities (SPEC §2–3)."""
@@ -120,7 +133,7 @@ class Observation:
         return len(self.positions)
 
     def centroids(self, kind: str = "generalized") -> np.ndarray:
-        return self.coverage.centroid_set(kind).centroids
+        return centroid_terms(self.coverage, kind)[1]
 
     def errors(self, kind: str = "generalized") -> np.ndarray:
         """e_i = c_i − p_i (3.3)."""

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import BaseController, Observation
+from .base import BaseController, Observation, centroid_terms
 
 
 class Cortes(BaseController):
@@ -13,6 +13,6 @@ class Cortes(BaseController):
     requires = ("centroids", "dcdt", "dmdt")
 
     def act(self, obs: Observation) -> np.ndarray:
-        cs = obs.coverage.centroid_set(self.centroid)
-        e = cs.centroids - obs.positions
-        return cs.dcdt + (self.kp + cs.dmdt / cs.masses)[:, None] * e
+        masses, centroids, dcdt, dmdt = centroid_terms(obs.coverage, self.centroid)  # no Jacobian needed
+        e = centroids - obs.positions
+        return dcdt + (self.kp + dmdt / masses)[:, None] * e

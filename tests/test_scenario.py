@@ -94,8 +94,16 @@ def test_bool_is_not_a_number(raw):
     bad(raw, "density.phi0", "must be a number")
 
 
+def test_a_non_convex_polygon_is_non_convex_water(raw):  # issue 19 (it was an error before)
+    from maacc_mj.harbour import is_harbour
+
+    raw["workspace"]["vertices"] = [[0, 0], [2, 0], [1, 0.2], [2, 2], [0, 2]]
+    raw["agents"]["positions"] = [[0.5, 0.1]]
+    raw["targets"] = []
+    assert is_harbour(parse_scenario(raw, "x.toml").workspace)
+
+
 @pytest.mark.parametrize("verts, reason", [
-    ([[0, 0], [2, 0], [1, 0.2], [2, 2], [0, 2]], "convex"),
     ([[0, 0], [2, 2], [2, 0], [0, 2]], ""),  # self-intersecting bow-tie
     ([[0, 0], [1, 0]], "at least 3"),
 ])

@@ -368,8 +368,9 @@ def _observed(fn: Callable[[], Observation], loop: ClosedLoop, cname: str) -> Ob
     ok = (np.isfinite(masses).all(axis=0) & (masses > 0).all(axis=0)
           & np.isfinite(cov.centroids).all(axis=1) & np.isfinite(cov.gen_centroids).all(axis=1)
           & np.isfinite(cov.dcdt).all(axis=1) & np.isfinite(cov.plain_dcdt).all(axis=1))
-    blocks_ok = np.isfinite(cov.jac_blocks).all(axis=(1, 2)) & np.isfinite(cov.plain_jac_blocks).all(axis=(1, 2))
-    ok[cov.jac_pairs[~blocks_ok, 0]] = False
+    if not getattr(cov, "geodesic", False):  # geodesic: the blocks are differences computed when a law reads them
+        blocks_ok = np.isfinite(cov.jac_blocks).all(axis=(1, 2)) & np.isfinite(cov.plain_jac_blocks).all(axis=(1, 2))
+        ok[cov.jac_pairs[~blocks_ok, 0]] = False
     if not ok.all():
         agents = np.flatnonzero(~ok).tolist()
         if (masses[:, agents] == 0).any():

@@ -62,7 +62,7 @@ CHECK_FRACTION = 1.0 / 8.0
 #: refinement levels at most
 MAX_LEVELS = 40
 #: check points are the vertices moved this fraction of the way to the centroid
-NUDGE = 1e-7
+NUDGE = 1e-4
 #: Newton iterations for the boundary on a ray
 NEWTON_ITERS = 30
 

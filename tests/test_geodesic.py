@@ -1,0 +1,129 @@
+"""Geodesic coverage (issue 19): convex dispatch and agreement with compute_coverage, finite
+differences of ∂H/∂p, of the Jacobian blocks and of ∂t c, an independent grid reference, and
+a Lloyd iteration reaching a geodesic CVT."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maacc_mj.density import RiskDensity, Sensing
+from maacc_mj.geodesic import GeodesicCoverageState, compute_geodesic_coverage, grid_reference
+from maacc_mj.partition import CoverageState, compute_coverage
+from maacc_mj.water import Water
+
+from .test_water import HULL, ISLAND, PIER_OUTER
+
+THESIS = [(1.0, 0.05), (2.2, 0.05), (3.0, 0.5), (3.0, 2.4), (2.5, 3.0), (1.2, 3.0), (0.05, 2.4), (0.05, 0.4)]
+SENS = Sensing()
+
+
+@pytest.fixture(scope="module")
+def harbour():
+    return Water.from_polygons(PIER_OUTER, [HULL, ISLAND], names=["hull", "island"])
+
+
+def moving():
+    return RiskDensity(0.1, (0.3, 0.3), [[1.5, 1.5]], [[0.1, 0.05]])
+
+
+P5 = np.array([[0.5, 0.5], [2.5, 0.6], [2.6, 2.5], [0.6, 2.2], [1.4, 1.6]])
+
+
+def test_convex_water_dispatches_to_compute_coverage():
+    dens = moving()
+    ref = compute_coverage(P5, Water.from_polygons(THESIS).as_workspace(), dens, SENS, 0.5)
+    for w in (Water.from_polygons(THESIS), Water.from_polygons(THESIS, [[(1, 1), (2, 2), (3, 3)]])):
+        s = compute_geodesic_coverage(P5, w, dens, SENS, 0.5)
+        assert isinstance(s, CoverageState)
+        for name in ("masses", "gen_masses", "gen_centroids", "centroids", "jac_blocks", "dcdt"):
+            assert np.array_equal(getattr(s, name), getattr(ref, name)), name
+        assert s.H == ref.H
+
+
+def test_geodesic_integrator_on_convex_water_equals_compute_coverage():
+    dens = moving()
+    w = Water.from_polygons(THESIS)
+    ref = compute_coverage(P5, w.as_workspace(), dens, SENS, rtol=1e-12)
+    s = compute_geodesic_coverage(P5, w, dens, SENS, rtol=1e-8, force_geodesic=True)
+    assert isinstance(s, GeodesicCoverageState)
+    assert np.max(np.abs(s.masses / ref.masses - 1)) < 1e-9
+    assert np.max(np.abs(s.gen_masses / ref.gen_masses - 1)) < 1e-9
+    assert np.max(np.abs(s.gen_centroids - ref.gen_centroids)) < 1e-9
+    assert np.max(np.abs(s.centroids - ref.centroids)) < 1e-9
+    assert abs(s.H / ref.H - 1) < 1e-9 and abs(s.H_norm / ref.H_norm - 1) < 1e-9
+    assert np.max(np.abs(s.dcdt - ref.dcdt)) < 1e-9 and np.max(np.abs(s.plain_dcdt - ref.plain_dcdt)) < 1e-9
+    assert np.max(np.abs(s.areas - ref.areas)) < 1e-9
+    assert [a.tolist() for a in s.neighbors] == [a.tolist() for a in ref.neighbors]
+    assert np.array_equal(s.jac_pairs, ref.jac_pairs)
+    # the frozen-partition differences (docs/spec.md: error O(min_size))
+    assert np.max(np.abs(s.jacobian - ref.jacobian)) < 5e-5
+    assert np.max(np.abs(s.plain_jacobian - ref.plain_jacobian)) < 5e-5
+    assert np.allclose(s.grad_H, ref.grad_H, atol=1e-10)
+
+
+P3 = np.array([[1.3, 0.4], [2.0, 0.6], [0.9, 1.6]])
+
+
+@pytest.fixture(scope="module")
+def state3(harbour):
+    return compute_geodesic_coverage(P3, harbour, moving(), SENS, rtol=1e-8)
+
+
+def test_grad_H_and_jacobian_match_finite_differences(harbour, state3):
+    """Fresh partitions at p ± h e (rtol 1e-8, h = 1e-4): ∂H/∂p_i against grad_H = m̃ (c̃ − p)
+    (= ∫ 2λ f φ d_g u), the columns of ∂c̃/∂p and ∂c/∂p against the frozen-partition blocks."""
+    dens, s, h = moving(), state3, 1e-4
+    g = np.asarray(s.grad_H)
+    assert np.linalg.norm(g) > 1e-2
+    assert s.neighbors[0].tolist() == [1, 2]
+    J, Jp = s.jacobian, s.plain_jacobian
+    for j, b in ((2, 1), (0, 0)):
+        pp, pm = P3.copy(), P3.copy()
+        pp[j, b] += h
+        pm[j, b] -= h
+        sp = compute_geodesic_coverage(pp, harbour, dens, SENS, rtol=1e-8)
+        sm = compute_geodesic_coverage(pm, harbour, dens, SENS, rtol=1e-8)
+        assert (sp.H - sm.H) / (2 * h) == pytest.approx(g[j, b], abs=1e-6 * np.abs(g).max()), (j, b)
+        col = ((sp.gen_centroids - sm.gen_centroids) / (2 * h)).ravel()
+        colp = ((sp.centroids - sm.centroids) / (2 * h)).ravel()
+        assert np.max(np.abs(col - J[:, 2 * j + b])) < 2e-5, (j, b)
+        assert np.max(np.abs(colp - Jp[:, 2 * j + b])) < 2e-5, (j, b)
+        assert np.abs(J[:, 2 * j + b]).max() > 0.1
+
+
+def test_dcdt_matches_finite_differences(harbour, state3):
+    dens, s, dt = moving(), state3, 1e-3
+    sp = compute_geodesic_coverage(P3, harbour, dens.advanced(dt), SENS, rtol=1e-8)
+    sm = compute_geodesic_coverage(P3, harbour, dens.advanced(-dt), SENS, rtol=1e-8)
+    assert np.abs(s.dcdt).max() > 1e-3
+    assert np.max(np.abs((sp.gen_centroids - sm.gen_centroids) / (2 * dt) - s.dcdt)) < 1e-6
+    assert np.max(np.abs((sp.centroids - sm.centroids) / (2 * dt) - s.plain_dcdt)) < 1e-6
+    assert np.max(np.abs((sp.gen_masses - sm.gen_masses) / (2 * dt) - s.dmdt)) < 1e-6
+    assert np.max(np.abs((sp.masses - sm.masses) / (2 * dt) - s.plain_dmdt)) < 1e-6
+
+
+def test_agrees_with_the_independent_grid_reference(harbour):
+    dens = moving()
+    s = compute_geodesic_coverage(P5, harbour, dens, SENS)
+    ref = grid_reference(P5, harbour, dens, SENS, 0.02)
+    # the midpoint grid is O(h): its error here is ≈ 1e-3 relative
+    assert np.max(np.abs(s.gen_masses / ref["gen_masses"] - 1)) < 5e-3
+    assert np.max(np.abs(s.masses / ref["masses"] - 1)) < 5e-3
+    assert np.max(np.abs((s.gen_centroids - P5) - ref["G"])) < 5e-3
+    assert abs(s.H / ref["H"] - 1) < 1e-3
+    assert abs(s.areas.sum() - harbour.area) < 1e-12 * harbour.area
+
+
+def test_lloyd_reaches_a_geodesic_cvt(harbour):
+    dens = RiskDensity(0.1, (0.4, 0.4), [[2.0, 1.0]])
+    p = np.array([[0.4, 0.4], [1.0, 0.6], [2.6, 2.6], [0.5, 2.6]])
+    diam = harbour.diameter
+    for _ in range(200):
+        s = compute_geodesic_coverage(p, harbour, dens, SENS, rtol=1e-4)
+        G = np.asarray(s.gen_centroids) - p
+        if np.max(np.linalg.norm(G, axis=1)) < 1e-5 * diam:
+            break
+        p = p + G
+    assert harbour.contains(p).all()
+    ref = grid_reference(p, harbour, dens, SENS, 0.01)
+    assert np.max(np.linalg.norm(ref["G"], axis=1)) < 1e-3 * diam

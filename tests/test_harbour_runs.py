@@ -53,6 +53,7 @@ def test_otters_never_enter_the_land():
     assert r.summary["water"]["obstacles"] == ["ship at anchor (west)", "ship at anchor (east)"]
 
 
+@pytest.mark.slow  # ≈ 20 s each: the independent reference (13 s at 1 cm spacing) dominates
 @pytest.mark.parametrize("controller", ["lloyd", "cortes"])
 def test_lloyd_and_cortes_reach_a_geodesic_cvt(controller):
     from maacc_mj.density import RiskDensity, Sensing
@@ -68,10 +69,12 @@ def test_lloyd_and_cortes_reach_a_geodesic_cvt(controller):
     ref = grid_reference(p, water, RiskDensity(0.05, (0.4, 0.5), np.array([[2.0, 2.0]])), Sensing(1.0, 0.5),
                          spacing=0.01)
     G = np.linalg.norm(ref["G"], axis=1)
+    # the reference's own error is O(spacing): 1.5e-3 m at the exact CVT (bound: 3.6e-3 m)
     assert G.max() < 1e-3 * water.diameter, G
     assert _on_land(r) == 0
 
 
+@pytest.mark.render
 def test_cli_run_of_the_synthetic_geojson_port_with_video(tmp_path):
     from tests.render import require_backend
 

@@ -64,6 +64,8 @@ def test_lloyd_and_cortes_reach_a_geodesic_cvt(controller):
     sc = load_scenario("thesis_pier_harbour", {**STATIC, "sim.duration": 6.0, "agents.positions": start.tolist(),
                                                "controller.name": controller, "controller.kp": 1.0})
     r = run(sc, progress=False)
+    e = np.linalg.norm(r.metrics["errors"], axis=2).max(axis=1)  # the run's own max ‖G_i‖
+    assert e[-1] < 0.25 * e[0] and e[-1] < 1e-3  # measured 2.6 mm → 0.37 mm in 6 s
     p = r.metrics["positions"][-1]
     water = sc.workspace.water
     ref = grid_reference(p, water, RiskDensity(0.05, (0.4, 0.5), np.array([[2.0, 2.0]])), Sensing(1.0, 0.5),

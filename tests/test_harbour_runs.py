@@ -104,3 +104,12 @@ def test_cli_run_of_the_synthetic_geojson_port_with_video(tmp_path):
     sc = load_scenario("synthetic_port_geojson")
     assert np.allclose(lonlat, np.asarray(sc.raw["agents"]["positions"]), atol=1e-7)
     assert (out / "figures" / "snapshots.png").exists()
+
+
+@pytest.mark.slow  # ≈ 5 s each: every step differences the geodesic integrals for the Jacobian blocks
+@pytest.mark.parametrize("controller", ["tvd_c", "tvd_d1", "maacc_pi", "maacc_nn"])
+def test_jacobian_laws_run_on_the_geodesic_partition(controller):
+    sc = load_scenario("thesis_pier_harbour", {"sim.duration": 2.0, "controller.name": controller})
+    r = run(sc, progress=False)
+    assert np.isfinite(r.metrics["commands"]).all() and _on_land(r) == 0
+    assert r.metrics["H_norm"][-1] > r.metrics["H_norm"][0]

@@ -79,9 +79,12 @@ def main() -> None:
     print(f"load average before: {load_average()}")
     for name, case in (("pier harbour, n = 5", pier_harbour), ("piers harbour 260 m, n = 100", piers_harbour)):
         w, p, dens, sens = case()
-        compute_geodesic_coverage(p, w, dens, sens)          # the water's caches (corners, graph)
-        t, s = best_of(lambda: compute_geodesic_coverage(p, w, dens, sens), a.repeat)
-        tj, _ = best_of(lambda: compute_geodesic_coverage(p, w, dens, sens).jac_blocks, 1)
+        def run(p=p, w=w, dens=dens, sens=sens):
+            return compute_geodesic_coverage(p, w, dens, sens)
+
+        run()                                                # the water's caches (corners, graph)
+        t, s = best_of(run, a.repeat)
+        tj, _ = best_of(lambda run=run: run().jac_blocks, 1)
         print(f"{name}: {1e3 * t:.1f} ms (partition and integrals, default rtol); "
               f"with the Jacobian blocks {1e3 * tj:.1f} ms; {s.partition.n_leaves} elements, "
               f"{s.partition.Q.shape[0] + 2 * int((s.partition.border ** 2).sum())} points")

@@ -174,9 +174,14 @@ class GeodesicPartition:
     border: np.ndarray       # (B,) Gauss order
     n_leaves: int
     n_fallback: int
+    #: the one-label and per-point-labelled elements as triangles, with their (majority)
+    #: agent — for drawing the cells
+    leaf_tri: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 2)))
+    leaf_agent: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
 
-def _label_codes(water: Water, S: Sources, stars: list[Star], Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _label_codes(water: Water, S: Sources, stars: list[Star], Q: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, code) of the nearest source at each point; code −1 where no source
     reaches the point."""
     lab = label_points(water, S, Q, stars=stars)
@@ -370,6 +375,8 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
     fb_tri: list[np.ndarray] = []
     fb_o: list[np.ndarray] = []
     uni: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    leaf_t: list[np.ndarray] = []
+    leaf_a: list[np.ndarray] = []
 
     def rule(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ctr, rad, longest = triangle_discs(t)
@@ -400,7 +407,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
             inside = (c0 >= 0) & (c1 >= 0) & (c2 >= 0)
             holds |= inside & (size > 0.25 * spacing[j])
         trusted = (size <= hcheck) & ~holds
-        valid = (code >= 0).all(axis=1)
+        valid: np.ndarray = np.asarray((code >= 0).all(axis=1))
         uniform = valid & (code == code[:, :1]).all(axis=1) & trusted
         # ---- uniform: a leaf (children inherit the label until the rule's size is met)
         u = np.flatnonzero(uniform)
@@ -487,6 +494,8 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                     shift = np.where((adn >= 0) & (vd[:, x] == adn), x, shift)
                 td = _roll_rows(td, shift)
                 od = order[done]
+                leaf_t.append(td)
+                leaf_a.append(idn)
                 for o in np.unique(od).tolist():
                     m = od == o
                     Qp, Wp = _duffy(td[m], o)
@@ -506,6 +515,8 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
             Qp, Wp = _duffy(ft[m], o)
             Qp = Qp.reshape(-1, 2)
             li, la, lc = _label_codes(water, S, stars, Qp)
+            leaf_t.append(ft[m])
+            leaf_a.append(np.array([np.bincount(r).argmax() for r in li.reshape(-1, o * o)], dtype=np.intp))
             keep = lc >= 0
             fixQ.append(Qp[keep])
             fixW.append(Wp.reshape(-1)[keep])
@@ -524,7 +535,8 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
     return GeodesicPartition(
         water, S.first, S.pred, cat(fixQ, (0, 2)), cat(fixW, (0,)), cat(fixi, (0,), np.intp),
         cat(fixa, (0,), np.intp), cat(b_tri, (0, 3, 2)), cat(b_A, (0, 2), np.intp), cat(b_B, (0, 2), np.intp),
-        cat(b_sh, (0,), bool), cat(b_o, (0,), np.intp), n_leaves, n_fb)
+        cat(b_sh, (0,), bool), cat(b_o, (0,), np.intp), n_leaves, n_fb, cat(leaf_t, (0, 3, 2)),
+        cat(leaf_a, (0,), np.intp))
 
 
 #: a boundary element's fan is halved (in s) until Gauss orders o and 2o agree on ∫ r*² ds to
@@ -762,16 +774,14 @@ class GeodesicCoverageState:
                 Sp, _ = integrate(part, pp, self.density, self.sensing, fixed, bnd)
                 Sm, _ = integrate(part, pm, self.density, self.sensing, fixed, bnd)
                 dS[j, b] = (Sp - Sm) / (2.0 * h)
-        S = _sums(np.stack([np.zeros(n)] * N_ROWS))  # placeholder for names
-        del S
         out = []
         for mrow, Mrow, mass, cen in ((1, 2, self.masses, self.centroids), (7, 8, self.gen_masses, self.gen_centroids)):
             off = np.asarray(cen) - p                    # M/m
-            i, j = pairs[:, 0], pairs[:, 1]
-            dm = dS[j, :, mrow, i]                       # (P, 2) over b
-            dM = np.stack([dS[j, :, Mrow, i], dS[j, :, Mrow + 1, i]], 1)   # (P, a, b)
-            blk = (dM - off[i][:, :, None] * dm[:, None, :]) / np.asarray(mass)[i][:, None, None]
-            blk[i == j] += np.eye(2)
+            ii, jj = pairs[:, 0], pairs[:, 1]
+            dm = dS[jj, :, mrow, ii]                       # (P, 2) over b
+            dM = np.stack([dS[jj, :, Mrow, ii], dS[jj, :, Mrow + 1, ii]], 1)   # (P, a, b)
+            blk = (dM - off[ii][:, :, None] * dm[:, None, :]) / np.asarray(mass)[ii][:, None, None]
+            blk[ii == jj] += np.eye(2)
             out.append(_ro(blk))
         return out[0], out[1]
 
@@ -831,8 +841,6 @@ class GeodesicCoverageState:
         water = part.water
         n = self.n
         geoms: list[list[Any]] = [[] for _ in range(n)]
-        # fixed points belong to leaves we no longer keep as triangles: rebuild cells from a
-        # label grid of the boundary elements' complement via the water minus other cells
         ag = _agents(np.array(self.positions), part.first, water.reflex_vertices, water.corner_graph[0])
         s = np.linspace(0.0, 1.0, 9)
         if part.btri.shape[0]:
@@ -854,27 +862,19 @@ class GeodesicCoverageState:
         others = self._leaf_triangles()
         for i in range(n):
             g = geoms[i] + others[i]
-            u = shapely.union_all(shapely.make_valid(np.array(g, dtype=object))) if g else shapely.Polygon()
-            cells.append(u.buffer(0))
+            u = shapely.union_all(np.array(g, dtype=object), grid_size=None) if g else shapely.Polygon()
+            cells.append(u)
         return tuple(cells)
 
     def _leaf_triangles(self) -> list[list[Any]]:
-        """Per agent, the uniform leaves as triangles (recovered from their Gauss points'
-        convex hulls, grouped by consecutive runs of equal labels)."""
+        """Per agent, its one-label (and per-point-labelled, by majority) elements."""
         import shapely
 
         part = self.partition
-        n = self.n
-        out: list[list[Any]] = [[] for _ in range(n)]
-        if part.Q.shape[0] == 0:
-            return out
-        # points of one leaf are contiguous with a common label; a leaf's hull is slightly
-        # smaller than the leaf: the union is buffered by the hull's gap below
-        change = np.flatnonzero(np.diff(part.qi) != 0) + 1
-        for a, b in zip(np.concatenate([[0], change]), np.concatenate([change, [part.Q.shape[0]]])):
-            i = int(part.qi[a])
-            mp = shapely.multipoints(part.Q[a:b])
-            out[i].append(shapely.convex_hull(mp))
+        out: list[list[Any]] = [[] for _ in range(self.n)]
+        polys = shapely.polygons(part.leaf_tri) if part.leaf_tri.shape[0] else []
+        for g, i in zip(polys, part.leaf_agent.tolist()):
+            out[i].append(g)
         return out
 
     @cached_property

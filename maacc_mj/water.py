@@ -376,12 +376,11 @@ class Water:
 
         q = np.asarray(points, dtype=np.float64)
         flat = q.reshape(-1, 2)
-        if tol > 0:
-            pts = shapely.points(flat)
-            res = shapely.dwithin(self._prepared, pts, tol)
-        else:
-            res = shapely.intersects_xy(self._prepared, flat[:, 0], flat[:, 1])
-        return np.asarray(res, dtype=bool).reshape(q.shape[:-1])
+        res = np.asarray(shapely.intersects_xy(self._prepared, flat[:, 0], flat[:, 1]), dtype=bool)
+        if tol > 0 and not res.all():
+            out = np.flatnonzero(~res)
+            res[out] = shapely.dwithin(self._prepared, shapely.points(flat[out]), tol)
+        return res.reshape(q.shape[:-1])
 
     def clearance(self, points: Any) -> np.ndarray:
         """Distance (m) from each point to the nearest land/boundary edge (..,)."""

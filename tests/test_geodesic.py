@@ -127,3 +127,24 @@ def test_lloyd_reaches_a_geodesic_cvt(harbour):
     assert harbour.contains(p).all()
     ref = grid_reference(p, harbour, dens, SENS, 0.01)
     assert np.max(np.linalg.norm(ref["G"], axis=1)) < 1e-3 * diam
+
+
+def test_state_is_a_coverage_state_duck_type(harbour):
+    s = compute_geodesic_coverage(P5, harbour, moving(), SENS, rtol=1e-4)
+    for kind in ("generalized", "plain"):
+        cs = s.centroid_set(kind)
+        assert cs.masses.shape == (5,) and cs.jac_diag.shape == (5, 2, 2) and cs.dcdt.shape == (5, 2)
+        J = s.jacobian_sparse(kind)
+        assert J.shape == (10, 10)
+    assert np.allclose(s.grad_H, s.gen_masses[:, None] * (s.gen_centroids - P5))
+    assert 0 < s.H_norm <= 1 and s.total_mass == pytest.approx(s.masses.sum())
+    # drawing: cells tile the water, boundary points are equidistant from two agents
+    areas = [g.area for g in s.cell_polygons]
+    assert sum(areas) == pytest.approx(harbour.area, rel=1e-6)
+    assert np.allclose(areas, s.areas, rtol=1e-3)
+    assert len(s.cells) == 5 and all(c.shape[1] == 2 for c in s.cells)
+    seg = s.boundary_segments()
+    pts = seg.reshape(-1, 2)[::7]
+    d, _ = harbour.geodesic_distance(P5, pts)
+    d.sort(axis=0)
+    assert np.median(np.abs(d[0] - d[1])) < 1e-12 and np.max(np.abs(d[0] - d[1])) < 1e-5

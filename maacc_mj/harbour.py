@@ -134,6 +134,10 @@ LAND_TAGS = {"kind": {"land", "obstacle", "pier", "breakwater", "hull", "island"
              "man_made": {"pier", "breakwater", "groyne", "quay"}, "landuse": None, "building": None}
 
 
+#: ``landuse`` values that are water in OpenStreetMap (a harbour's landuse polygon covers its basin)
+WATER_LANDUSE = {"harbour", "port", "basin", "reservoir", "salt_pond", "aquaculture"}
+
+
 def _feature_kind(props: Mapping[str, Any]) -> str:
     for tag, values in LAND_TAGS.items():
         v = props.get(tag)
@@ -141,6 +145,8 @@ def _feature_kind(props: Mapping[str, Any]) -> str:
             continue
         if tag in ("kind", "maacc") and v == "water":
             return "water"
+        if tag == "landuse" and v in WATER_LANDUSE:
+            continue
         if values is None or v in values:
             return "land"
     return "water"

@@ -279,3 +279,17 @@ def test_a_controller_the_geodesic_partition_cannot_serve_is_refused_before_the_
     for name in ("lloyd", "energy_efficient", "cortes", "tvd_c", "tvd_d1", "maacc_pi", "maacc_nn"):
         ctrl, cname, _ = runner.resolve_controller(sc, name, None)
         runner.check_supported(ctrl, cname, sc)  # the geodesic state provides what they read
+
+
+def test_geojson_feature_kinds_follow_kind_and_openstreetmap_tags():
+    from maacc_mj.harbour import read_geojson
+
+    sq = {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 0]]]}
+    props = [{"kind": "water"}, {"kind": "land"}, {"man_made": "pier"}, {"natural": "coastline"},
+             {"landuse": "harbour"}, {"landuse": "industrial"}, {"building": "yes"}, {"name": "basin"}]
+    feats = read_geojson({"type": "FeatureCollection",
+                          "features": [{"type": "Feature", "properties": p, "geometry": sq} for p in props]
+                          + [{"type": "Feature", "properties": {}, "geometry": {"type": "Point",
+                                                                              "coordinates": [0, 0]}}]})
+    assert [f.kind for f in feats] == ["water", "land", "land", "land", "water", "land", "land", "water"]
+    assert feats[-1].name == "basin"

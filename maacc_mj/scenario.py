@@ -727,6 +727,38 @@ def _check_agents_inside(source: str, p: Mapping[str, Any]) -> None:
     problems.raise_if_any()
 
 
+def _check_passages(source: str, p: Mapping[str, Any]) -> None:
+    """Non-convex water: a passage narrower than a hull (two hull radii) splits the water a
+    hull can reach into parts, though the cells (points) see one water: a
+    :class:`ScenarioWarning` naming where (an agent sent through it is held by the walls)."""
+    ws, r = p["workspace"], p["agents"].radius
+    if not hasattr(ws, "land_at"):
+        return
+    import shapely
+
+    width = 2.0 * r
+    pieces = [(f"obstacle {n!r}", shapely.Polygon(v)) for n, v in ws.obstacles]
+    pieces.append(("the shore", shapely.LineString(np.vstack([ws.vertices, ws.vertices[:1]]))))
+    narrow: list[str] = []
+    for i in range(len(pieces)):
+        for j in range(i + 1, len(pieces)):
+            (na, ga), (nb, gb) = pieces[i], pieces[j]
+            if ga.distance(gb) < width:
+                a, b = shapely.shortest_line(ga, gb).coords
+                narrow.append(f"between {na} and {nb} near [{0.5 * (a[0] + b[0]):.4g}, {0.5 * (a[1] + b[1]):.4g}] "
+                              f"({ga.distance(gb):.3g} m)")
+    eroded = ws.polygon.buffer(-r)  # the outline's own narrows (an inlet narrower than a hull)
+    parts = sorted(getattr(eroded, "geoms", [eroded]), key=lambda g: -g.area)
+    parts = [g for g in parts if g.area > 1e-6 * ws.area]
+    if len(parts) > 1 and not narrow:
+        a, b = shapely.shortest_line(parts[0], parts[1]).coords
+        narrow.append(f"near [{0.5 * (a[0] + b[0]):.4g}, {0.5 * (a[1] + b[1]):.4g}]")
+    if narrow:
+        warnings.warn(f"{source}: workspace: the water narrows below a hull's width (2 × agents.radius = "
+                      f"{width:g} m) {'; '.join(narrow)}: hulls cannot pass there, though the coverage cells "
+                      f"do; widen the passage or close it", ScenarioWarning, stacklevel=2)
+
+
 #: samples of each target path checked for finite positions over [0, sim.duration]
 PATH_SAMPLES = 513
 
@@ -834,6 +866,7 @@ def _check_density(source: str, p: Mapping[str, Any]) -> None:
 #: (Scenario fields it needs, check(source, parts)): run when those sections parsed
 CHECKS: tuple[tuple[tuple[str, ...], Callable[[str, Mapping[str, Any]], None]], ...] = (
     (("workspace", "agents"), _check_agents_inside),
+    (("workspace", "agents"), _check_passages),
     (("workspace", "density", "targets", "sim"), _check_targets),
     (("workspace", "density", "sensing", "targets", "sim"), _check_density),
     (("comms", "execution", "sim"), check_comms),

@@ -293,3 +293,12 @@ def test_geojson_feature_kinds_follow_kind_and_openstreetmap_tags():
                                                                               "coordinates": [0, 0]}}]})
     assert [f.kind for f in feats] == ["water", "land", "land", "land", "water", "land", "land", "water"]
     assert feats[-1].name == "basin"
+
+
+def test_a_passage_narrower_than_a_hull_is_warned_about(pier_raw):
+    raw = copy.deepcopy(pier_raw)  # a second hull 5 cm off the moored one: hulls are 8 cm wide
+    raw["workspace"]["obstacles"].append({"name": "tender", "vertices": [[2.2, 2.07], [2.5, 2.07], [2.5, 2.2],
+                                                                          [2.2, 2.2]]})
+    pattern = r"narrows below .* between obstacle .moored hull. and obstacle .tender. near \[2\.\d+, 2\.04"
+    with pytest.warns(UserWarning, match=pattern):
+        parse_scenario(raw, "pier.toml")

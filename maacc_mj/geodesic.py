@@ -46,7 +46,7 @@ import numpy as np
 from .density import RiskDensity, Sensing
 from .partition import CentroidSet, CoverageState, compute_coverage, local_rule, local_scale, triangle_discs
 from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
-from .water import Sources, Star, Water, label_points
+from .water import Sources, Star, Water, nearest_labels
 
 __all__ = ["compute_geodesic_coverage", "GeodesicCoverageState", "GeodesicPartition", "build_partition",
            "DEFAULT_RTOL", "TIGHT_RTOL", "FD_STEP", "min_size", "grid_reference",
@@ -184,14 +184,30 @@ def _label_codes(water: Water, S: Sources, stars: list[Star], Q: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, code) of the nearest source at each point; code −1 where no source
     reaches the point."""
-    lab = label_points(water, S, Q, stars=stars)
+    i, a, d = nearest_labels(water, S, Q, stars)
     k = water.reflex_vertices.shape[0]
-    i = lab.agent
-    m = np.arange(Q.shape[0])
-    a = lab.anchor[i, m]
-    ok = np.isfinite(lab.dist[i, m])
+    ok = np.isfinite(d)
     code = np.where(ok, i * (k + 1) + a + 1, -1)
     return i, a, code
+
+
+def _is_ancestor(pred: np.ndarray, i: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Anchor y (−1: the agent) lies on agent i's shortest path to the corner x (x ≥ 0), before
+    x: its regions meet x's only along the line through x and its predecessor (a shadow
+    line; collinear chains of corners included)."""
+    k = pred.shape[1] if pred.ndim == 2 else 0
+    hit = np.zeros(x.shape, dtype=bool)
+    if k == 0:
+        return hit
+    cur = np.where(x >= 0, pred[i, np.maximum(x, 0)], -2)
+    live = x >= 0
+    for _ in range(k + 1):
+        hit |= live & (cur == y)
+        live &= cur >= 0
+        if not live.any():
+            break
+        cur = np.where(live, pred[i, np.maximum(cur, 0)], -2)
+    return hit
 
 
 def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarray, B: np.ndarray,
@@ -205,7 +221,7 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
         i = A[sh, 0]
         a, b = A[sh, 1], B[sh, 1]
         # the deeper anchor v and its predecessor
-        deep = np.where((b >= 0) & (pred[i, np.maximum(b, 0)] == a), b, a)
+        deep = np.where(_is_ancestor(pred, i, b, a), b, a)
         shallow = np.where(deep == b, a, b)
         xs = _anchor_pos(ag, C, i, shallow)
         xv = C[deep]
@@ -439,9 +455,8 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                 Ai = np.stack([ci[cand, lone], ca[cand, lone]], 1)
                 Bi = np.stack([ci[cand, (lone + 1) % 3], ca[cand, (lone + 1) % 3]], 1)
                 same = Ai[:, 0] == Bi[:, 0]
-                pa = np.where(Bi[:, 1] >= 0, S.pred[Bi[:, 0], np.maximum(Bi[:, 1], 0)] if k else -2, -2)
-                pb = np.where(Ai[:, 1] >= 0, S.pred[Ai[:, 0], np.maximum(Ai[:, 1], 0)] if k else -2, -2)
-                shadow = same & ((pa == Ai[:, 1]) | (pb == Bi[:, 1]))
+                shadow = same & (_is_ancestor(S.pred, Ai[:, 0], Bi[:, 1], Ai[:, 1])
+                                 | _is_ancestor(S.pred, Ai[:, 0], Ai[:, 1], Bi[:, 1]))
                 # corners of the labels on the element other than an apex anchor: not smooth
                 anc = np.stack([Ai[:, 1], Bi[:, 1]], 1)
                 bad_corner = np.zeros(cand.size, dtype=bool)
@@ -613,9 +628,7 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
         good = np.isfinite(rs) & (rs > 0) & (rs < 1)
         if S is not None and stars is not None:
             q = Xr + np.nan_to_num(rs)[:, None] * Dv
-            lab = label_points(water, S, q, stars=stars)
-            m = np.arange(q.shape[0])
-            dmin = lab.dist[lab.agent, m]
+            _, _, dmin = nearest_labels(water, S, q, stars)
             A = part.bA[e][rep]
             dA = _g(q, ag, C, A[:, 0], A[:, 1])
             good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
@@ -990,7 +1003,8 @@ def grid_reference(positions: Any, water: Water, density: RiskDensity, sensing: 
                    spacing: float) -> dict[str, Any]:
     """Midpoint-rule reference on a square grid of ``spacing`` with d_g from
     :func:`brute_force_distance`: masses, gen_masses, G (n, 2) = ∫ w d_g u / ∫ w, H.
-    O(spacing) accurate (the cell boundaries cut grid squares)."""
+    O(spacing) accurate (the cell boundaries cut grid squares; the error is not smooth in
+    the spacing, so no extrapolation)."""
     p = np.asarray(positions, dtype=np.float64)
     n = p.shape[0]
     x0, y0, x1, y1 = water.bounds

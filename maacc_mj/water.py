@@ -695,3 +695,62 @@ def label_points(water: Water, S: Sources, Q: np.ndarray, *, all_sources: bool =
         u[i][~np.isfinite(dist[i])] = 0.0
     agent = np.argmin(dist, axis=0) if n else np.zeros(m, dtype=np.intp)
     return PointLabels(dist, anchor, u, agent)
+
+
+def _agent_distance(water: Water, S: Sources, star: Star, i: int, Q: np.ndarray, Eq: np.ndarray | None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(d_g, anchor) of points Q from source i; ``Eq`` the (m, k) masked distances from the
+    points to the corners (inf where not visible)."""
+    vis = water.star_contains(star, Q)
+    dd = np.hypot(Q[:, 0] - S.P[i, 0], Q[:, 1] - S.P[i, 1])
+    best = np.where(vis, dd, np.inf)
+    anc = np.full(Q.shape[0], -1, dtype=np.intp)
+    if Eq is not None and Eq.shape[1]:
+        via = Eq + S.D[i][None, :]
+        a = np.argmin(via, axis=1)
+        dv = via[np.arange(Q.shape[0]), a]
+        better = dv < best
+        best = np.where(better, dv, best)
+        anc = np.where(better, a, anc)
+    return best, anc
+
+
+def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star], K: int = 3
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(agent, anchor, d_g) of the geodesically nearest source of each point, pruned: the K
+    Euclidean-nearest sources give an upper bound U(q); a source i is evaluated at q only if
+    |q − p_i| < U(q) (d_g ≥ the Euclidean distance). Exact like :func:`label_points`."""
+    C = water.reflex_vertices
+    n, m = S.P.shape[0], Q.shape[0]
+    Eq = None
+    if C.shape[0]:
+        visC = point_visibility(water, Q)
+        Eq = np.where(visC, np.hypot(Q[:, None, 0] - C[None, :, 0], Q[:, None, 1] - C[None, :, 1]), np.inf)
+    E = np.hypot(Q[:, None, 0] - S.P[None, :, 0], Q[:, None, 1] - S.P[None, :, 1])     # (m, n)
+    K = min(K, n)
+    near = np.argpartition(E, K - 1, axis=1)[:, :K] if n > K else np.broadcast_to(np.arange(n), (m, n))
+    best = np.full(m, np.inf)
+    agent = np.zeros(m, dtype=np.intp)
+    anchor = np.full(m, -1, dtype=np.intp)
+    done = np.zeros((m, n), dtype=bool)
+    rows = np.arange(m)
+    for kk in range(near.shape[1]):
+        col = near[:, kk]
+        order = np.argsort(col, kind="stable")
+        cs = col[order]
+        cuts = np.flatnonzero(np.diff(cs)) + 1
+        for grp in np.split(order, cuts):
+            if grp.size == 0:
+                continue
+            i = int(col[grp[0]])
+            d, a = _agent_distance(water, S, stars[i], i, Q[grp], None if Eq is None else Eq[grp])
+            take = d < best[grp]
+            best[grp[take]], agent[grp[take]], anchor[grp[take]] = d[take], i, a[take]
+        done[rows, col] = True
+    need = (E < best[:, None]) & ~done
+    for i in np.flatnonzero(need.any(axis=0)).tolist():
+        grp = np.flatnonzero(need[:, i])
+        d, a = _agent_distance(water, S, stars[i], i, Q[grp], None if Eq is None else Eq[grp])
+        take = d < best[grp]
+        best[grp[take]], agent[grp[take]], anchor[grp[take]] = d[take], i, a[take]
+    return agent, anchor, best

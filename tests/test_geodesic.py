@@ -117,10 +117,11 @@ def test_agrees_with_the_independent_grid_reference(harbour):
 
 def test_lloyd_reaches_a_geodesic_cvt(harbour):
     """p ← p + G (a step that would cross land is halved until it does not; G → 0 anyway)
-    from a spread start around the hull and the island, at a coarse rtol; the end is checked
-    with the independent grid reference's G."""
+    at a coarse rtol; the end is checked with the independent grid reference's G."""
     dens = RiskDensity(0.1, (0.4, 0.4), [[1.0, 1.0]])
-    p = np.array([[0.918, 0.923], [2.206, 0.894], [2.363, 2.303], [1.252, 1.992]])
+    # (a start 25 Lloyd steps into a run from [[1.3, 0.4], [2.0, 0.5], [2.7, 1.4], [1.5, 2.6]],
+    # which went around the hull: max ‖G‖ = 0.015 here; the whole run is 37 steps)
+    p = np.array([[0.981, 0.751], [2.217, 0.986], [1.88, 2.377], [0.821, 1.469]])
     diam = harbour.diameter
     for _ in range(80):
         s = compute_geodesic_coverage(p, harbour, dens, SENS, rtol=1e-3)

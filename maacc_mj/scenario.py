@@ -480,7 +480,10 @@ def _one_water(source: str, raw: Mapping[str, Any], wp: Any, proj: Any, key_: st
                                        f"part {k} ({part_label(part, proj)}) is cut off and {why}; "
                                        f"the water must be one connected part (open a passage, or remove the part)"))
         problems.raise_if_any()
-    h = harbour_from_parts(wp, proj)
+    try:  # the kernel's own checks (an obstacle touching the shore at a point, ...): named there
+        h = harbour_from_parts(wp, proj)
+    except ValueError as exc:
+        raise ScenarioError(source, key_, str(exc)) from None
     for note in wp.merged:
         if key_ != "workspace.geojson":
             warnings.warn(f"{source}: {key_}: {note}", ScenarioWarning, stacklevel=3)

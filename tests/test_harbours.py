@@ -302,3 +302,10 @@ def test_a_passage_narrower_than_a_hull_is_warned_about(pier_raw):
     pattern = r"narrows below .* between obstacle .moored hull. and obstacle .tender. near \[2\.\d+, 2\.04"
     with pytest.warns(UserWarning, match=pattern):
         parse_scenario(raw, "pier.toml")
+
+
+def test_an_obstacle_touching_the_shore_at_a_point_is_named(pier_raw):
+    raw = copy.deepcopy(pier_raw)
+    raw["workspace"]["obstacles"].append({"name": "block", "vertices": [[0.05, 1.5], [0.3, 1.6], [0.3, 1.4]]})
+    e = _err(raw)
+    assert e.key == "workspace.obstacles" and "'block' touches the water boundary at (0.05, 1.5)" in e.reason

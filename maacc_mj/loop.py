@@ -47,6 +47,7 @@ from .guards import (
     warn_speed_limited,
     warning_counts,
 )
+from .harbour import is_harbour
 from .partition import CoverageState, compute_coverage
 from .scenario import Scenario
 from .ties import separate_generators
@@ -184,13 +185,21 @@ class ClosedLoop:
         sc = self.scenario.density
         return RiskDensity(sc.phi0, sc.beta, target_positions, target_velocities)
 
-    def partition(self, positions: np.ndarray, density: RiskDensity, t: float) -> CoverageState:
+    def partition(self, positions: np.ndarray, density: RiskDensity, t: float) -> Any:
         """The coverage quantities of SPEC §2–3 for ``positions`` and ``density`` at ``t`` in
         this run's workspace, sensing and accuracy (``[sim] partition_rtol``): every partition
-        of a run goes through here."""
+        of a run goes through here: a ``CoverageState`` on convex water, a geodesic one
+        (:class:`maacc_mj.geodesic.GeodesicCoverageState`, the same names) on non-convex water.
+        Coincident or near-coincident generators go through the tie rule first
+        (:func:`maacc_mj.ties.separate_generators`; positions are untouched otherwise)."""
         ws = self.scenario.workspace
-        # coincident / near-coincident generators: the tie rule (maacc_mj.ties; untouched otherwise)
-        return compute_coverage(separate_generators(positions, ws), ws, density, sensing=self.sensing, t=t,
+        p = separate_generators(positions, ws)
+        if is_harbour(ws):  # non-convex water: geodesic cells (maacc_mj.geodesic); convex: untouched
+            from .geodesic import compute_geodesic_coverage
+
+            return compute_geodesic_coverage(p, ws.water, density, self.sensing, t,
+                                             rtol=self.scenario.sim.partition_rtol)
+        return compute_coverage(p, ws, density, sensing=self.sensing, t=t,
                                 rtol=self.scenario.sim.partition_rtol)
 
     def coverage(self, positions: np.ndarray, t: float) -> CoverageState:

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .controllers.base import centroid_terms
 from .learning.status import LearnerStatus, freshly_learned, kept_last_gain
 
 
@@ -52,14 +53,14 @@ class Recorder:
     def log(self, k: int, *, t: float, positions, velocities, coverage, centroid_kind: str,
             targets, target_velocities, commands, applied) -> None:
         r = self.rows
-        cs = coverage.centroid_set(centroid_kind)
+        centroids = centroid_terms(coverage, centroid_kind)[1]  # (not the Jacobian blocks)
         r["t"][k] = t
         r["positions"][k] = positions
         r["velocities"][k] = velocities
-        r["centroids"][k] = cs.centroids
+        r["centroids"][k] = centroids
         r["gen_centroids"][k] = coverage.gen_centroids
         r["plain_centroids"][k] = coverage.centroids
-        r["errors"][k] = cs.centroids - positions
+        r["errors"][k] = centroids - positions
         r["masses"][k] = coverage.masses
         r["gen_masses"][k] = coverage.gen_masses
         r["H"][k] = coverage.H
@@ -234,3 +235,20 @@ def make_summary(scenario: Any, cname: str, params: Mapping[str, Any], seed: int
             raise ValueError(f"summary metric {getattr(metric, '__name__', metric)!r} would overwrite {clash}")
         summary.update(extra)
     return summary
+
+
+@register_summary_metric
+def _water_summary(scenario: Any, metrics: Mapping[str, np.ndarray], world: Any) -> Mapping[str, Any]:
+    """Non-convex water (issue 19): what the water is and, for a chart, its projection
+    (``load_run(...).to_lonlat`` reads it); convex runs: nothing (unchanged summaries)."""
+    from .harbour import is_harbour
+
+    ws = scenario.workspace
+    if not is_harbour(ws):
+        return {}
+    out: dict[str, Any] = {"water": {"kind": "non-convex (geodesic cells)", "area_m2": ws.area,
+                                     "obstacles": [name for name, _ in ws.obstacles],
+                                     "merged": list(ws.notes)}}
+    if ws.projection is not None:
+        out["projection"] = ws.projection.as_dict()
+    return out

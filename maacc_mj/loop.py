@@ -1,4 +1,4 @@
-"""The closed loop, once: reset → observe → command → advance (DESIGN.md, docs/architecture.md).
+"""The closed loop, once: reset → observe → command → advance (docs/architecture.md).
 
 :class:`ClosedLoop` owns a :class:`~maacc_mj.world.World` and the partition of SPEC §2–3 and
 steps them one control period at a time. Everything that runs the loop uses it: the runner
@@ -142,6 +142,7 @@ class ClosedLoop:
     def __init__(self, scenario: Scenario, *, hooks: Sequence[Any] = (), world: World | None = None,
                  seed: int | None = None):
         from .effects import effect_hooks
+        from .safety import safety_hooks
 
         self.scenario = scenario
         self.seed = scenario.sim.seed if seed is None else int(seed)
@@ -151,7 +152,8 @@ class ClosedLoop:
         self.dt = scenario.sim.control_period
         self.n_steps = scenario.sim.n_control_steps
         self.sensing = Sensing(scenario.sensing.mu, scenario.sensing.lam)
-        self.hooks = (*effect_hooks(scenario), *hooks)
+        # the safety layer last: below every controller and every other command hook
+        self.hooks = (*effect_hooks(scenario), *hooks, *safety_hooks(scenario))
         self._observe_hooks = [h for h in self.hooks if callable(getattr(h, "observe", None))]
         self._command_hooks = [h for h in self.hooks if callable(getattr(h, "command", None))]
         self._advance_hooks = [h for h in self.hooks if callable(getattr(h, "after_advance", None))]
@@ -162,6 +164,10 @@ class ClosedLoop:
         #: who commands (the controller's name, for errors); set by :meth:`apply`
         self.commander = "command"
         self._speed_warned = False
+        #: how many (period, agent) commands this episode clamped to :attr:`speed_bound`, and
+        #: the time of the first (None: none was): ``summary.json``'s ``clamped``
+        self.clamped_commands = 0
+        self.first_clamp_t: float | None = None
 
     # ------------------------------------------------------------------ clock
     @property
@@ -199,6 +205,8 @@ class ClosedLoop:
             self.world.set_positions(np.asarray(positions, float).reshape(self.n, 2))
         self.k = 0
         self._speed_warned = False
+        self.clamped_commands = 0
+        self.first_clamp_t = None
         for h in self.hooks:
             if callable(getattr(h, "reset", None)):
                 h.reset(self)
@@ -227,9 +235,14 @@ class ClosedLoop:
         command as applied (no checks: see :meth:`apply`)."""
         for h in self._command_hooks:
             u = h.command(self, u)
-        return self.world.command(self._bounded(u))
+        return self.world.command(self._bounded(u, count=True))
 
-    def _bounded(self, u: np.ndarray) -> np.ndarray:
+    @property
+    def speed_clamped(self) -> bool:
+        """Whether a command of this episode was clamped to :attr:`speed_bound`."""
+        return bool(self._speed_warned)
+
+    def _bounded(self, u: np.ndarray, count: bool = False) -> np.ndarray:
         """``u`` with every agent's speed at most :attr:`speed_bound` (the first clamp of an
         episode is reported with a :class:`~maacc_mj.guards.SpeedLimitWarning`)."""
         u = np.asarray(u, dtype=float).reshape(self.n, 2)
@@ -238,6 +251,10 @@ class ClosedLoop:
             raise ControllerError(self.commander, self.t, f"non-finite command {u[i].tolist()} after the "
                                   f"command hooks", agent=i)
         out, over = limit_speed(u, self.speed_bound)
+        if count and over.any():  # applied, not previewed
+            self.clamped_commands += int(over.sum())
+            if self.first_clamp_t is None:
+                self.first_clamp_t = self.t
         if over.any() and not self._speed_warned:
             self._speed_warned = True
             i = int(np.argmax(over))

@@ -118,7 +118,7 @@ def make_effects_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nda
     _fault_lines(ax, summary)
     loss = eff.get("coverage_loss")
     ax.set_title("normalized coverage" + (f" (loss {loss:.3g} s)" if loss is not None else ""))
-    ax.set_ylabel("H / H_max")
+    ax.set_ylabel(r"$H / H_{max}$")
     ax.legend(fontsize=8)
 
     ax = axs[0, 1]
@@ -128,7 +128,7 @@ def make_effects_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.nda
                 label="believed")
     ax.axhline(sc.sim.error_threshold, color="0.5", lw=0.8, ls="-.")
     _fault_lines(ax, summary)
-    ax.set_title("max ‖c̃_i − p_i‖")
+    ax.set_title(r"$\max_i\|\tilde c_i - p_i\|$ (m)")
     ax.set_ylabel("m")
     ax.legend(fontsize=8)
 
@@ -285,3 +285,24 @@ def add_video_overlays(batch, rec, t: float, colors, px: float, believed: bool =
             circle = np.stack([np.cos(a), np.sin(a)], axis=1) * (2.0 * np.sqrt(np.maximum(w, 0.0)))
             batch.lines(e + circle @ V.T, (0.1, 0.1, 0.55, 1.0), 1.5 * px, z=z)
             batch.disc(e, 0.025, (0.1, 0.1, 0.55, 1.0), z=z + 0.001)
+
+
+#: the ring around a vehicle whose command the safety layer changed (amber)
+MODIFIED_RGBA = (1.0, 0.7, 0.0, 1.0)
+#: segments of each drawn ring
+RING_SEGMENTS = 40
+
+
+def add_safety_overlays(batch, rec, t: float, pos: np.ndarray, colors, px: float, radii: bool = True) -> None:
+    """Safety-layer runs (:mod:`maacc_mj.safety`): each vehicle's safety radius (half the
+    centre-to-centre distance the layer keeps) in its colour (``radii``), and an amber ring
+    around each vehicle whose command the layer changed for the current period."""
+    r = float(rec.safety["radius"])
+    a = np.linspace(0.0, 2 * np.pi, RING_SEGMENTS + 1)
+    circle = np.stack([np.cos(a), np.sin(a)], axis=1)
+    mod = rec.modified_at(t)
+    for i, c in enumerate(colors):
+        if radii:
+            batch.lines(pos[i] + r * circle, (c[0], c[1], c[2], 0.9), 1.0 * px, z=0.0055)
+        if mod is not None and mod[i]:
+            batch.lines(pos[i] + 1.2 * r * circle, MODIFIED_RGBA, 3.0 * px, z=0.0056)

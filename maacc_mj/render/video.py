@@ -1,4 +1,4 @@
-"""Headless videos of a run from its recorded MuJoCo states (issue 4).
+"""Headless videos of a run from its recorded MuJoCo states.
 
 One frame function, :meth:`FrameRenderer.frame`, turns a time ``t`` into an RGB array from
 the run's *recorded* states (``trace_qpos`` / ``trace_targets`` of ``metrics.npz``, linearly
@@ -37,6 +37,9 @@ __all__ = ["RenderOptions", "Recording", "FrameRenderer", "render_run", "iter_fr
            "frame_times", "RenderUnavailable", "RenderWarning", "warn_trace_rate"]
 
 CAMERAS = ("top", "oblique")
+#: the oblique view's sky (MuJoCo's gradient skybox): zenith and horizon colours
+SKY_TOP = (0.42, 0.58, 0.78)
+SKY_HORIZON = (0.86, 0.90, 0.94)
 
 
 _SPEC = RenderSpec()
@@ -72,6 +75,7 @@ class RenderOptions:
     gif_width: int = 320  # GIFs are large: scaled down to this width (never up) ...
     gif_fps: int = 15     # ... and at most this many frames per second
     believed_cells: bool = False  # faults/comms runs: each agent's own (believed) cell too
+    safety_radii: bool = True  # safety-layer runs: each vehicle's safety radius (issue 20)
 
     @classmethod
     def from_scenario(cls, scenario, **overrides) -> "RenderOptions":
@@ -113,6 +117,9 @@ class Recording:
     extras: dict = field(repr=False, default_factory=dict)
     #: a boat model's own per-row arrays (``boat_*`` of metrics.npz; empty for holonomic runs)
     boat: dict = field(repr=False, default_factory=dict)
+    #: the safety layer's (maacc_mj.safety): ``modified`` (K, n) and ``radius`` (m, half the
+    #: centre-to-centre distance it keeps); empty without the layer
+    safety: dict = field(repr=False, default_factory=dict)
 
     @classmethod
     def from_run_dir(cls, run_dir, scenario=None, run=None) -> "Recording":
@@ -140,11 +147,17 @@ class Recording:
                    t=m["t"], centroids=m["centroids"], H_norm=m["H_norm"],
                    team_energy=m["energy_cumulative"].sum(axis=1), positions=m["positions"],
                    extras={k: m[k] for k in EFFECT_KEYS if k in m},
-                   boat={k: m[k] for k in m if k.startswith("boat_")})
+                   boat={k: m[k] for k in m if k.startswith("boat_")},
+                   safety=_safety_extras(summary, m))
 
     @property
     def duration(self) -> float:
         return float(self.trace_t[-1])
+
+    def modified_at(self, t: float) -> np.ndarray | None:
+        """Which vehicles' commands the safety layer changed for the period containing t."""
+        a = self.safety.get("modified")
+        return None if a is None else np.asarray(a[self.row_at(t)], bool)
 
     def row_at(self, t: float) -> int:
         """The last control instant at or before t."""
@@ -194,6 +207,14 @@ class RenderWarning(MaaccWarning):
     """A video that will not look like the run (too few recorded states for its frames)."""
 
 
+def _safety_extras(summary, m) -> dict:
+    s = summary.get("safety") if isinstance(summary, dict) else None
+    if not s or "safety_modified" not in m:
+        return {}
+    return {"modified": m["safety_modified"],
+            "radius": float(s["hull_radius"]) + 0.5 * float(s["min_separation_required"])}
+
+
 def warn_trace_rate(trace_t: np.ndarray, frames_per_sim_second: float) -> None:
     """A :class:`RenderWarning` when the run recorded its MuJoCo state less often than the
     video shows frames (``sim.trace_rate`` < ``frames_per_sim_second``): frames in between
@@ -240,11 +261,13 @@ def _fit_top_camera(spec, scenario, opts: RenderOptions, margin: float = 0.04) -
     return set_top_camera_fovy(spec, fovy)
 
 
-def scene_capacity(model, n_agents: int, opts: RenderOptions) -> int:
+def scene_capacity(model, n_agents: int, opts: RenderOptions, safety: bool = False) -> int:
     """Scene geoms a frame needs: the model's, the outline and risk ellipses, ≈ 3 Voronoi
-    edges and 2 centroid discs per agent, and the trails' segments (at least 4000)."""
+    edges and 2 centroid discs per agent, the trails' segments, and with the safety layer
+    two rings of :data:`~maacc_mj.render.effects.RING_SEGMENTS` per agent (at least 4000)."""
     trail = int(np.ceil(opts.trail_seconds / opts.trail_step)) + 1 if opts.trail_seconds else 0
-    return max(4000, int(model.ngeom) + 200 + 33 * int(model.nmocap) + n_agents * (6 + trail))
+    ring = 2 * 40 if safety else 0
+    return max(4000, int(model.ngeom) + 200 + 33 * int(model.nmocap) + n_agents * (6 + trail + ring))
 
 
 def _render_spec(scenario, opts: RenderOptions):
@@ -275,6 +298,9 @@ def _render_spec(scenario, opts: RenderOptions):
         mat.reflectance = 0.0
         mat.emission = 1.0  # texture colours shown as they are, independent of the light
         spec.geom("water").material = "risk"
+    # a sky above the horizon, so the oblique view does not end in a black void
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=SKY_TOP, rgb2=SKY_HORIZON, width=64, height=64)
     return spec, top_fovy
 
 
@@ -310,12 +336,15 @@ class FrameRenderer:
         from ..world import agent_index
 
         self.index = agent_index(m, sc)
-        self.renderer = mujoco.Renderer(m, opts.height, opts.width, max_geom=scene_capacity(m, n, opts))
+        self.renderer = mujoco.Renderer(m, opts.height, opts.width,
+                                        max_geom=scene_capacity(m, n, opts, bool(recording.safety)))
         self._closed = False
         scn = self.renderer.scene
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                      mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG):
             scn.flags[flag] = False
+        # the top view sees only water; the oblique one sees the horizon: a sky behind it
+        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = opts.camera == "oblique"
         self.camera = opts.camera
         self.vopt = mujoco.MjvOption()
         verts = np.asarray(sc.workspace.vertices, float)
@@ -342,8 +371,23 @@ class FrameRenderer:
         self._boats = "boat_heading" in recording.boat
         self._mpp = float(m.cam_fovy[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top")]) / opts.height
         self._qpos = np.zeros(m.nq)
+        markers = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"target{h}/marker") for h in range(len(sc.targets))]
+        #: a target's marker is drawn this far inside Ω at least (a target stopped at the wall)
+        self._marker_r = max([float(m.geom_size[g][0]) for g in markers if g >= 0], default=0.0)
 
     # ------------------------------------------------------------------ pieces
+    def marker_positions(self, targets: np.ndarray) -> np.ndarray:
+        """Where the targets' markers are drawn: the targets, moved inside Ω by the marker's
+        radius where they are nearer the boundary (a target stopped at the wall keeps its
+        whole marker on the water; the density and its ellipse stay at the true position)."""
+        if len(targets) == 0 or self._marker_r <= 0:
+            return targets
+        ws = self.rec.scenario.workspace
+        try:
+            return ws.project_inside(targets, margin=self._marker_r)
+        except ValueError:  # a workspace thinner than the marker
+            return targets
+
     def set_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Put the recorded state at t into ``data``; return (agent positions, targets)."""
         qpos, targets = self.rec.state_at(t)
@@ -351,7 +395,7 @@ class FrameRenderer:
         d = self.data
         d.qpos[:] = qpos
         if len(self.index.mocap):
-            d.mocap_pos[self.index.mocap, :2] = targets
+            d.mocap_pos[self.index.mocap, :2] = self.marker_positions(targets)
         self._mj.mj_kinematics(self.model, d)
         self._mj.mj_camlight(self.model, d)  # cameras and lights: not part of mj_kinematics
         return self.index.positions(qpos), targets
@@ -401,25 +445,50 @@ class FrameRenderer:
         cents, _, _ = self.rec.control_at(t)
         r = sc.agents.radius
         if self._boats:
-            from .boats import draw_boats, draw_current, draw_threats
+            from .boats import draw_boats, draw_current, draw_field, draw_threats, draw_wind
 
             r = max(r, 9.0 * self._mpp)  # centroid markers a few pixels wide at any scale
             draw_boats(b, pos, self.index.headings(self._qpos), self._colors, self._mpp,
                        2.0 * sc.agents.radius, w)
-            draw_current(b, self._boat_row("boat_current", t), self._outline, self._mpp, w)
-            draw_threats(b, targets, self.rec.target_velocity_at(t), self._mpp, w)
+            env = sc.environment
+            if env.has_field:  # a current that varies in space: arrows on the water
+                field = self._field_cache()
+                draw_field(b, field, t, sc.workspace, self._mpp, w, self._field_vmax)
+            else:
+                draw_current(b, self._boat_row("boat_current", t), self._outline, self._mpp, w)
+            if "boat_wind" in self.rec.boat:
+                draw_wind(b, np.asarray(self._boat_row("boat_wind", t))[0], self._outline, self._mpp, w)
+            draw_threats(b, self.marker_positions(targets), self.rec.target_velocity_at(t), self._mpp, w)
         r *= self.opts.centroid_scale
         for i, c in enumerate(self._colors):
             if (self.opts.trail_seconds or 0.0) > 0:
-                b.lines(self._trail(i, t, pos[i]), (c[0], c[1], c[2], 1.0), 1.5 * w, z=0.002)
+                # boats: thinner than the true-size hull they lead to
+                b.lines(self._trail(i, t, pos[i]), (c[0], c[1], c[2], 1.0), (0.6 if self._boats else 1.5) * w,
+                        z=0.002)
             if not live[i] or r <= 0:
                 continue
             b.disc(cents[i], 0.45 * r, (1.0, 1.0, 1.0, 1.0), z=0.005)
             b.disc(cents[i], 0.30 * r, (c[0] * 0.7, c[1] * 0.7, c[2] * 0.7, 1.0), z=0.006)
+        if self.rec.safety:
+            from .effects import add_safety_overlays
+
+            add_safety_overlays(b, self.rec, t, pos, self._colors, w, radii=self.opts.safety_radii)
         if self.rec.extras:
             from .effects import add_video_overlays
 
             add_video_overlays(b, self.rec, t, self._colors, w, believed=self.opts.believed_cells)
+
+    def _field_cache(self):
+        """The scenario's current field and its top speed over the arrows' grid (once)."""
+        if getattr(self, "_field", None) is None:
+            from .boats import field_arrows
+
+            sc = self.rec.scenario
+            self._field = sc.environment.field()
+            ts = np.linspace(0.0, sc.sim.duration, 5)
+            self._field_vmax = max(float(np.hypot(*field_arrows(self._field, t, sc.workspace)[1].T).max(initial=0.0))
+                                   for t in ts)
+        return self._field
 
     def _boat_row(self, key: str, t: float) -> np.ndarray:
         """A ``boat_*`` array at time t, linear between control instants."""
@@ -433,13 +502,23 @@ class FrameRenderer:
     def status(self, t: float) -> str:
         _, hn, energy = self.rec.control_at(t)
         if self._boats:
-            from .boats import current_label
+            from .boats import current_label, wind_label
 
             kj = float(np.nansum(self._boat_row("boat_thrust_energy", t))) / 1e3
-            return (f"t = {t:5.0f} s   {self.rec.controller}   H_norm {hn:.3f}   "
-                    f"thrust {kj:.1f} kJ   {current_label(self._boat_row('boat_current', t))}")
+            env = self.rec.scenario.environment
+            if env.has_field or "boat_wind" in self.rec.boat and np.any(self.rec.boat["boat_wind"]):
+                # varying water and air: a shorter line with the current at the boats and the wind
+                if env.has_field and "boat_local_current" in self.rec.boat:
+                    sp = np.hypot(*np.asarray(self._boat_row("boat_local_current", t)).T)
+                    cur = f"current {sp.min():.2f}-{sp.max():.2f} m/s"
+                else:
+                    cur = current_label(self._boat_row("boat_current", t))
+                wind = wind_label(self._boat_row("boat_wind", t)[0]) if "boat_wind" in self.rec.boat else ""
+                return f"t = {t:.0f} s  {self.rec.controller}  H {hn:.3f}  {kj:.1f} kJ  {cur}  {wind}".rstrip()
+            return (f"t = {t:.0f} s  {self.rec.controller}  H_norm {hn:.3f}  "
+                    f"thrust energy {kj:.1f} kJ  {current_label(self._boat_row('boat_current', t))}")
         return (f"t = {t:6.1f} s   {self.rec.controller}   H_norm = {hn:.4f}   "
-                f"team energy = {energy:.3f}")
+                f"team energy = {energy:.3f} m²/s")
 
     # ------------------------------------------------------------------ the frame function
     def scene_rgb(self, t: float, heat: np.ndarray | None = None) -> np.ndarray:
@@ -465,7 +544,25 @@ class FrameRenderer:
         """Add the text line (in place) — the part that may run in another thread."""
         if self.text is not None:
             self.text.draw(rgb, self.status(t))
+            from .overlays import draw_legend, draw_scale_bar
+
+            if self.camera == "top":  # orthographic: one scale for the whole frame
+                draw_scale_bar(rgb, self._mpp, self.text.size)
+            draw_legend(rgb, self._legend_items(), self.text.size)
         return rgb
+
+    def _legend_items(self) -> list[tuple[str, str, tuple]]:
+        """(kind, label, rgb) rows of the frame's small legend."""
+        items: list[tuple[str, str, tuple]] = [("dot", "agent" if not self._boats else "boat", (240, 200, 60)),
+                                               ("ring", "centroid", (255, 255, 255)),
+                                               ("line", "Voronoi cell", (242, 242, 242)),
+                                               ("ring", "risk ellipse (β)", (230, 38, 38))]
+        if self._boats:
+            from .boats import boat_style
+
+            style = boat_style(self._mpp, 2.0 * self.rec.scenario.agents.radius)
+            items[0] = ("dot", "boat, true size" if style == "hull" else "boat (symbol, not to scale)", (240, 200, 60))
+        return items
 
     def frame(self, t: float) -> np.ndarray:
         """The complete frame at time t: (height, width, 3) uint8."""
@@ -557,7 +654,8 @@ def render_run(run_dir, *, scenario=None, out: str | Path | None = None,
                width: int | None = None, height: int | None = None, fps: int | None = None,
                frames_per_sim_second: float | None = None, camera: str | None = None,
                gif: bool | None = None, mp4: bool = True, trail_seconds: float | None = None,
-               believed_cells: bool | None = None, options: RenderOptions | None = None,
+               believed_cells: bool | None = None, safety_radii: bool | None = None,
+               options: RenderOptions | None = None,
                on_frame: Callable[[int, float, np.ndarray], None] | None = None,
                progress: bool = False, run=None) -> list[Path]:
     """Render a finished run folder to ``video.mp4`` (and ``video.gif``); return the paths.
@@ -573,7 +671,7 @@ def render_run(run_dir, *, scenario=None, out: str | Path | None = None,
     opts = options or RenderOptions.from_scenario(
         rec.scenario, width=width, height=height, fps=fps,
         frames_per_sim_second=frames_per_sim_second, camera=camera, gif=gif,
-        trail_seconds=trail_seconds, believed_cells=believed_cells)
+        trail_seconds=trail_seconds, believed_cells=believed_cells, safety_radii=safety_radii)
     opts = replace(opts, mp4=mp4)
     mp4_path = Path(out) if out is not None else run_dir / "video.mp4"
     from ..outputs import check_out_file

@@ -1,4 +1,4 @@
-"""The holonomic vehicle: a planar disc whose velocity follows the command (DESIGN.md facts).
+"""The holonomic vehicle: a planar disc whose velocity follows the command (facts checked in tests/test_world.py).
 
 Slide x, slide y and a damped yaw hinge; one ``velocity`` actuator per axis under
 ``implicitfast``, so the velocity tracks the command with time constant ≈ mass/kv + dt.
@@ -84,6 +84,13 @@ class Holonomic(VehicleModel):
             u = u * np.minimum(1.0, vmax / np.maximum(norm, 1e-300))
         world.data.ctrl[world.index.actuators] = u
         return u
+
+    def safety_margin(self, world: "World", speeds: np.ndarray) -> np.ndarray:
+        """How far (m) the disc may be from the single integrator the safety layer assumes: the
+        servo lags the command by its time constant τ = m/kv (+ one step), so a velocity change
+        from v to u costs at most τ ‖v − u‖ ≤ 2 τ max(‖v‖, ‖u‖) of track (maacc_mj.safety)."""
+        tau = self.params.mass / self.params.kv + world.model.opt.timestep
+        return 2.0 * tau * np.asarray(speeds, float)
 
     def containment_speed(self, physics_step: float) -> float:
         """The base bound, divided by the servo's stiffness per step kv·h/m when it exceeds 1: a

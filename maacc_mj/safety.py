@@ -79,9 +79,10 @@ class SafetySpec:
     """``[safety]``: the safety layer below every controller (off by default)."""
 
     mode: str = key("string", "off", choices=("off", "cbf"), doc="off | cbf (barrier certificates)")
-    min_separation: float | None = key("number_or_none", None, nonneg=True,
+    min_separation: float | None = key("number_or_none", None, nonneg=True, maximum=1e9,
                                        doc="m, hull to hull; default one hull radius")
-    obstacle_clearance: float = key("number", 0.0, nonneg=True, doc="m, hull to walls, land, obstacles")
+    obstacle_clearance: float = key("number", 0.0, nonneg=True, maximum=1e9,
+                                    doc="m, hull to walls, land, obstacles")
     gamma: float | None = key("number_or_none", None, positive=True,
                               doc="1/s, barrier rate; default and cap 1/control_period")
     colregs: bool = key("boolean", False, doc="boats give way per COLREG rules 13-17")

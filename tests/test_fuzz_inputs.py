@@ -12,6 +12,7 @@ The cases are a fixed list: the suite is deterministic.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import warnings
 from typing import Any
@@ -41,11 +42,18 @@ BAD: dict[str, Any] = {
 #: what an accepted value may do at most: half a simulated second
 SHORT = {"duration": 0.25, "control_period": 0.25}
 OUR_ERRORS = (ScenarioError, RunError, ControllerError)
+#: documented conversions (the old spelling of a key that changed kind): (key, repr) → value
+LEGACY = {("agents.current_feedforward", "True"): "true", ("agents.current_feedforward", "False"): "off"}
+
+
+@functools.cache
+def _bundled_raw(name: str) -> Any:
+    return load_scenario(name).raw
 
 
 def _base(kind: str) -> dict[str, Any]:
     name = "harbour_otter_static" if kind == "otter" else "static_density"
-    raw = copy.deepcopy(dict(load_scenario(name).raw))
+    raw = copy.deepcopy(dict(_bundled_raw(name)))
     raw["sim"].update(SHORT)
     if kind == "otter":
         raw["sim"]["control_period"] = 0.25
@@ -76,6 +84,10 @@ def _cases() -> list[tuple[str, str, str, str]]:
         out += [("otter", f"agents.{k}", b, "") for b in BAD]
     for k in ("act_timeout", "max_time"):
         out += [("sim", f"sim.{k}", b, "") for b in BAD]
+    from maacc_mj.scenario import SECTIONS
+    for section in ("environment", "safety"):   # the sections added beside the effects
+        if section in SECTIONS:
+            out += [("sim", f"{section}.{k}", b, "") for k in spec_keys(SECTIONS[section]) for b in BAD]
     return out
 
 
@@ -101,7 +113,7 @@ def _read_back(sc: Any, kind: str, dotted: str) -> Any:
     if kind == "faults":
         f = sc.faults[0]
         return getattr(f, k) if k in ("at", "agent", "kind") else getattr(f.params, k)
-    if kind == "otter":
+    if kind == "otter" and dotted.startswith("agents."):
         return getattr(sc.agents.vehicle_params, k)
     spec = getattr(sc, dotted.split(".")[0])
     name = {f_.name: f_.name for f_ in ()}.get(k, k)
@@ -135,7 +147,8 @@ def check_case(kind: str, dotted: str, bad: str, fault_kind: str = "") -> str:
         try:
             sc = parse_scenario(raw, "fuzz.toml")
             got = _read_back(sc, kind, dotted)
-            assert _same(value, got), f"{dotted} = {value!r} was accepted as {got!r}"
+            assert _same(value, got) or LEGACY.get((dotted, repr(value))) == got, \
+                f"{dotted} = {value!r} was accepted as {got!r}"
             r = runner.run(sc, progress=False)
         except OUR_ERRORS as exc:
             msg = str(exc)

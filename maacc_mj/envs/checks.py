@@ -25,6 +25,8 @@ def _real(name: str, v: Any) -> float:
     return f
 
 
+#: the most neighbour slots a local observation may pad to beyond the team's n − 1
+MAX_NEIGHBORS = 64
 #: the largest speed / noise accepted (the spaces are float32; beyond, a Box cannot hold it)
 MAX_VALUE = 1e6
 

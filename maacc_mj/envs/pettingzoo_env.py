@@ -132,6 +132,9 @@ class CoverageParallelEnv(RenderingMixin, ParallelEnv):
         K = min(n - 1, 6) if max_neighbors is None else int(max_neighbors)
         if K < 0:
             raise ValueError(f"max_neighbors must be ≥ 0, got {max_neighbors!r}")
+        if K > max(n - 1, checks.MAX_NEIGHBORS):  # beyond n - 1 it is only padding
+            raise ValueError(f"max_neighbors must be at most {max(n - 1, checks.MAX_NEIGHBORS)} (the team has "
+                             f"{n} agents; more slots are only zero padding), got {max_neighbors!r}")
         self.max_neighbors = K
         if max_cycles is not None and int(max_cycles) < 1:
             raise ValueError(f"max_cycles must be ≥ 1, got {max_cycles!r}")

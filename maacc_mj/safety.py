@@ -217,6 +217,44 @@ def project_halfplanes(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarr
     return c[int(np.argmin(((c - u0) ** 2).sum(-1)))].copy()
 
 
+def project_batch(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`project_halfplanes` for k problems at once: ``u0`` (k, 2), ``A`` (k, M, 2) unit
+    rows, ``b`` (k, M) (rows with b = −inf are padding). Returns (solutions (k, 2), feasible
+    (k,)); an infeasible problem's solution is 0."""
+    u0 = np.asarray(u0, float)
+    k, M = b.shape
+    real = np.isfinite(b)
+    bf = np.where(real, b, 0.0)
+    scale = 1.0 + np.abs(bf).max(axis=1, initial=0.0) + np.abs(u0).max(axis=1, initial=0.0)
+    tol = (ORIENT_EPS * scale)[:, None, None]
+    r = np.where(real, bf - np.einsum("kmj,kj->km", A, u0), 0.0)
+    cands = [u0[:, None, :], u0[:, None, :] + np.maximum(r, 0.0)[..., None] * A]
+    okc = [np.ones((k, 1), bool), real]
+    if M >= 2:
+        i, j = np.triu_indices(M, 1)
+        Ai, Aj = A[:, i], A[:, j]
+        det = Ai[..., 0] * Aj[..., 1] - Ai[..., 1] * Aj[..., 0]
+        good = (np.abs(det) > 1e-12) & real[:, i] & real[:, j]
+        dsafe = np.where(good, det, 1.0)
+        x = (bf[:, i] * Aj[..., 1] - Ai[..., 1] * bf[:, j]) / dsafe
+        y = (Ai[..., 0] * bf[:, j] - bf[:, i] * Aj[..., 0]) / dsafe
+        cands.append(np.stack([x, y], -1))
+        okc.append(good)
+    c = np.concatenate(cands, axis=1)                      # (k, C, 2)
+    valid = np.concatenate(okc, axis=1)
+    lhs = np.einsum("kcj,kmj->kcm", c, A)
+    feas = valid & ((lhs >= b[:, None, :] - tol) | ~real[:, None, :]).all(axis=-1)
+    d2 = np.where(feas, ((c - u0[:, None, :]) ** 2).sum(-1), np.inf)
+    best = np.argmin(d2, axis=1)
+    ok = feas.any(axis=1)
+    sol = np.where(ok[:, None], c[np.arange(k), best], 0.0)
+    return sol, ok
+
+
+#: bisection steps of the infeasible fallback (the fraction of the "move away" rows kept)
+BISECTIONS = 12
+
+
 # --------------------------------------------------------------------------- the hook
 
 @dataclass
@@ -272,6 +310,7 @@ class SafetyLayer:
             "safety_commands": np.zeros((K, n, 2)),
         }
         self.solve_time = 0.0
+        self.metrics_time = 0.0
         self._sep_k(loop, 0, w.positions()[None])
 
     # ------------------------------------------------------------------ what each agent knows
@@ -346,50 +385,49 @@ class SafetyLayer:
         todo = np.unique(cons.agent[viol])
         if len(todo) == 0:
             return out, modified, infeasible
-        starts = np.searchsorted(cons.agent, np.arange(n + 1))
-        for i in todo.tolist():
-            sl = slice(starts[i], starts[i + 1])
-            A, b, other = cons.A[sl], cons.b[sl], cons.other[sl]
-            u0 = u_cmd[i].copy()
-            # right-hand rule: a bias to the right of the bearing to each neighbour approached
-            # through a violated constraint, proportional to the approach speed
-            if self.spec.deadlock_bias > 0:
-                v_rows = (A @ u0 < b) & (other >= 0)
-                for j in other[v_rows].tolist():
-                    q = own[j] if bel is None else bel[i, j]
-                    e = q - own[i]
-                    dn = float(np.hypot(*e))
-                    if dn <= 0:
-                        continue
-                    nb = e / dn
-                    close = max(float(u0 @ nb), 0.0)
-                    u0 = u0 + self.spec.deadlock_bias * close * _right(nb)
-            # the speed limit (a 16-gon inside the disc of radius vbound), for the projection only
-            A_all, b_all = np.vstack([A, SPEED_DIRS]), np.concatenate([b, SPEED_OFFSETS * vbound])
-            sol = project_halfplanes(u0, A_all, b_all)
-            if sol is None:
-                # no safe command within the speed limit (boxed in, or inside a margin and
-                # unable to leave it at once): the "move away" rows (b > 0) are scaled down to
-                # the largest fraction that can be met (0: "do not come closer", which holding
-                # still meets), and the agent is recorded as infeasible
-                infeasible[i] = True
-                lo, hi = 0.0, 1.0
-                pos = b > 0
-                sol = project_halfplanes(u0, A_all, np.concatenate([np.where(pos, 0.0, b), b_all[len(b):]]))
-                for _ in range(20):
-                    mid = 0.5 * (lo + hi)
-                    trial = project_halfplanes(u0, A_all, np.concatenate([np.where(pos, mid * b, b), b_all[len(b):]]))
-                    if trial is None:
-                        hi = mid
-                    else:
-                        lo, sol = mid, trial
-                if sol is None:  # cannot happen (u = 0 meets every row then); hold
-                    sol = np.zeros(2)
-            s = float(np.hypot(*sol))
-            if (b <= 0).all() and s > cspeed[i]:  # no faster than commanded (scaling keeps A u ≥ b)
-                sol = sol * (cspeed[i] / s)
-            out[i] = sol
-            modified[i] = True
+        # every agent to change, its rows padded to one (k, M) block
+        sel = np.isin(cons.agent, todo)
+        ag, A, b, other = cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel]
+        row = np.searchsorted(todo, ag)
+        slot = np.arange(len(ag)) - np.searchsorted(ag, ag)   # position within its agent's rows
+        k, M = len(todo), int(slot.max()) + 1
+        AA = np.zeros((k, M + len(SPEED_DIRS), 2))
+        bb = np.full((k, M + len(SPEED_DIRS)), -np.inf)
+        AA[row, slot], bb[row, slot] = A, b
+        AA[:, M:], bb[:, M:] = SPEED_DIRS, SPEED_OFFSETS * vbound   # the speed limit (a 16-gon)
+        u0 = u_cmd[todo].copy()
+        # right-hand rule: a bias to the right of the bearing to each neighbour approached
+        # through a violated constraint, proportional to the approach speed
+        if self.spec.deadlock_bias > 0:
+            hit = ((A * u_cmd[ag]).sum(-1) < b) & (other >= 0)
+            nb = -A[hit]                                     # unit bearing to the neighbour
+            close = np.maximum((u_cmd[ag[hit]] * nb).sum(-1), 0.0)
+            np.add.at(u0, row[hit], self.spec.deadlock_bias * close[:, None] * _right(nb))
+        sol, ok = project_batch(u0, AA, bb)
+        bad = np.flatnonzero(~ok)
+        if len(bad):
+            # no safe command within the speed limit (boxed in, or inside a margin and unable
+            # to leave it at once): the "move away" rows (b > 0) are scaled down to the largest
+            # fraction that can be met (0: "do not come closer", which holding still meets);
+            # the agent is recorded as infeasible
+            infeasible[todo[bad]] = True
+            Ab, b0 = AA[bad], bb[bad]
+            pos = b0 > 0
+            lo, hi = np.zeros(len(bad)), np.ones(len(bad))
+            best, _ = project_batch(u0[bad], Ab, np.where(pos, 0.0, b0))
+            for _ in range(BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                trial, tok = project_batch(u0[bad], Ab, np.where(pos, mid[:, None] * b0, b0))
+                best[tok] = trial[tok]
+                lo, hi = np.where(tok, mid, lo), np.where(tok, hi, mid)
+            sol[bad] = best
+        # no faster than commanded where every row is b ≤ 0 (scaling then keeps A u ≥ b)
+        s_ = np.hypot(sol[:, 0], sol[:, 1])
+        cap = cspeed[todo]
+        calm = ~(bb[:, :M] > 0).any(axis=1) & (s_ > cap)
+        sol[calm] *= (cap[calm] / s_[calm])[:, None]
+        out[todo] = sol
+        modified[todo] = True
         return out, modified, infeasible
 
     def _constraints(self, own, bel, age, vel, u_cmd, margin, fixed, pairs, vbound, headings=None,
@@ -457,8 +495,12 @@ class SafetyLayer:
 
     # ------------------------------------------------------------------ hook: after_advance
     def after_advance(self, loop: Any, log: Any) -> None:
+        import time
+
+        t0 = time.perf_counter()
         qp = log.qpos[:, loop.world.index.qpos_xy].reshape(len(log.t), self.n, 2)
         self._sep_k(loop, loop.k, qp)
+        self.metrics_time += time.perf_counter() - t0
         hc = getattr(log, "hull_contacts", None)
         if hc is not None:
             self.rows["safety_contacts"][loop.k - 1] = int(np.asarray(hc).sum())
@@ -507,11 +549,13 @@ class SafetyLayer:
             "steps_modified": int(r["safety_modified"][:N].any(axis=1).sum()),
             "agent_steps_modified": int(r["safety_modified"][:N].sum()),
             "deviation_integral": float(dev.sum() * dt),
-            "contacts": int(r["safety_contacts"].sum()),
+            # hull–hull contacts MuJoCo found (contact × physics step); None: hulls do not collide
+            "contacts": int(r["safety_contacts"].sum()) if self.scenario.agents.collide else None,
             "near_misses": int(near.sum()),
             "infeasible_steps": int(inf_steps[:N].sum()),
             "infeasible_periods": _periods(loop, inf_steps),
             "solve_seconds": self.solve_time,
+            "metrics_seconds": self.metrics_time,
         }
         if self.spec.reference and rerun is not None:
             ref = rerun(self.scenario.with_overrides({"safety.mode": "off", "safety.reference": False}))

@@ -193,3 +193,21 @@ def test_safety_figure_and_video_inputs(tmp_path):
     assert ex["radius"] == pytest.approx(0.04 + 0.02)
     for k in ("safety_min_separation", "safety_min_clearance", "safety_deviation", "safety_contacts"):
         assert len(r.metrics[k]) == len(r.metrics["t"])
+
+
+def test_batched_projection_equals_the_single_one():
+    from maacc_mj.safety import project_batch
+
+    rng = np.random.default_rng(7)
+    k, M = 200, 6
+    A = rng.normal(size=(k, M, 2))
+    A /= np.linalg.norm(A, axis=-1, keepdims=True)
+    b = rng.normal(size=(k, M))
+    b[:, 4:] = -np.inf                                  # padding rows
+    u0 = rng.normal(size=(k, 2)) * 2
+    sol, ok = project_batch(u0, A, b)
+    for i in range(k):
+        one = project_halfplanes(u0[i], A[i, :4], b[i, :4])
+        assert ok[i] == (one is not None)
+        if one is not None:
+            assert np.allclose(sol[i], one, atol=1e-12)

@@ -251,6 +251,43 @@ def project_batch(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndar
     return sol, ok
 
 
+def project_many(u0: np.ndarray, A: np.ndarray, b: np.ndarray, max_rounds: int = 64
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`project_batch` by cutting planes, for many rows per problem: solve with the rows
+    violated so far, add the rows the solution violates, repeat. Exact: a solution of a subset
+    that meets every row is the optimum of the whole (the subset's feasible set contains the
+    whole's), and a subset without a solution proves the whole has none. Each round solves
+    with only the working rows (a crowd of hundreds of neighbours needs a handful)."""
+    u0 = np.asarray(u0, float)
+    k, M = b.shape
+    real = np.isfinite(b)
+    bf = np.where(real, b, 0.0)
+    scale = 1.0 + np.abs(bf).max(axis=1, initial=0.0) + np.abs(u0).max(axis=1, initial=0.0)
+    tol = (ORIENT_EPS * scale)[:, None]
+    W = np.zeros((k, M), bool)
+    sol = u0.copy()
+    ok = np.ones(k, bool)
+    live = np.ones(k, bool)
+    for _ in range(max_rounds):
+        viol = real & (np.einsum("kmj,kj->km", A, sol) < bf - tol) & live[:, None]
+        new = viol & ~W
+        idx = np.flatnonzero(new.any(axis=1))
+        if len(idx) == 0:
+            break
+        W |= new
+        Wi = W[idx]
+        Mw = int(Wi.sum(axis=1).max())
+        order = np.argsort(~Wi, axis=1, kind="stable")[:, :Mw]
+        As = np.take_along_axis(A[idx], order[..., None], axis=1)
+        bs = np.where(np.take_along_axis(Wi, order, axis=1), np.take_along_axis(bf[idx], order, axis=1), -np.inf)
+        s_, o = project_batch(u0[idx], As, bs)
+        sol[idx] = s_
+        ok[idx[~o]] = False
+        live[idx[~o]] = False
+    sol[~ok] = 0.0
+    return sol, ok
+
+
 #: bisection steps of the infeasible fallback (the fraction of the "move away" rows kept)
 BISECTIONS = 12
 
@@ -285,6 +322,8 @@ class SafetyLayer:
         self.distributed = scenario.execution.mode == "distributed"
         pr = self.spec.priority
         self.weights = np.ones(self.n) if pr == "equal" else np.asarray(pr, float)
+        #: the smallest share of a pair's budget an agent can get
+        self.min_share = float(self.weights.min() / (self.weights.min() + self.weights.max()))
 
     # ------------------------------------------------------------------ setup
     def reset(self, loop: Any) -> None:
@@ -368,7 +407,9 @@ class SafetyLayer:
         vtop = float(max(cspeed.max(initial=0.0), speed.max(initial=0.0)))
         # pairs: within the range beyond which no pair constraint can be active
         extra = 0.0 if age is None else float(np.nanmax(np.where(np.isfinite(age), age, 0.0))) * vbound
-        reach = self.D + 2.0 * float(margin.max(initial=0.0)) + extra + 4.0 * max(vtop, 1e-9) / self.gamma
+        # (a row with b ≤ −v_max is implied by the speed limit: s γ h ≥ 2 d (v_max + ‖v_j‖))
+        reach = (self.D + 2.0 * float(margin.max(initial=0.0)) + extra
+                 + 2.0 * (vbound + vtop) / (self.min_share * self.gamma))
         pairs = _pairs(own, reach)
         headings = np.asarray(loop.world.headings(), float) if self.boats and self.spec.colregs else None
         bvel = None
@@ -403,7 +444,7 @@ class SafetyLayer:
             nb = -A[hit]                                     # unit bearing to the neighbour
             close = np.maximum((u_cmd[ag[hit]] * nb).sum(-1), 0.0)
             np.add.at(u0, row[hit], self.spec.deadlock_bias * close[:, None] * _right(nb))
-        sol, ok = project_batch(u0, AA, bb)
+        sol, ok = project_many(u0, AA, bb)
         bad = np.flatnonzero(~ok)
         if len(bad):
             # no safe command within the speed limit (boxed in, or inside a margin and unable
@@ -414,10 +455,10 @@ class SafetyLayer:
             Ab, b0 = AA[bad], bb[bad]
             pos = b0 > 0
             lo, hi = np.zeros(len(bad)), np.ones(len(bad))
-            best, _ = project_batch(u0[bad], Ab, np.where(pos, 0.0, b0))
+            best, _ = project_many(u0[bad], Ab, np.where(pos, 0.0, b0))
             for _ in range(BISECTIONS):
                 mid = 0.5 * (lo + hi)
-                trial, tok = project_batch(u0[bad], Ab, np.where(pos, mid[:, None] * b0, b0))
+                trial, tok = project_many(u0[bad], Ab, np.where(pos, mid[:, None] * b0, b0))
                 best[tok] = trial[tok]
                 lo, hi = np.where(tok, mid, lo), np.where(tok, hi, mid)
             sol[bad] = best
@@ -471,7 +512,8 @@ class SafetyLayer:
                 bb = np.where(stand, -g * h + 2.0 * (e * np.where(stand[:, None], vj, 0.0)).sum(-1), -share * g * h)
                 A = 2.0 * e
                 nr = np.sqrt((A ** 2).sum(-1))
-                keep = (nr > 0) & ~ignore
+                # a row that every ‖u‖ ≤ v_max meets (b ≤ −v_max) is implied by the speed limit
+                keep = (nr > 0) & ~ignore & (bb > -vbound * nr)
                 ag.append(a_[keep])
                 Ar.append(A[keep] / nr[keep, None])
                 br.append(bb[keep] / nr[keep])
@@ -479,8 +521,7 @@ class SafetyLayer:
         if len(self.segments):
             d, nrm = segment_distances(own, self.segments)
             hw = d - (self.Dw + margin[:, None])
-            vtop = np.maximum(np.linalg.norm(u_cmd, axis=1), np.linalg.norm(vel, axis=1))
-            near = g * hw <= vtop[:, None] + 1e-12
+            near = g * hw < vbound   # otherwise implied by the speed limit
             ii, kk = np.nonzero(near)
             ag.append(ii)
             Ar.append(nrm[ii, kk])

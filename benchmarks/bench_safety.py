@@ -30,15 +30,17 @@ def case(name: str, overrides: dict, controller=None, repeat: int = 3) -> dict:
         sc = load_scenario(name, {**overrides, "safety.mode": mode})
         ctrl = controller() if callable(controller) else controller
         wall, res = best_of(lambda sc=sc, ctrl=ctrl: run(sc, ctrl, progress=False), repeat)
-        out[mode] = (wall, res.summary.get("safety", {}))
+        out[mode] = (wall, res.summary.get("safety", {}), res.summary["H_norm_final"])
     return out
 
 
 def report(label: str, r: dict) -> None:
-    off, (on, s) = r["off"][0], r["cbf"]
-    print(f"{label:44s} off {off:7.2f} s   on {on:7.2f} s   ratio {on / off:5.3f}   layer {s['solve_seconds']:6.3f} s "
-          f"({100 * s['solve_seconds'] / on:4.1f} %)   steps modified {s['steps_modified']}, "
-          f"min separation {s['min_separation']:.4g} m")
+    (off, _, h_off), (on, s, h_on) = r["off"], r["cbf"]
+    layer = s["solve_seconds"] + s["metrics_seconds"]
+    print(f"{label:44s} off {off:7.2f} s   on {on:7.2f} s   ratio {on / off:5.3f}   layer {layer:6.3f} s "
+          f"({100 * layer / on:4.1f} %: solve {s['solve_seconds']:.3f}, metrics {s['metrics_seconds']:.3f})   "
+          f"steps modified {s['steps_modified']}, min separation {s['min_separation']:.4g} m, "
+          f"H_norm(T) off {h_off:.6f} on {h_on:.6f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
                                               lambda: SwapController(speed=0.1), a.repeat))
     if not a.skip_1000:
         base = load_scenario("harbour_1000")
-        ov: dict = {"sim.duration": a.duration}
+        # its starts are packed 0.030-0.036 m apart (radius 0.012): a 5 mm gap is what they allow
+        ov: dict = {"sim.duration": a.duration, "safety.min_separation": 0.005}
         if a.agents < base.agents.n:
             ov["agents.positions"] = [list(p) for p in base.agents.positions[: a.agents]]
         report(f"harbour_1000 / lloyd ({a.agents} agents, {a.duration:g} s)", case("harbour_1000", ov, "lloyd", 1))

@@ -227,7 +227,7 @@ def project_batch(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndar
     bf = np.where(real, b, 0.0)
     scale = 1.0 + np.abs(bf).max(axis=1, initial=0.0) + np.abs(u0).max(axis=1, initial=0.0)
     tol = (ORIENT_EPS * scale)[:, None, None]
-    r = np.where(real, bf - np.einsum("kmj,kj->km", A, u0), 0.0)
+    r = np.where(real, bf - (A[..., 0] * u0[:, :1] + A[..., 1] * u0[:, 1:]), 0.0)
     cands = [u0[:, None, :], u0[:, None, :] + np.maximum(r, 0.0)[..., None] * A]
     okc = [np.ones((k, 1), bool), real]
     if M >= 2:
@@ -242,7 +242,7 @@ def project_batch(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndar
         okc.append(good)
     c = np.concatenate(cands, axis=1)                      # (k, C, 2)
     valid = np.concatenate(okc, axis=1)
-    lhs = np.einsum("kcj,kmj->kcm", c, A)
+    lhs = c[..., None, 0] * A[:, None, :, 0] + c[..., None, 1] * A[:, None, :, 1]   # (k, C, M)
     feas = valid & ((lhs >= b[:, None, :] - tol) | ~real[:, None, :]).all(axis=-1)
     d2 = np.where(feas, ((c - u0[:, None, :]) ** 2).sum(-1), np.inf)
     best = np.argmin(d2, axis=1)
@@ -251,13 +251,12 @@ def project_batch(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndar
     return sol, ok
 
 
-def project_many(u0: np.ndarray, A: np.ndarray, b: np.ndarray, max_rounds: int = 64
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`project_batch` by cutting planes, for many rows per problem: solve with the rows
-    violated so far, add the rows the solution violates, repeat. Exact: a solution of a subset
+def project_many(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`project_batch` by cutting planes, for many rows per problem: solve with a working
+    set of rows, add the row the solution violates most, repeat. Exact: a solution of a subset
     that meets every row is the optimum of the whole (the subset's feasible set contains the
-    whole's), and a subset without a solution proves the whole has none. Each round solves
-    with only the working rows (a crowd of hundreds of neighbours needs a handful)."""
+    whole's), and a subset without a solution proves the whole has none; the working set only
+    grows, so it ends. A crowd of hundreds of neighbour rows needs a handful of them."""
     u0 = np.asarray(u0, float)
     k, M = b.shape
     real = np.isfinite(b)
@@ -267,14 +266,14 @@ def project_many(u0: np.ndarray, A: np.ndarray, b: np.ndarray, max_rounds: int =
     W = np.zeros((k, M), bool)
     sol = u0.copy()
     ok = np.ones(k, bool)
-    live = np.ones(k, bool)
-    for _ in range(max_rounds):
-        viol = real & (np.einsum("kmj,kj->km", A, sol) < bf - tol) & live[:, None]
-        new = viol & ~W
-        idx = np.flatnonzero(new.any(axis=1))
+    rows = np.arange(k)
+    for _ in range(M + 1):
+        gap = np.where(real & ~W & ok[:, None], bf - (A[..., 0] * sol[:, :1] + A[..., 1] * sol[:, 1:]), 0.0)
+        worst = np.argmax(gap, axis=1)
+        idx = np.flatnonzero(gap[rows, worst] > tol[:, 0])
         if len(idx) == 0:
             break
-        W |= new
+        W[idx, worst[idx]] = True
         Wi = W[idx]
         Mw = int(Wi.sum(axis=1).max())
         order = np.argsort(~Wi, axis=1, kind="stable")[:, :Mw]
@@ -283,10 +282,14 @@ def project_many(u0: np.ndarray, A: np.ndarray, b: np.ndarray, max_rounds: int =
         s_, o = project_batch(u0[idx], As, bs)
         sol[idx] = s_
         ok[idx[~o]] = False
-        live[idx[~o]] = False
     sol[~ok] = 0.0
     return sol, ok
 
+
+#: all pairs up to this many agents (a k-d tree above)
+PAIR_ALL_MAX = 64
+#: physics steps per period the separation metric looks at above PAIR_ALL_MAX agents (all below)
+SEP_SAMPLES = 10
 
 #: bisection steps of the infeasible fallback (the fraction of the "move away" rows kept)
 BISECTIONS = 12
@@ -407,9 +410,11 @@ class SafetyLayer:
         vtop = float(max(cspeed.max(initial=0.0), speed.max(initial=0.0)))
         # pairs: within the range beyond which no pair constraint can be active
         extra = 0.0 if age is None else float(np.nanmax(np.where(np.isfinite(age), age, 0.0))) * vbound
-        # (a row with b ≤ −v_max is implied by the speed limit: s γ h ≥ 2 d (v_max + ‖v_j‖))
-        reach = (self.D + 2.0 * float(margin.max(initial=0.0)) + extra
-                 + 2.0 * (vbound + vtop) / (self.min_share * self.gamma))
+        # a row with b ≤ −v_max is implied by the speed limit: s γ h ≥ 2 d v_max for a shared
+        # row, γ h ≥ 2 d (v_max + ‖v_j‖) for one that accounts j's velocity; both hold beyond
+        # d = D + 2 c, c = v / (s γ)
+        c = max(vbound / self.min_share, vbound + vtop) / self.gamma
+        reach = self.D + 2.0 * float(margin.max(initial=0.0)) + extra + 2.0 * c
         pairs = _pairs(own, reach)
         headings = np.asarray(loop.world.headings(), float) if self.boats and self.spec.colregs else None
         bvel = None
@@ -550,6 +555,9 @@ class SafetyLayer:
         """Row k's smallest hull-to-hull separation and wall clearance over the positions
         ``qp`` (s, n, 2) of the physics steps that led to it."""
         s, n = qp.shape[:2]
+        if n > PAIR_ALL_MAX and s > SEP_SAMPLES:   # large fleets: SEP_SAMPLES instants of the period
+            qp = qp[np.unique(np.linspace(0, s - 1, SEP_SAMPLES).round().astype(int))]
+            s = len(qp)
         sep = math.inf
         if n > 1:
             last = qp[-1]
@@ -636,7 +644,7 @@ def _pairs(p: np.ndarray, r: float) -> np.ndarray:
             i, j = np.triu_indices(n, 1)
             return np.stack([i, j], -1)
         return np.zeros((0, 2), int)
-    if n <= 64:
+    if n <= PAIR_ALL_MAX:
         d2 = ((p[:, None] - p[None]) ** 2).sum(-1)
         i, j = np.nonzero(np.triu(d2 <= r * r, 1))
         return np.stack([i, j], -1)

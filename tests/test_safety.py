@@ -211,3 +211,21 @@ def test_batched_projection_equals_the_single_one():
         assert ok[i] == (one is not None)
         if one is not None:
             assert np.allclose(sol[i], one, atol=1e-12)
+
+
+def test_cutting_planes_equal_the_full_projection():
+    from maacc_mj.safety import project_many
+
+    rng = np.random.default_rng(11)
+    k, M = 60, 40
+    A = rng.normal(size=(k, M, 2))
+    A /= np.linalg.norm(A, axis=-1, keepdims=True)
+    b = rng.normal(size=(k, M)) - 1.5
+    u0 = rng.normal(size=(k, 2)) * 3
+    sol, ok = project_many(u0, A, b)
+    for i in range(k):
+        one = project_halfplanes(u0[i], A[i], b[i])
+        assert ok[i] == (one is not None)
+        if one is not None:
+            assert np.allclose(sol[i], one, atol=1e-10)
+            assert np.abs(sol[i] - _slsqp(u0[i], A[i], b[i])).max() < 1e-6

@@ -413,14 +413,18 @@ class SafetyLayer:
         # a row with b ≤ −v_max is implied by the speed limit: s γ h ≥ 2 d v_max for a shared
         # row, γ h ≥ 2 d (v_max + ‖v_j‖) for one that accounts j's velocity; both hold beyond
         # d = D + 2 c, c = v / (s γ)
-        c = max(vbound / self.min_share, vbound + vtop) / self.gamma
-        reach = self.D + 2.0 * float(margin.max(initial=0.0)) + extra + 2.0 * c
-        pairs = _pairs(own, reach)
+        base = self.D + 2.0 * float(margin.max(initial=0.0)) + extra
+
+        def reach(v: float) -> float:
+            return base + 2.0 * max(v / self.min_share, v + vtop) / self.gamma
+
         headings = np.asarray(loop.world.headings(), float) if self.boats and self.spec.colregs else None
         bvel = None
         if bel is not None and self.effects is not None and self.effects.network is not None:
             bvel = np.where(self.effects.network.known[..., None], self.effects.network.vel, np.nan)
-        cons = self._constraints(own, bel, age, vel, u_cmd, margin, fixed, pairs, vbound, headings, bvel)
+        args = (own, bel, age, vel, u_cmd, margin, fixed)
+        # 1. is the command safe? Only rows it could violate (b > −‖u_cmd‖ ≥ −v_top) matter
+        cons = self._constraints(*args, _pairs(own, reach(vtop)), vtop, headings, bvel)
         out = u_cmd.copy()
         modified = np.zeros(n, bool)
         infeasible = np.zeros(n, bool)
@@ -431,6 +435,11 @@ class SafetyLayer:
         todo = np.unique(cons.agent[viol])
         if len(todo) == 0:
             return out, modified, infeasible
+        # 2. the agents to change: every row a command within the speed limit could violate
+        if vbound > vtop:
+            cons = self._constraints(*args, _pairs_of(own, todo, reach(vbound)), vbound, headings, bvel)
+        sel = np.isin(cons.agent, todo)
+        cons = Constraints(cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel])
         # every agent to change, its rows padded to one (k, M) block
         sel = np.isin(cons.agent, todo)
         ag, A, b, other = cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel]
@@ -478,7 +487,8 @@ class SafetyLayer:
 
     def _constraints(self, own, bel, age, vel, u_cmd, margin, fixed, pairs, vbound, headings=None,
                      bvel=None) -> Constraints:
-        """Every agent's rows: pair barriers (split by priority, COLREG roles, faults) and walls."""
+        """Every agent's rows: pair barriers (split by priority, COLREG roles, faults) and walls,
+        without the rows every ‖u‖ ≤ ``vbound`` meets."""
         g = self.gamma
         ag, Ar, br, ot = [], [], [], []
         if len(pairs):
@@ -651,6 +661,20 @@ def _pairs(p: np.ndarray, r: float) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     return cKDTree(p).query_pairs(r, output_type="ndarray").astype(int).reshape(-1, 2)
+
+
+def _pairs_of(p: np.ndarray, agents: np.ndarray, r: float) -> np.ndarray:
+    """(m, 2) pairs i < j at most ``r`` apart with i or j among ``agents``."""
+    if len(p) <= PAIR_ALL_MAX or not math.isfinite(r):
+        pr = _pairs(p, r)
+        return pr[np.isin(pr, agents).any(axis=1)]
+    from scipy.spatial import cKDTree
+
+    nb = cKDTree(p).query_ball_point(p[agents], r)
+    i = np.repeat(agents, [len(x) for x in nb])
+    j = np.concatenate([np.asarray(x, int) for x in nb]) if len(nb) else np.zeros(0, int)
+    pr = np.stack([np.minimum(i, j), np.maximum(i, j)], -1)[i != j]
+    return np.unique(pr, axis=0) if len(pr) else np.zeros((0, 2), int)
 
 
 def _colregs_roles(p_i: np.ndarray, p_j: np.ndarray, headings: np.ndarray, i: np.ndarray, j: np.ndarray,

@@ -87,6 +87,9 @@ class SafetySpec:
     colregs: bool = key("boolean", False, doc="boats give way per COLREG rules 13-17")
     deadlock_bias: float = key("number", 1.0, nonneg=True,
                                doc="right-hand-rule bias per m/s of approach (0: none)")
+    sensing_range: float | None = key("number_or_none", None, nonneg=True,
+                                      doc="m, distributed: others seen directly (radar, AIS) within it; "
+                                          "default none (only what the radio delivers)")
     reference: bool = key("boolean", False,
                           doc="also run the scenario without the layer (same seed) for the coverage cost")
     #: "equal" or one positive weight per agent (more weight: more right of way)
@@ -356,8 +359,10 @@ class SafetyLayer:
         self._sep_k(loop, 0, w.positions()[None])
 
     # ------------------------------------------------------------------ what each agent knows
-    def _views(self, loop: Any) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """(own positions (n, 2), believed positions (n, n, 2) or None, ages (n, n) or None)."""
+    def _views(self, loop: Any) -> tuple[np.ndarray, Any, Any, Any]:
+        """(own positions (n, 2); believed positions (n, n, 2), their ages (n, n) and believed
+        velocities (n, n, 2), or None in centralized execution). Within ``sensing_range`` an
+        agent sees the others directly (radar, AIS): their true positions and velocities, age 0."""
         w = loop.world
         eff = self.effects
         if eff is not None and getattr(eff, "_obs", None) is not None and eff._k == loop.k:
@@ -365,13 +370,21 @@ class SafetyLayer:
         else:
             own = np.asarray(w.positions(), float)
         if not self.distributed or eff is None or eff.network is None:
-            return own, None, None
+            return own, None, None, None
         net = eff.network
         t = loop.t
         bel = net.believed(t, self.scenario.execution.predict)
         age = net.ages(t)
-        bel = np.where(eff.known_dead[..., None], np.nan, bel)
-        return own, bel, age
+        bvel = np.where(net.known[..., None], net.vel, np.nan)
+        rng = self.spec.sensing_range
+        if rng is not None and rng > 0:
+            p, v = np.asarray(w.positions(), float), np.asarray(w.velocities(), float)
+            seen = np.linalg.norm(p[:, None] - p[None], axis=-1) <= rng
+            bel = np.where(seen[..., None], p[None], bel)
+            bvel = np.where(seen[..., None], v[None], bvel)
+            age = np.where(seen, 0.0, age)
+        gone = eff.known_dead[..., None]
+        return own, np.where(gone, np.nan, bel), age, np.where(gone, np.nan, bvel)
 
     def _fixed(self) -> np.ndarray:
         """Agents that cannot take part (lost, stuck): their command is theirs, the others yield."""
@@ -399,7 +412,7 @@ class SafetyLayer:
 
     def safe(self, loop: Any, u_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.n
-        own, bel, age = self._views(loop)
+        own, bel, age, bvel = self._views(loop)
         vel = np.asarray(loop.world.velocities(), float)
         speed = np.linalg.norm(vel, axis=1)
         cspeed = np.linalg.norm(u_cmd, axis=1)
@@ -408,8 +421,14 @@ class SafetyLayer:
                   else np.asarray(self.margin_fn(loop.world, np.minimum(np.maximum(speed, cspeed), vbound)), float))
         fixed = self._fixed()
         vtop = float(max(cspeed.max(initial=0.0), speed.max(initial=0.0)))
-        # pairs: within the range beyond which no pair constraint can be active
-        extra = 0.0 if age is None else float(np.nanmax(np.where(np.isfinite(age), age, 0.0))) * vbound
+        # stale information: how far a neighbour may have gone since its message — its age ×
+        # [agents] max_speed when there is one (a bound), else × the speed it reported (a guess)
+        self._roam = None
+        extra = 0.0
+        if age is not None:
+            roam = np.nan_to_num(np.hypot(bvel[..., 0], bvel[..., 1])) if bvel is not None else np.zeros_like(age)
+            self._roam = np.nan_to_num(age) * (self.vmax if self.vmax is not None else roam)
+            extra = float(self._roam.max(initial=0.0))
         # a row with b ≤ −v_max is implied by the speed limit: s γ h ≥ 2 d v_max for a shared
         # row, γ h ≥ 2 d (v_max + ‖v_j‖) for one that accounts j's velocity; both hold beyond
         # d = D + 2 c, c = v / (s γ)
@@ -419,9 +438,6 @@ class SafetyLayer:
             return base + 2.0 * max(v / self.min_share, v + vtop) / self.gamma
 
         headings = np.asarray(loop.world.headings(), float) if self.boats and self.spec.colregs else None
-        bvel = None
-        if bel is not None and self.effects is not None and self.effects.network is not None:
-            bvel = np.where(self.effects.network.known[..., None], self.effects.network.vel, np.nan)
         args = (own, bel, age, vel, u_cmd, margin, fixed)
         # 1. is the command safe? Only rows it could violate (b > −‖u_cmd‖ ≥ −v_top) matter
         cons = self._constraints(*args, _pairs(own, reach(vtop)), vtop, headings, bvel)
@@ -503,7 +519,7 @@ class SafetyLayer:
                     q = bel[a_, b_]
                     known = np.isfinite(q).all(-1)
                     a_, b_, q = a_[known], b_[known], q[known]
-                    infl = age[a_, b_] * vbound
+                    infl = self._roam[a_, b_] if self._roam is not None else np.zeros(len(a_))
                     vj = np.nan_to_num(bvel[a_, b_]) if bvel is not None else np.zeros((len(a_), 2))
                 e = own[a_] - q
                 d2 = (e ** 2).sum(-1)

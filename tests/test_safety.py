@@ -229,3 +229,16 @@ def test_cutting_planes_equal_the_full_projection():
         if one is not None:
             assert np.allclose(sol[i], one, atol=1e-10)
             assert np.abs(sol[i] - _slsqp(u0[i], A[i], b[i])).max() < 1e-6
+
+
+def test_lossy_comms_scenario_collides_without_the_layer_and_not_with_it():
+    """thesis_one_target_lossy_comms (50 % drops, 2 s latency) with colliding hulls: stale
+    beliefs bring two agents together; the layer on beliefs plus 0.3 m of direct sensing keeps
+    them apart, and the run completes."""
+    ov = {"agents.collide": True, "execution.reference": "none", "sim.duration": 40.0}
+    off = run(load_scenario("thesis_one_target_lossy_comms", ov))
+    assert off.summary["hull_contacts"] > 0
+    on = run(load_scenario("thesis_one_target_lossy_comms", {**ov, "safety.mode": "cbf",
+                                                             "safety.sensing_range": 0.3}))
+    assert on.summary["hull_contacts"] == 0 and on.summary["safety"]["contacts"] == 0
+    assert on.summary["safety"]["min_separation"] > 0

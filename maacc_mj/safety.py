@@ -439,23 +439,26 @@ class SafetyLayer:
 
         headings = np.asarray(loop.world.headings(), float) if self.boats and self.spec.colregs else None
         args = (own, bel, age, vel, u_cmd, margin, fixed)
-        # 1. is the command safe? Only rows it could violate (b > −‖u_cmd‖ ≥ −v_top) matter
-        cons = self._constraints(*args, _pairs(own, reach(vtop)), vtop, headings, bvel)
         out = u_cmd.copy()
         modified = np.zeros(n, bool)
         infeasible = np.zeros(n, bool)
-        if len(cons.b) == 0:
-            return out, modified, infeasible
-        viol = (cons.A * u_cmd[cons.agent]).sum(-1) < cons.b
-        viol &= ~fixed[cons.agent]
-        todo = np.unique(cons.agent[viol])
+        # 1. is the command safe? Only rows it could violate (b > −‖u_cmd‖ ≥ −v_top) matter
+        pairs = _pairs(own, reach(vtop))
+        if bel is None and not (self.spec.colregs and self.boats):
+            todo = self._quick_check(own, u_cmd, margin, fixed, pairs)   # the same rows, only tested
+        else:
+            cons = self._constraints(*args, pairs, vtop, headings, bvel)
+            viol = ((cons.A * u_cmd[cons.agent]).sum(-1) < cons.b) & ~fixed[cons.agent]
+            todo = np.unique(cons.agent[viol])
         if len(todo) == 0:
             return out, modified, infeasible
         # 2. the agents to change: every row a command within the speed limit could violate
-        if vbound > vtop:
-            cons = self._constraints(*args, _pairs_of(own, todo, reach(vbound)), vbound, headings, bvel)
+        cons = self._constraints(*args, _pairs_of(own, todo, reach(max(vbound, vtop))), max(vbound, vtop),
+                                 headings, bvel)
         sel = np.isin(cons.agent, todo)
         cons = Constraints(cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel])
+        if len(cons.b) == 0:
+            return out, modified, infeasible
         # every agent to change, its rows padded to one (k, M) block
         sel = np.isin(cons.agent, todo)
         ag, A, b, other = cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel]
@@ -500,6 +503,27 @@ class SafetyLayer:
         out[todo] = sol
         modified[todo] = True
         return out, modified, infeasible
+
+    def _quick_check(self, own, u_cmd, margin, fixed, pairs) -> np.ndarray:
+        """The agents whose command violates a row, in centralized execution without COLREG
+        roles: the rows of :meth:`_constraints` evaluated at the command, not built."""
+        g = self.gamma
+        bad = np.zeros(self.n, bool)
+        if len(pairs):
+            i, j = pairs[:, 0], pairs[:, 1]
+            e = own[i] - own[j]
+            D = self.D + margin[i] + margin[j]
+            h = (e ** 2).sum(-1) - D ** 2
+            wi, wj = self.weights[i], self.weights[j]
+            for a_, b_, sgn, share in ((i, j, 1.0, wi / (wi + wj)), (j, i, -1.0, wj / (wi + wj))):
+                lhs = 2.0 * sgn * (e * u_cmd[a_]).sum(-1)
+                rhs = np.where(fixed[b_], -g * h + 2.0 * sgn * (e * u_cmd[b_]).sum(-1), -share * g * h)
+                bad[a_[lhs < rhs]] = True
+        if len(self.segments):
+            d, nrm = segment_distances(own, self.segments)
+            hw = d - (self.Dw + margin[:, None])
+            bad |= ((nrm * u_cmd[:, None, :]).sum(-1) < -g * hw).any(axis=1)
+        return np.flatnonzero(bad & ~fixed)
 
     def _constraints(self, own, bel, age, vel, u_cmd, margin, fixed, pairs, vbound, headings=None,
                      bvel=None) -> Constraints:

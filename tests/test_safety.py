@@ -242,3 +242,19 @@ def test_lossy_comms_scenario_collides_without_the_layer_and_not_with_it():
                                                              "safety.sensing_range": 0.3}))
     assert on.summary["hull_contacts"] == 0 and on.summary["safety"]["contacts"] == 0
     assert on.summary["safety"]["min_separation"] > 0
+
+
+def test_starting_inside_the_margin_is_recorded_and_never_made_worse():
+    """Two agents start 2 cm apart hull to hull (min_separation 4 cm) and are commanded through
+    each other: no safe command exists at first; the layer moves them apart as fast as it can,
+    records the infeasible period, and nothing touches."""
+    pos = [[1.45, 1.5], [1.55, 1.5]]
+    sc = load_scenario("static_density", {"agents.positions": pos, "sim.duration": 20.0, "safety.mode": "cbf",
+                                          "agents.collide": True, "agents.max_speed": 0.005})
+    r = run(sc, SwapController(speed=0.005, goals=[[1.6, 1.5], [1.4, 1.5]]))
+    s = r.summary["safety"]
+    assert s["infeasible_steps"] > 0 and s["infeasible_periods"][0][0] == 0.0
+    assert s["contacts"] == 0 and r.summary["hull_contacts"] == 0
+    assert s["min_separation"] >= 0.02 - 1e-3
+    sep = r.metrics["safety_min_separation"]
+    assert sep[-1] > 0.02

@@ -443,7 +443,7 @@ class SafetyLayer:
         modified = np.zeros(n, bool)
         infeasible = np.zeros(n, bool)
         # 1. is the command safe? Only rows it could violate (b > −‖u_cmd‖ ≥ −v_top) matter
-        pairs = _pairs(own, reach(vtop))
+        pairs = _pairs(own, reach(vtop)) if bel is None else _belief_pairs(own, bel, reach(vtop))
         if bel is None and not (self.spec.colregs and self.boats):
             todo = self._quick_check(own, u_cmd, margin, fixed, pairs)   # the same rows, only tested
         else:
@@ -453,8 +453,9 @@ class SafetyLayer:
         if len(todo) == 0:
             return out, modified, infeasible
         # 2. the agents to change: every row a command within the speed limit could violate
-        cons = self._constraints(*args, _pairs_of(own, todo, reach(max(vbound, vtop))), max(vbound, vtop),
-                                 headings, bvel)
+        r2 = reach(max(vbound, vtop))
+        pairs = _pairs_of(own, todo, r2) if bel is None else _belief_pairs(own, bel, r2, todo)
+        cons = self._constraints(*args, pairs, max(vbound, vtop), headings, bvel)
         sel = np.isin(cons.agent, todo)
         cons = Constraints(cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel])
         if len(cons.b) == 0:
@@ -701,6 +702,23 @@ def _pairs(p: np.ndarray, r: float) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     return cKDTree(p).query_pairs(r, output_type="ndarray").astype(int).reshape(-1, 2)
+
+
+def _belief_pairs(own: np.ndarray, bel: np.ndarray, r: float, agents: np.ndarray | None = None) -> np.ndarray:
+    """(m, 2) pairs i < j where one of them believes the other within ``r`` of itself (distributed
+    execution: what each agent knows decides its neighbours), optionally only with i or j among
+    ``agents``."""
+    with np.errstate(invalid="ignore"):
+        d = np.linalg.norm(own[:, None, :] - bel, axis=-1)
+    near = np.nan_to_num(d, nan=np.inf) <= r
+    np.fill_diagonal(near, False)
+    if agents is not None:
+        keep = np.zeros(len(own), bool)
+        keep[agents] = True
+        near &= keep[:, None] | keep[None, :]
+    near |= near.T
+    i, j = np.nonzero(np.triu(near, 1))
+    return np.stack([i, j], -1)
 
 
 def _pairs_of(p: np.ndarray, agents: np.ndarray, r: float) -> np.ndarray:

@@ -32,7 +32,7 @@ from .errors import RunError
 from .schema import MaaccWarning
 
 __all__ = ["CONTAINMENT_FRACTION", "containment_speed", "limit_speed", "ContainmentError",
-           "PhysicsError", "SpeedLimitWarning", "ActTimeout", "ActTimeLimit", "mujoco_warnings",
+           "PhysicsError", "SpeedLimitWarning", "ActTimeout", "ActTimeLimit", "RunTimeout", "mujoco_warnings",
            "check_containment"]
 
 #: commanded speeds are bounded so that one physics step moves a hull at most this fraction of
@@ -102,6 +102,18 @@ class PhysicsError(RunError):
         return (type(self), (self.source, self.controller, self.t, self.warning, self.detail, self.agent))
 
 
+class RunTimeout(RunError):
+    """A run went past its wall-clock budget (``run(..., run_timeout=s)``, ``sweep --run-timeout``)."""
+
+    def __init__(self, source: str, controller: str, t: float, seconds: float, agents: Any = ()):
+        self.seconds = float(seconds)
+        super().__init__(source, controller, t, f"the run exceeded its wall-time limit of {self.seconds:g} s "
+                         "(run_timeout / --run-timeout)")
+
+    def __reduce__(self):
+        return (type(self), (self.source, self.controller, self.t, self.seconds))
+
+
 class ActTimeout(BaseException):
     """Raised inside a controller's ``act()`` at its time limit. A ``BaseException`` (like
     ``KeyboardInterrupt``), so a plug-in's ``except Exception`` cannot swallow it; the runner
@@ -153,20 +165,47 @@ def _warning_names() -> dict[int, str]:
     return {i: mujoco.mjtWarning(i).name.removeprefix("mjWARN_") for i in range(int(mujoco.mjtWarning.mjNWARNING))}
 
 
+_MJ_LOCK = threading.Lock()
+_MJ_STATE: dict[str, Any] = {"depth": 0, "prev": None}
+_MJ_LOCAL = threading.local()
+
+
+def _mj_dispatch(msg: str) -> None:
+    """The one MuJoCo warning handler while any :func:`mujoco_warnings` block runs: the message
+    goes to the innermost block of the thread that warned (MuJoCo calls it in that thread)."""
+    stack = getattr(_MJ_LOCAL, "stack", None)
+    if stack:
+        stack[-1].append(msg)
+    elif _MJ_STATE["prev"] is not None:
+        _MJ_STATE["prev"](msg)
+
+
 @contextmanager
 def mujoco_warnings() -> Iterator[list[str]]:
     """Collect MuJoCo's warning messages while the block runs (instead of MuJoCo printing them
     and appending to ``MUJOCO_LOG.TXT`` in the current folder); the previous handler is put
-    back afterwards."""
+    back afterwards. Thread-safe: MuJoCo's handler is process-wide, so blocks running at once
+    in several threads (a sweep on a thread pool) share one dispatching handler, each thread
+    collecting its own warnings, and the last block to end puts the previous handler back."""
     import mujoco
 
     caught: list[str] = []
-    prev = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(caught.append)
+    stack = _MJ_LOCAL.__dict__.setdefault("stack", [])
+    with _MJ_LOCK:
+        if _MJ_STATE["depth"] == 0:
+            _MJ_STATE["prev"] = mujoco.get_mju_user_warning()
+            mujoco.set_mju_user_warning(_mj_dispatch)
+        _MJ_STATE["depth"] += 1
+    stack.append(caught)
     try:
         yield caught
     finally:
-        mujoco.set_mju_user_warning(prev)
+        stack.pop()
+        with _MJ_LOCK:
+            _MJ_STATE["depth"] -= 1
+            if _MJ_STATE["depth"] == 0:
+                mujoco.set_mju_user_warning(_MJ_STATE["prev"])
+                _MJ_STATE["prev"] = None
 
 
 def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], controller: str,
@@ -182,6 +221,10 @@ def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], con
     name = _warning_names().get(kind, "warning") if kind is not None else "warning"
     detail = caught[0].strip() if caught else f"{name} (info {int(world.data.warning[kind].lastinfo)})"
     agent = _warning_agent(world, kind) if kind is not None else None
+    keys = getattr(getattr(world, "vehicle", None), "instability_keys", ())
+    if keys:  # the cause the user can change: the model's keys that make it unstable
+        detail = (f"{detail} (the {getattr(world.vehicle, 'name', 'vehicle')} simulation became unstable; "
+                  f"check {', '.join(keys)})")
     raise PhysicsError(source, controller, t, name, detail, agent)
 
 
@@ -213,6 +256,10 @@ def _warning_agent(world: Any, kind: int) -> int | None:
 
 # --------------------------------------------------------------------------- act() time limit
 
+#: the longest act() time limit (s; a timer's range); 0 switches the limit off
+MAX_ACT_TIMEOUT = 1e6
+
+
 class ActTimeLimit:
     """A wall-clock limit for each ``act()`` call; ``seconds=None`` switches it off (free).
 
@@ -226,17 +273,21 @@ class ActTimeLimit:
     interrupts one long C call (a huge matrix product): the exception comes when it returns.
     """
 
-    def __init__(self, seconds: float | None):
-        if seconds is not None and not (float(seconds) > 0 and np.isfinite(float(seconds))):
-            raise ValueError(f"act time limit must be a positive number of seconds, got {seconds!r}")
-        self.seconds = None if seconds is None else float(seconds)
+    def __init__(self, seconds: float | None, *, armed: bool = False):
+        if seconds is not None and not (float(seconds) >= 0 and np.isfinite(float(seconds))):
+            raise ValueError(f"act time limit must be a non-negative number of seconds (0: off), got {seconds!r}")
+        if seconds is not None and float(seconds) > MAX_ACT_TIMEOUT:
+            raise ValueError(f"act time limit must be at most {MAX_ACT_TIMEOUT:g} s (0: off), got {seconds!r}")
+        self.seconds = None if seconds is None or float(seconds) == 0 else float(seconds)
+        self._armed = armed or self.seconds is not None  # armed: call(seconds) may set a limit per call
         self._mode: str | None = None
         self._prev: Any = None
 
     def __enter__(self) -> "ActTimeLimit":
-        if self.seconds is None:
+        if not self._armed:
             return self
-        if hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread():
+        if (hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+                and _sigalrm_free()):
             self._prev = signal.signal(signal.SIGALRM, self._on_alarm)
             self._mode = "signal"
         else:
@@ -253,12 +304,13 @@ class ActTimeLimit:
         raise ActTimeout(self.seconds or 0.0)
 
     @contextmanager
-    def call(self) -> Iterator[None]:
-        """Bound the block's wall-clock time (the block is one ``act()``)."""
-        if self._mode is None or self.seconds is None:
+    def call(self, seconds: float | None = None) -> Iterator[None]:
+        """Bound the block's wall-clock time (the block is one ``act()``) to ``seconds``, by
+        default the limit's own (a run's remaining wall-time budget may be shorter)."""
+        seconds = self.seconds if seconds is None else max(float(seconds), 1e-6)
+        if self._mode is None or seconds is None:
             yield
             return
-        seconds = self.seconds
         if self._mode == "signal":
             signal.setitimer(signal.ITIMER_REAL, seconds)
             try:
@@ -287,6 +339,18 @@ class ActTimeLimit:
                 pending = state["fired"] and ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(tid), None)
             if pending:  # fired but not delivered yet: deliver it here, deterministically
                 raise ActTimeout(seconds)
+
+
+def _sigalrm_free() -> bool:
+    """Nobody else uses ``SIGALRM`` now (no handler of theirs, no timer of theirs armed): the
+    limit — on by default — may borrow it; otherwise it uses the watchdog thread, so it never
+    cancels a caller's own alarm (a test runner's timeout, say)."""
+    try:
+        handler = signal.getsignal(signal.SIGALRM)
+        armed = signal.getitimer(signal.ITIMER_REAL)[0] > 0
+    except (AttributeError, ValueError, OSError):
+        return False
+    return handler in (signal.SIG_DFL, signal.SIG_IGN, None) and not armed
 
 
 def warn_speed_limited(controller: str, t: float, agent: int, speed: float, bound: float) -> None:

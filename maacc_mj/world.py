@@ -1,4 +1,4 @@
-"""The MuJoCo world: harbour, walls, agents and targets, built with ``MjSpec`` (DESIGN.md).
+"""The MuJoCo world: harbour, walls, agents and targets, built with ``MjSpec`` (docs/architecture.md).
 
 The world knows MuJoCo and nothing about Voronoi cells. Like dm_control's ``Physics`` it
 offers named accessors (positions, velocities) and two verbs: :meth:`World.command` sets the
@@ -7,7 +7,7 @@ mocap bodies follow their scripted paths. What an agent *is* (its bodies, actuat
 control and energy accounting) is its vehicle model's business (:mod:`maacc_mj.vehicles`);
 where it lives in the model is :class:`~maacc_mj.vehicles.AgentIndex`.
 
-Facts this relies on (measured, DESIGN.md): planar bodies on slide joints, gravity off,
+Facts this relies on (measured; tests/test_world.py checks them): planar bodies on slide joints, gravity off,
 ``implicitfast``; read ``qpos``, not ``xpos`` (it lags a substep).
 """
 from __future__ import annotations
@@ -101,7 +101,7 @@ def build_spec(scenario, vehicle: VehicleModel | None = None) -> mujoco.MjSpec:
     water.size = [extent, extent, 0.1]
     water.pos = [center[0], center[1], 0.0]
 
-    # One box wall outside each edge (DESIGN.md): inner face on the edge, overlapping corners.
+    # One box wall outside each edge: inner face on the edge, overlapping corners.
     for k in range(len(verts)):
         a, b = verts[k], verts[(k + 1) % len(verts)]
         d = b - a
@@ -201,8 +201,14 @@ class World:
         self.model.cam_fovy[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "top")] = (
             _top_fovy(scenario))
         env = scenario.environment
-        #: the water current as MuJoCo's ``opt.wind``, for vehicle models that feel it
-        self.current = env if (self.vehicle.feels_current and env.has_current) else None
+        feels = self.vehicle.feels_current
+        #: the uniform water current as MuJoCo's ``opt.wind``, for vehicle models that feel it
+        self.current = env if (feels and env.has_current and not env.has_field) else None
+        #: a current that varies in space (maacc_mj.environment.CurrentField): the vehicle model
+        #: gives each boat its own every physics step (``opt.wind`` stays 0)
+        self.field = env.field() if (feels and env.has_field) else None
+        #: the wind (maacc_mj.environment.Wind), for vehicle models that feel the current
+        self.wind = env.wind_model() if (feels and env.wind_model().on) else None
         #: which hulls may touch a wall in the current advance (contact bits, maacc_mj.contacts)
         self.contacts = WallContacts(self.model, self.index, scenario.workspace, scenario.agents.collide)
         self.vehicle.bind(self)

@@ -49,6 +49,9 @@ def assert_same_runs(res_a, res_b) -> None:
         sa, sb = (json.loads((Path(o.task.folder) / MARKER).read_text()) for o in (a, b))
         for s in (sa, sb):
             s.pop("wall_time_s")
+            for k in ("worker", "attempts", "started", "ended", "task_time_s"):  # where and when it ran
+                s["sweep"].pop(k)
+            s["files"] = sorted(s["files"])  # the zip container of metrics.npz holds its write time
         assert sa == sb, a.task.label
 
 
@@ -271,4 +274,4 @@ def test_cli_refuses_bad_sweeps_before_anything_runs(tmp_path, capsys, extra, me
 def test_sweep_help_shows_a_parameter_sweep(capsys):
     assert _main("sweep", "--help") == 0
     text = capsys.readouterr().out
-    assert "--grid controller.kp=0.25,0.5,1,2" in text and "--backend" in text and "--resume" in text
+    assert "--grid comms.drop=0.1,0.3,0.5" in text and "--backend" in text and "--resume" in text

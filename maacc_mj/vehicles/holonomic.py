@@ -1,4 +1,4 @@
-"""The holonomic vehicle: a planar disc whose velocity follows the command (DESIGN.md facts).
+"""The holonomic vehicle: a planar disc whose velocity follows the command (facts checked in tests/test_world.py).
 
 Slide x, slide y and a damped yaw hinge; one ``velocity`` actuator per axis under
 ``implicitfast``, so the velocity tracks the command with time constant ≈ mass/kv + dt.
@@ -39,6 +39,7 @@ class Holonomic(VehicleModel):
     mjcf: ClassVar[str] = "agent.xml"
     actuator_names: ClassVar[tuple[str, ...]] = ("vx", "vy")
     physics_step: ClassVar[float] = 0.005  # the thesis tables' step
+    instability_keys: ClassVar[tuple[str, ...]] = ("sim.physics_step", "agents.kv", "agents.mass")
     params: HolonomicParams
 
     def configure_agent(self, agent: "PieceCopy", i: int) -> None:

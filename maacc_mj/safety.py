@@ -88,6 +88,9 @@ class SafetySpec:
     colregs: bool = key("boolean", False, doc="boats give way per COLREG rules 13-17")
     deadlock_bias: float = key("number", 1.0, nonneg=True,
                                doc="right-hand-rule bias per m/s of approach (0: none)")
+    sensing_range: float | None = key("number_or_none", None, nonneg=True,
+                                      doc="m, distributed: others seen directly (radar, AIS) within it; "
+                                          "default none (only what the radio delivers)")
     reference: bool = key("boolean", False,
                           doc="also run the scenario without the layer (same seed) for the coverage cost")
     #: "equal" or one positive weight per agent (more weight: more right of way)
@@ -218,6 +221,84 @@ def project_halfplanes(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarr
     return c[int(np.argmin(((c - u0) ** 2).sum(-1)))].copy()
 
 
+def project_batch(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`project_halfplanes` for k problems at once: ``u0`` (k, 2), ``A`` (k, M, 2) unit
+    rows, ``b`` (k, M) (rows with b = −inf are padding). Returns (solutions (k, 2), feasible
+    (k,)); an infeasible problem's solution is 0."""
+    u0 = np.asarray(u0, float)
+    k, M = b.shape
+    real = np.isfinite(b)
+    bf = np.where(real, b, 0.0)
+    scale = 1.0 + np.abs(bf).max(axis=1, initial=0.0) + np.abs(u0).max(axis=1, initial=0.0)
+    tol = (ORIENT_EPS * scale)[:, None, None]
+    r = np.where(real, bf - (A[..., 0] * u0[:, :1] + A[..., 1] * u0[:, 1:]), 0.0)
+    cands = [u0[:, None, :], u0[:, None, :] + np.maximum(r, 0.0)[..., None] * A]
+    okc = [np.ones((k, 1), bool), real]
+    if M >= 2:
+        i, j = np.triu_indices(M, 1)
+        Ai, Aj = A[:, i], A[:, j]
+        det = Ai[..., 0] * Aj[..., 1] - Ai[..., 1] * Aj[..., 0]
+        good = (np.abs(det) > 1e-12) & real[:, i] & real[:, j]
+        dsafe = np.where(good, det, 1.0)
+        x = (bf[:, i] * Aj[..., 1] - Ai[..., 1] * bf[:, j]) / dsafe
+        y = (Ai[..., 0] * bf[:, j] - bf[:, i] * Aj[..., 0]) / dsafe
+        cands.append(np.stack([x, y], -1))
+        okc.append(good)
+    c = np.concatenate(cands, axis=1)                      # (k, C, 2)
+    valid = np.concatenate(okc, axis=1)
+    lhs = c[..., None, 0] * A[:, None, :, 0] + c[..., None, 1] * A[:, None, :, 1]   # (k, C, M)
+    feas = valid & ((lhs >= b[:, None, :] - tol) | ~real[:, None, :]).all(axis=-1)
+    d2 = np.where(feas, ((c - u0[:, None, :]) ** 2).sum(-1), np.inf)
+    best = np.argmin(d2, axis=1)
+    ok = feas.any(axis=1)
+    sol = np.where(ok[:, None], c[np.arange(k), best], 0.0)
+    return sol, ok
+
+
+def project_many(u0: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`project_batch` by cutting planes, for many rows per problem: solve with a working
+    set of rows, add the row the solution violates most, repeat. Exact: a solution of a subset
+    that meets every row is the optimum of the whole (the subset's feasible set contains the
+    whole's), and a subset without a solution proves the whole has none; the working set only
+    grows, so it ends. A crowd of hundreds of neighbour rows needs a handful of them."""
+    u0 = np.asarray(u0, float)
+    k, M = b.shape
+    real = np.isfinite(b)
+    bf = np.where(real, b, 0.0)
+    scale = 1.0 + np.abs(bf).max(axis=1, initial=0.0) + np.abs(u0).max(axis=1, initial=0.0)
+    tol = (ORIENT_EPS * scale)[:, None]
+    W = np.zeros((k, M), bool)
+    sol = u0.copy()
+    ok = np.ones(k, bool)
+    rows = np.arange(k)
+    for _ in range(M + 1):
+        gap = np.where(real & ~W & ok[:, None], bf - (A[..., 0] * sol[:, :1] + A[..., 1] * sol[:, 1:]), 0.0)
+        worst = np.argmax(gap, axis=1)
+        idx = np.flatnonzero(gap[rows, worst] > tol[:, 0])
+        if len(idx) == 0:
+            break
+        W[idx, worst[idx]] = True
+        Wi = W[idx]
+        Mw = int(Wi.sum(axis=1).max())
+        order = np.argsort(~Wi, axis=1, kind="stable")[:, :Mw]
+        As = np.take_along_axis(A[idx], order[..., None], axis=1)
+        bs = np.where(np.take_along_axis(Wi, order, axis=1), np.take_along_axis(bf[idx], order, axis=1), -np.inf)
+        s_, o = project_batch(u0[idx], As, bs)
+        sol[idx] = s_
+        ok[idx[~o]] = False
+    sol[~ok] = 0.0
+    return sol, ok
+
+
+#: all pairs up to this many agents (a k-d tree above)
+PAIR_ALL_MAX = 64
+#: physics steps per period the separation metric looks at above PAIR_ALL_MAX agents (all below)
+SEP_SAMPLES = 10
+
+#: bisection steps of the infeasible fallback (the fraction of the "move away" rows kept)
+BISECTIONS = 12
+
+
 # --------------------------------------------------------------------------- the hook
 
 @dataclass
@@ -248,6 +329,8 @@ class SafetyLayer:
         self.distributed = scenario.execution.mode == "distributed"
         pr = self.spec.priority
         self.weights = np.ones(self.n) if pr == "equal" else np.asarray(pr, float)
+        #: the smallest share of a pair's budget an agent can get
+        self.min_share = float(self.weights.min() / (self.weights.min() + self.weights.max()))
 
     # ------------------------------------------------------------------ setup
     def reset(self, loop: Any) -> None:
@@ -273,11 +356,14 @@ class SafetyLayer:
             "safety_commands": np.zeros((K, n, 2)),
         }
         self.solve_time = 0.0
+        self.metrics_time = 0.0
         self._sep_k(loop, 0, w.positions()[None])
 
     # ------------------------------------------------------------------ what each agent knows
-    def _views(self, loop: Any) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """(own positions (n, 2), believed positions (n, n, 2) or None, ages (n, n) or None)."""
+    def _views(self, loop: Any) -> tuple[np.ndarray, Any, Any, Any]:
+        """(own positions (n, 2); believed positions (n, n, 2), their ages (n, n) and believed
+        velocities (n, n, 2), or None in centralized execution). Within ``sensing_range`` an
+        agent sees the others directly (radar, AIS): their true positions and velocities, age 0."""
         w = loop.world
         eff = self.effects
         if eff is not None and getattr(eff, "_obs", None) is not None and eff._k == loop.k:
@@ -285,13 +371,21 @@ class SafetyLayer:
         else:
             own = np.asarray(w.positions(), float)
         if not self.distributed or eff is None or eff.network is None:
-            return own, None, None
+            return own, None, None, None
         net = eff.network
         t = loop.t
         bel = net.believed(t, self.scenario.execution.predict)
         age = net.ages(t)
-        bel = np.where(eff.known_dead[..., None], np.nan, bel)
-        return own, bel, age
+        bvel = np.where(net.known[..., None], net.vel, np.nan)
+        rng = self.spec.sensing_range
+        if rng is not None and rng > 0:
+            p, v = np.asarray(w.positions(), float), np.asarray(w.velocities(), float)
+            seen = np.linalg.norm(p[:, None] - p[None], axis=-1) <= rng
+            bel = np.where(seen[..., None], p[None], bel)
+            bvel = np.where(seen[..., None], v[None], bvel)
+            age = np.where(seen, 0.0, age)
+        gone = eff.known_dead[..., None]
+        return own, np.where(gone, np.nan, bel), age, np.where(gone, np.nan, bvel)
 
     def _fixed(self) -> np.ndarray:
         """Agents that cannot take part (lost, stuck): their command is theirs, the others yield."""
@@ -319,7 +413,7 @@ class SafetyLayer:
 
     def safe(self, loop: Any, u_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.n
-        own, bel, age = self._views(loop)
+        own, bel, age, bvel = self._views(loop)
         vel = np.asarray(loop.world.velocities(), float)
         speed = np.linalg.norm(vel, axis=1)
         cspeed = np.linalg.norm(u_cmd, axis=1)
@@ -328,74 +422,115 @@ class SafetyLayer:
                   else np.asarray(self.margin_fn(loop.world, np.minimum(np.maximum(speed, cspeed), vbound)), float))
         fixed = self._fixed()
         vtop = float(max(cspeed.max(initial=0.0), speed.max(initial=0.0)))
-        # pairs: within the range beyond which no pair constraint can be active
-        extra = 0.0 if age is None else float(np.nanmax(np.where(np.isfinite(age), age, 0.0))) * vbound
-        reach = self.D + 2.0 * float(margin.max(initial=0.0)) + extra + 4.0 * max(vtop, 1e-9) / self.gamma
-        pairs = _pairs(own, reach)
+        # stale information: how far a neighbour may have gone since its message — its age ×
+        # [agents] max_speed when there is one (a bound), else × the speed it reported (a guess)
+        self._roam = None
+        extra = 0.0
+        if age is not None:
+            roam = np.nan_to_num(np.hypot(bvel[..., 0], bvel[..., 1])) if bvel is not None else np.zeros_like(age)
+            self._roam = np.nan_to_num(age) * (self.vmax if self.vmax is not None else roam)
+            extra = float(self._roam.max(initial=0.0))
+        # a row with b ≤ −v_max is implied by the speed limit: s γ h ≥ 2 d v_max for a shared
+        # row, γ h ≥ 2 d (v_max + ‖v_j‖) for one that accounts j's velocity; both hold beyond
+        # d = D + 2 c, c = v / (s γ)
+        base = self.D + 2.0 * float(margin.max(initial=0.0)) + extra
+
+        def reach(v: float) -> float:
+            return base + 2.0 * max(v / self.min_share, v + vtop) / self.gamma
+
         headings = np.asarray(loop.world.headings(), float) if self.boats and self.spec.colregs else None
-        bvel = None
-        if bel is not None and self.effects is not None and self.effects.network is not None:
-            bvel = np.where(self.effects.network.known[..., None], self.effects.network.vel, np.nan)
-        cons = self._constraints(own, bel, age, vel, u_cmd, margin, fixed, pairs, vbound, headings, bvel)
+        args = (own, bel, age, vel, u_cmd, margin, fixed)
         out = u_cmd.copy()
         modified = np.zeros(n, bool)
         infeasible = np.zeros(n, bool)
-        if len(cons.b) == 0:
-            return out, modified, infeasible
-        viol = (cons.A * u_cmd[cons.agent]).sum(-1) < cons.b
-        viol &= ~fixed[cons.agent]
-        todo = np.unique(cons.agent[viol])
+        # 1. is the command safe? Only rows it could violate (b > −‖u_cmd‖ ≥ −v_top) matter
+        pairs = _pairs(own, reach(vtop)) if bel is None else _belief_pairs(own, bel, reach(vtop))
+        if bel is None and not (self.spec.colregs and self.boats):
+            todo = self._quick_check(own, u_cmd, margin, fixed, pairs)   # the same rows, only tested
+        else:
+            cons = self._constraints(*args, pairs, vtop, headings, bvel)
+            viol = ((cons.A * u_cmd[cons.agent]).sum(-1) < cons.b) & ~fixed[cons.agent]
+            todo = np.unique(cons.agent[viol])
         if len(todo) == 0:
             return out, modified, infeasible
-        starts = np.searchsorted(cons.agent, np.arange(n + 1))
-        for i in todo.tolist():
-            sl = slice(starts[i], starts[i + 1])
-            A, b, other = cons.A[sl], cons.b[sl], cons.other[sl]
-            u0 = u_cmd[i].copy()
-            # right-hand rule: a bias to the right of the bearing to each neighbour approached
-            # through a violated constraint, proportional to the approach speed
-            if self.spec.deadlock_bias > 0:
-                v_rows = (A @ u0 < b) & (other >= 0)
-                for j in other[v_rows].tolist():
-                    q = own[j] if bel is None else bel[i, j]
-                    e = q - own[i]
-                    dn = float(np.hypot(*e))
-                    if dn <= 0:
-                        continue
-                    nb = e / dn
-                    close = max(float(u0 @ nb), 0.0)
-                    u0 = u0 + self.spec.deadlock_bias * close * _right(nb)
-            # the speed limit (a 16-gon inside the disc of radius vbound), for the projection only
-            A_all, b_all = np.vstack([A, SPEED_DIRS]), np.concatenate([b, SPEED_OFFSETS * vbound])
-            sol = project_halfplanes(u0, A_all, b_all)
-            if sol is None:
-                # no safe command within the speed limit (boxed in, or inside a margin and
-                # unable to leave it at once): the "move away" rows (b > 0) are scaled down to
-                # the largest fraction that can be met (0: "do not come closer", which holding
-                # still meets), and the agent is recorded as infeasible
-                infeasible[i] = True
-                lo, hi = 0.0, 1.0
-                pos = b > 0
-                sol = project_halfplanes(u0, A_all, np.concatenate([np.where(pos, 0.0, b), b_all[len(b):]]))
-                for _ in range(20):
-                    mid = 0.5 * (lo + hi)
-                    trial = project_halfplanes(u0, A_all, np.concatenate([np.where(pos, mid * b, b), b_all[len(b):]]))
-                    if trial is None:
-                        hi = mid
-                    else:
-                        lo, sol = mid, trial
-                if sol is None:  # cannot happen (u = 0 meets every row then); hold
-                    sol = np.zeros(2)
-            s = float(np.hypot(*sol))
-            if (b <= 0).all() and s > cspeed[i]:  # no faster than commanded (scaling keeps A u ≥ b)
-                sol = sol * (cspeed[i] / s)
-            out[i] = sol
-            modified[i] = True
+        # 2. the agents to change: every row a command within the speed limit could violate
+        r2 = reach(max(vbound, vtop))
+        pairs = _pairs_of(own, todo, r2) if bel is None else _belief_pairs(own, bel, r2, todo)
+        cons = self._constraints(*args, pairs, max(vbound, vtop), headings, bvel)
+        sel = np.isin(cons.agent, todo)
+        cons = Constraints(cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel])
+        if len(cons.b) == 0:
+            return out, modified, infeasible
+        # every agent to change, its rows padded to one (k, M) block
+        sel = np.isin(cons.agent, todo)
+        ag, A, b, other = cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel]
+        row = np.searchsorted(todo, ag)
+        slot = np.arange(len(ag)) - np.searchsorted(ag, ag)   # position within its agent's rows
+        k, M = len(todo), int(slot.max()) + 1
+        AA = np.zeros((k, M + len(SPEED_DIRS), 2))
+        bb = np.full((k, M + len(SPEED_DIRS)), -np.inf)
+        AA[row, slot], bb[row, slot] = A, b
+        AA[:, M:], bb[:, M:] = SPEED_DIRS, SPEED_OFFSETS * vbound   # the speed limit (a 16-gon)
+        u0 = u_cmd[todo].copy()
+        # right-hand rule: a bias to the right of the bearing to each neighbour approached
+        # through a violated constraint, proportional to the approach speed
+        if self.spec.deadlock_bias > 0:
+            hit = ((A * u_cmd[ag]).sum(-1) < b) & (other >= 0)
+            nb = -A[hit]                                     # unit bearing to the neighbour
+            close = np.maximum((u_cmd[ag[hit]] * nb).sum(-1), 0.0)
+            np.add.at(u0, row[hit], self.spec.deadlock_bias * close[:, None] * _right(nb))
+        sol, ok = project_many(u0, AA, bb)
+        bad = np.flatnonzero(~ok)
+        if len(bad):
+            # no safe command within the speed limit (boxed in, or inside a margin and unable
+            # to leave it at once): the "move away" rows (b > 0) are scaled down to the largest
+            # fraction that can be met (0: "do not come closer", which holding still meets);
+            # the agent is recorded as infeasible
+            infeasible[todo[bad]] = True
+            Ab, b0 = AA[bad], bb[bad]
+            pos = b0 > 0
+            lo, hi = np.zeros(len(bad)), np.ones(len(bad))
+            best, _ = project_many(u0[bad], Ab, np.where(pos, 0.0, b0))
+            for _ in range(BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                trial, tok = project_many(u0[bad], Ab, np.where(pos, mid[:, None] * b0, b0))
+                best[tok] = trial[tok]
+                lo, hi = np.where(tok, mid, lo), np.where(tok, hi, mid)
+            sol[bad] = best
+        # no faster than commanded where every row is b ≤ 0 (scaling then keeps A u ≥ b)
+        s_ = np.hypot(sol[:, 0], sol[:, 1])
+        cap = cspeed[todo]
+        calm = ~(bb[:, :M] > 0).any(axis=1) & (s_ > cap)
+        sol[calm] *= (cap[calm] / s_[calm])[:, None]
+        out[todo] = sol
+        modified[todo] = True
         return out, modified, infeasible
+
+    def _quick_check(self, own, u_cmd, margin, fixed, pairs) -> np.ndarray:
+        """The agents whose command violates a row, in centralized execution without COLREG
+        roles: the rows of :meth:`_constraints` evaluated at the command, not built."""
+        g = self.gamma
+        bad = np.zeros(self.n, bool)
+        if len(pairs):
+            i, j = pairs[:, 0], pairs[:, 1]
+            e = own[i] - own[j]
+            D = self.D + margin[i] + margin[j]
+            h = (e ** 2).sum(-1) - D ** 2
+            wi, wj = self.weights[i], self.weights[j]
+            for a_, b_, sgn, share in ((i, j, 1.0, wi / (wi + wj)), (j, i, -1.0, wj / (wi + wj))):
+                lhs = 2.0 * sgn * (e * u_cmd[a_]).sum(-1)
+                rhs = np.where(fixed[b_], -g * h + 2.0 * sgn * (e * u_cmd[b_]).sum(-1), -share * g * h)
+                bad[a_[lhs < rhs]] = True
+        if len(self.segments):
+            d, nrm = segment_distances(own, self.segments)
+            hw = d - (self.Dw + margin[:, None])
+            bad |= ((nrm * u_cmd[:, None, :]).sum(-1) < -g * hw).any(axis=1)
+        return np.flatnonzero(bad & ~fixed)
 
     def _constraints(self, own, bel, age, vel, u_cmd, margin, fixed, pairs, vbound, headings=None,
                      bvel=None) -> Constraints:
-        """Every agent's rows: pair barriers (split by priority, COLREG roles, faults) and walls."""
+        """Every agent's rows: pair barriers (split by priority, COLREG roles, faults) and walls,
+        without the rows every ‖u‖ ≤ ``vbound`` meets."""
         g = self.gamma
         ag, Ar, br, ot = [], [], [], []
         if len(pairs):
@@ -410,7 +545,7 @@ class SafetyLayer:
                     q = bel[a_, b_]
                     known = np.isfinite(q).all(-1)
                     a_, b_, q = a_[known], b_[known], q[known]
-                    infl = age[a_, b_] * vbound
+                    infl = self._roam[a_, b_] if self._roam is not None else np.zeros(len(a_))
                     vj = np.nan_to_num(bvel[a_, b_]) if bvel is not None else np.zeros((len(a_), 2))
                 e = own[a_] - q
                 d2 = (e ** 2).sum(-1)
@@ -434,7 +569,8 @@ class SafetyLayer:
                 bb = np.where(stand, -g * h + 2.0 * (e * np.where(stand[:, None], vj, 0.0)).sum(-1), -share * g * h)
                 A = 2.0 * e
                 nr = np.sqrt((A ** 2).sum(-1))
-                keep = (nr > 0) & ~ignore
+                # a row that every ‖u‖ ≤ v_max meets (b ≤ −v_max) is implied by the speed limit
+                keep = (nr > 0) & ~ignore & (bb > -vbound * nr)
                 ag.append(a_[keep])
                 Ar.append(A[keep] / nr[keep, None])
                 br.append(bb[keep] / nr[keep])
@@ -442,8 +578,7 @@ class SafetyLayer:
         if len(self.segments):
             d, nrm = segment_distances(own, self.segments)
             hw = d - (self.Dw + margin[:, None])
-            vtop = np.maximum(np.linalg.norm(u_cmd, axis=1), np.linalg.norm(vel, axis=1))
-            near = g * hw <= vtop[:, None] + 1e-12
+            near = g * hw < vbound   # otherwise implied by the speed limit
             ii, kk = np.nonzero(near)
             ag.append(ii)
             Ar.append(nrm[ii, kk])
@@ -458,8 +593,12 @@ class SafetyLayer:
 
     # ------------------------------------------------------------------ hook: after_advance
     def after_advance(self, loop: Any, log: Any) -> None:
+        import time
+
+        t0 = time.perf_counter()
         qp = log.qpos[:, loop.world.index.qpos_xy].reshape(len(log.t), self.n, 2)
         self._sep_k(loop, loop.k, qp)
+        self.metrics_time += time.perf_counter() - t0
         hc = getattr(log, "hull_contacts", None)
         if hc is not None:
             self.rows["safety_contacts"][loop.k - 1] = int(np.asarray(hc).sum())
@@ -468,6 +607,9 @@ class SafetyLayer:
         """Row k's smallest hull-to-hull separation and wall clearance over the positions
         ``qp`` (s, n, 2) of the physics steps that led to it."""
         s, n = qp.shape[:2]
+        if n > PAIR_ALL_MAX and s > SEP_SAMPLES:   # large fleets: SEP_SAMPLES instants of the period
+            qp = qp[np.unique(np.linspace(0, s - 1, SEP_SAMPLES).round().astype(int))]
+            s = len(qp)
         sep = math.inf
         if n > 1:
             last = qp[-1]
@@ -508,11 +650,13 @@ class SafetyLayer:
             "steps_modified": int(r["safety_modified"][:N].any(axis=1).sum()),
             "agent_steps_modified": int(r["safety_modified"][:N].sum()),
             "deviation_integral": float(dev.sum() * dt),
-            "contacts": int(r["safety_contacts"].sum()),
+            # hull–hull contacts MuJoCo found (contact × physics step); None: hulls do not collide
+            "contacts": int(r["safety_contacts"].sum()) if self.scenario.agents.collide else None,
             "near_misses": int(near.sum()),
             "infeasible_steps": int(inf_steps[:N].sum()),
             "infeasible_periods": _periods(loop, inf_steps),
             "solve_seconds": self.solve_time,
+            "metrics_seconds": self.metrics_time,
         }
         if self.spec.reference and rerun is not None:
             ref = rerun(self.scenario.with_overrides({"safety.mode": "off", "safety.reference": False}))
@@ -552,13 +696,44 @@ def _pairs(p: np.ndarray, r: float) -> np.ndarray:
             i, j = np.triu_indices(n, 1)
             return np.stack([i, j], -1)
         return np.zeros((0, 2), int)
-    if n <= 64:
+    if n <= PAIR_ALL_MAX:
         d2 = ((p[:, None] - p[None]) ** 2).sum(-1)
         i, j = np.nonzero(np.triu(d2 <= r * r, 1))
         return np.stack([i, j], -1)
     from scipy.spatial import cKDTree
 
     return cKDTree(p).query_pairs(r, output_type="ndarray").astype(int).reshape(-1, 2)
+
+
+def _belief_pairs(own: np.ndarray, bel: np.ndarray, r: float, agents: np.ndarray | None = None) -> np.ndarray:
+    """(m, 2) pairs i < j where one of them believes the other within ``r`` of itself (distributed
+    execution: what each agent knows decides its neighbours), optionally only with i or j among
+    ``agents``."""
+    with np.errstate(invalid="ignore"):
+        d = np.linalg.norm(own[:, None, :] - bel, axis=-1)
+    near = np.nan_to_num(d, nan=np.inf) <= r
+    np.fill_diagonal(near, False)
+    if agents is not None:
+        keep = np.zeros(len(own), bool)
+        keep[agents] = True
+        near &= keep[:, None] | keep[None, :]
+    near |= near.T
+    i, j = np.nonzero(np.triu(near, 1))
+    return np.stack([i, j], -1)
+
+
+def _pairs_of(p: np.ndarray, agents: np.ndarray, r: float) -> np.ndarray:
+    """(m, 2) pairs i < j at most ``r`` apart with i or j among ``agents``."""
+    if len(p) <= PAIR_ALL_MAX or not math.isfinite(r):
+        pr = _pairs(p, r)
+        return pr[np.isin(pr, agents).any(axis=1)]
+    from scipy.spatial import cKDTree
+
+    nb = cKDTree(p).query_ball_point(p[agents], r)
+    i = np.repeat(agents, [len(x) for x in nb])
+    j = np.concatenate([np.asarray(x, int) for x in nb]) if len(nb) else np.zeros(0, int)
+    pr = np.stack([np.minimum(i, j), np.maximum(i, j)], -1)[i != j]
+    return np.unique(pr, axis=0) if len(pr) else np.zeros((0, 2), int)
 
 
 def _colregs_roles(p_i: np.ndarray, p_j: np.ndarray, headings: np.ndarray, i: np.ndarray, j: np.ndarray,

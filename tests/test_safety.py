@@ -193,3 +193,68 @@ def test_safety_figure_and_video_inputs(tmp_path):
     assert ex["radius"] == pytest.approx(0.04 + 0.02)
     for k in ("safety_min_separation", "safety_min_clearance", "safety_deviation", "safety_contacts"):
         assert len(r.metrics[k]) == len(r.metrics["t"])
+
+
+def test_batched_projection_equals_the_single_one():
+    from maacc_mj.safety import project_batch
+
+    rng = np.random.default_rng(7)
+    k, M = 200, 6
+    A = rng.normal(size=(k, M, 2))
+    A /= np.linalg.norm(A, axis=-1, keepdims=True)
+    b = rng.normal(size=(k, M))
+    b[:, 4:] = -np.inf                                  # padding rows
+    u0 = rng.normal(size=(k, 2)) * 2
+    sol, ok = project_batch(u0, A, b)
+    for i in range(k):
+        one = project_halfplanes(u0[i], A[i, :4], b[i, :4])
+        assert ok[i] == (one is not None)
+        if one is not None:
+            assert np.allclose(sol[i], one, atol=1e-12)
+
+
+def test_cutting_planes_equal_the_full_projection():
+    from maacc_mj.safety import project_many
+
+    rng = np.random.default_rng(11)
+    k, M = 60, 40
+    A = rng.normal(size=(k, M, 2))
+    A /= np.linalg.norm(A, axis=-1, keepdims=True)
+    b = rng.normal(size=(k, M)) - 1.5
+    u0 = rng.normal(size=(k, 2)) * 3
+    sol, ok = project_many(u0, A, b)
+    for i in range(k):
+        one = project_halfplanes(u0[i], A[i], b[i])
+        assert ok[i] == (one is not None)
+        if one is not None:
+            assert np.allclose(sol[i], one, atol=1e-10)
+            assert np.abs(sol[i] - _slsqp(u0[i], A[i], b[i])).max() < 1e-6
+
+
+def test_lossy_comms_scenario_collides_without_the_layer_and_not_with_it():
+    """thesis_one_target_lossy_comms (50 % drops, 2 s latency) with colliding hulls: stale
+    beliefs bring two agents together; the layer on beliefs plus 0.3 m of direct sensing keeps
+    them apart, and the run completes."""
+    ov = {"agents.collide": True, "execution.reference": "none", "sim.duration": 40.0}
+    off = run(load_scenario("thesis_one_target_lossy_comms", ov))
+    assert off.summary["hull_contacts"] > 0
+    on = run(load_scenario("thesis_one_target_lossy_comms", {**ov, "safety.mode": "cbf",
+                                                             "safety.sensing_range": 0.3}))
+    assert on.summary["hull_contacts"] == 0 and on.summary["safety"]["contacts"] == 0
+    assert on.summary["safety"]["min_separation"] > 0
+
+
+def test_starting_inside_the_margin_is_recorded_and_never_made_worse():
+    """Two agents start 2 cm apart hull to hull (min_separation 4 cm) and are commanded through
+    each other: no safe command exists at first; the layer moves them apart as fast as it can,
+    records the infeasible period, and nothing touches."""
+    pos = [[1.45, 1.5], [1.55, 1.5]]
+    sc = load_scenario("static_density", {"agents.positions": pos, "sim.duration": 20.0, "safety.mode": "cbf",
+                                          "agents.collide": True, "agents.max_speed": 0.005})
+    r = run(sc, SwapController(speed=0.005, goals=[[1.6, 1.5], [1.4, 1.5]]))
+    s = r.summary["safety"]
+    assert s["infeasible_steps"] > 0 and s["infeasible_periods"][0][0] == 0.0
+    assert s["contacts"] == 0 and r.summary["hull_contacts"] == 0
+    assert s["min_separation"] >= 0.02 - 1e-3
+    sep = r.metrics["safety_min_separation"]
+    assert sep[-1] > 0.02

@@ -64,13 +64,14 @@ MAX_LEVELS = 40
 #: check points are the vertices moved this fraction of the way to the centroid
 NUDGE = 1e-4
 #: Newton iterations for the boundary on a ray
-NEWTON_ITERS = 30
+#: :func:`min_size` factor (measured: the errors stay below rtol, docs/spec.md §8)
+MIN_SIZE_FACTOR = 0.5
 
 
 def min_size(rtol: float, scale: float) -> float:
     """Size (m) below which a triangle of mixed labels is integrated with per-point labels:
-    0.1 · √rtol · scale (its misassigned area is O(size²), a relative O(rtol) of a cell)."""
-    return 0.1 * math.sqrt(rtol) * scale
+    MIN_SIZE_FACTOR · √rtol · scale (its misassigned area is O(size²), a relative O(rtol) of a cell)."""
+    return MIN_SIZE_FACTOR * math.sqrt(rtol) * scale
 
 
 # ====================================================================== helpers
@@ -357,7 +358,6 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                     rtol: float = DEFAULT_RTOL) -> GeodesicPartition:
     """Triangulate, refine and classify (see the module docstring)."""
     C = water.reflex_vertices
-    k = C.shape[0]
     G, _ = water.corner_graph
     S = water.sources(p)
     stars = [water.star(q) for q in p]
@@ -841,8 +841,9 @@ class GeodesicCoverageState:
         rep = np.repeat(np.arange(e.size), s.size)
         rs = _roots(np.repeat(X, s.size, axis=0), Dv.reshape(-1, 2), ag, water.reflex_vertices,
                     part.bA[e][rep], part.bB[e][rep], part.bshadow[e][rep], part.pred).reshape(e.size, s.size)
-        pts = X[:, None, :] + np.nan_to_num(rs)[..., None] * Dv
-        return np.stack([pts[:, :-1], pts[:, 1:]], 2).reshape(-1, 2, 2)
+        pts = X[:, None, :] + rs[..., None] * Dv
+        seg = np.stack([pts[:, :-1], pts[:, 1:]], 2).reshape(-1, 2, 2)
+        return seg[np.isfinite(seg).all(axis=(1, 2))]     # a ray without a crossing: left out
 
     @cached_property
     def cell_polygons(self) -> tuple[Any, ...]:
@@ -866,6 +867,9 @@ class GeodesicCoverageState:
                         part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred).reshape(-1, s.size)
             cur = X[:, None, :] + np.nan_to_num(rs)[..., None] * Dv
             for t in range(tri.shape[0]):
+                if not np.isfinite(rs[t]).all():              # drawn by its apex label
+                    geoms[int(part.bA[t, 0])].append(shapely.Polygon(tri[t]))
+                    continue
                 a_poly = np.vstack([X[t:t + 1], cur[t]])
                 b_poly = np.vstack([cur[t], P[t, ::-1]])
                 geoms[int(part.bA[t, 0])].append(shapely.Polygon(a_poly))

@@ -40,6 +40,9 @@ class LandError(ValueError):
         self.where, self.reason = where, reason
         super().__init__(f"{where}: {reason}")
 
+    def __reduce__(self):  # crosses a process boundary (a pool or Ray worker) as itself
+        return (type(self), (self.where, self.reason))
+
 
 def is_harbour(workspace: Any) -> bool:
     """True for non-convex water (a :class:`Harbour`), False for today's convex ``Workspace``."""

@@ -26,6 +26,7 @@ SAMPLES = {
     "ActTimeout": lambda c: c(0.5),
     "RunTimeout": lambda c: c("harbour.toml", "lloyd", 2.5, 3.0),
     "WorkerLost": lambda c: c("the worker process died", node="n1", host="h", pid=12),
+    "LandError": lambda c: c("obstacle 'pier'", "overlaps obstacle 'hull' at [1.2, 0.4]"),
 }
 #: classes that keep the built-in exception constructor (one message) need no entry
 _ONE_MESSAGE = lambda c: c("a message")  # noqa: E731

@@ -123,3 +123,13 @@ def wait_for(predicate, timeout: float, step: float = 0.2) -> bool:
             return True
         time.sleep(step)
     return False
+
+
+def reset_ray_auth_cache() -> None:
+    """Forget the authentication token this process's Ray client cached. Ray reads the token
+    (``RAY_AUTH_TOKEN`` or ``~/.ray/auth_token``) once per process and keeps it: after a test
+    joined a test cluster with its own token, a later ``ray.init()`` of a local instance in the
+    same process would present the stale one ("InvalidAuthToken")."""
+    from ray._raylet import AuthenticationTokenLoader
+
+    AuthenticationTokenLoader.instance().reset_cache()

@@ -18,7 +18,7 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'maacc-mj[ray]')")
 
-from tests.ray_cluster import ROOT, LocalCluster, free_ports  # noqa: E402
+from tests.ray_cluster import ROOT, LocalCluster, free_ports, reset_ray_auth_cache  # noqa: E402
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow, pytest.mark.physics]
 
@@ -138,6 +138,8 @@ def test_a_node_joining_mid_sweep_gets_runs_and_lost_workers_are_traced(cluster,
             assert "maacc_mj 0.2" in warned[0] or "maacc_mj" in warned[0]
     finally:
         ex.shutdown()
+        monkeypatch.undo()  # the cluster's token leaves the environment, then Ray's cache of it
+        reset_ray_auth_cache()
     by = {o.task.controller.rsplit(":", 1)[-1]: o for o in res.outcomes if "Kill" in o.task.controller}
     slow = [o for o in res.outcomes if o.task.controller.endswith("Slow")]
     assert all(o.status == "ok" for o in slow)

@@ -12,6 +12,7 @@ ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'maac
 
 from maacc_mj.sweep import grid, sweep  # noqa: E402
 from maacc_mj.sweep.ray_backend import RayExecutor  # noqa: E402
+from tests.ray_cluster import reset_ray_auth_cache  # noqa: E402
 from tests.sweep_plugins import KILL_MARKER  # noqa: E402
 from tests.test_sweep import BOOM, SHORT, assert_same_runs, load_npz, small_specs  # noqa: E402
 
@@ -27,6 +28,7 @@ def ray_instance(tmp_path_factory):
     saved = {k: os.environ.get(k) for k in ("PYTHONPATH", KILL_MARKER)}
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), saved["PYTHONPATH"]) if p)
     os.environ[KILL_MARKER] = str(marker)  # workers inherit the environment of ray.init
+    reset_ray_auth_cache()  # a token cached by an earlier test's cluster is not this instance's
     ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
     try:
         yield marker

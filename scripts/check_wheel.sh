@@ -52,7 +52,8 @@ from pathlib import Path
 
 dist = Path(sys.argv[1])
 need = ["maacc_mj/assets/xml/scene.xml", "maacc_mj/assets/xml/agent.xml", "maacc_mj/assets/xml/target.xml",
-        "maacc_mj/assets/scenarios/thesis_one_target_linear.toml", "maacc_mj/data/thesis_tables.json"]
+        "maacc_mj/assets/scenarios/thesis_one_target_linear.toml", "maacc_mj/data/thesis_tables.json",
+        "maacc_mj/assets/scenarios/harbour_otter_piers_tide.npz"]
 whl = next(dist.glob("maacc_mj-*.whl"))
 names = zipfile.ZipFile(whl).namelist()
 missing = [n for n in need if n not in names]

@@ -40,7 +40,6 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.linalg import spsolve
 
-
 SIDES = ("west", "east", "south", "north")
 
 

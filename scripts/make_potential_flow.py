@@ -9,22 +9,35 @@ The input (JSON, or TOML with the same keys):
 
     bounds      = [x_min, y_min, x_max, y_max]   # m, the grid's rectangle (cover the water)
     resolution  = 2.0                            # m, grid spacing
-    flow        = [0.3, 0.0]                     # m/s, the free stream the rectangle's edges impose
+    flow        = [0.3, 0.0]                     # m/s, the free stream the open sides impose
     obstacles   = [[[x, y], ...], ...]           # land polygons (piers, breakwaters, islands)
-    # or: scenario = "my_harbour.toml" — its [workspace] obstacles (the non-convex water of the
-    # harbours issue) become the land, its vertices' bounding box the rectangle
+    outline     = [[x, y], ...]                  # optional: the water's outline; beyond it is land
+    open        = ["west", "east"]               # the rectangle's sides where the stream enters and
+                                                 # leaves (default all four); the others are shore
+    # or, instead of obstacles and outline: scenario = "my_harbour.toml" — its water exactly as
+    # maacc-mj reads it ([workspace] vertices + obstacles, or its GeoJSON chart, in metres):
+    # land beyond the outline and inside every obstacle; bounds default to the outline's box
 
-The flow is irrotational and incompressible, V = ∇φ, ∇²φ = 0 in the water, with no flow
-through the land (∂φ/∂n = 0 on the obstacles: the five-point Laplacian on the grid's water
-nodes, a land neighbour's flux term dropped, i.e. finite volumes with a staircase shore) and
-φ = flow · p on the rectangle's edges (the free stream enters and leaves there). The sparse
-system is solved directly (SciPy's ``spsolve``); V is the central difference of φ between
-water nodes (one-sided next to land). Land nodes are NaN in ``u`` and ``v`` (zero current
-there when loaded). Past a circular island of radius a on an a/10 grid in a box of ±10 a the
-speed along its flank is the exact U (1 + a²/r²) to −3.7 % at r = 1.5 a, −1.4 % at 2 a and
-−0.8 % at 4 a (the staircase shore is first order in the spacing; tests/test_potential_flow.py).
-Convex corners of the land are singular in potential flow: the speed peaks there (3 to 4 × the
-free stream at the pier heads of scripts/pier_harbour_flow.json at 2 m spacing).
+The flow is irrotational and incompressible, V = ∇φ, ∇²φ = 0 in the water (the five-point
+Laplacian on the grid's water nodes), φ = flow · p on the open sides' water nodes, and no flow
+through the land: a node on a shore (within 1e-6 of a spacing of an edge) is water and the
+wall passes through it — a land (or closed side's) neighbour is replaced by the mirror image
+of the opposite one, ∂φ/∂n = 0 there (vertex-centred finite volumes with half cells on the
+shore; a shore between grid lines becomes a staircase through the nearest water nodes). The
+sparse system is solved directly (SciPy's ``spsolve``). V is the central difference of φ with
+the same mirror, so its normal component is exactly zero on the shore nodes (one-sided on the
+open sides). Land nodes are NaN in ``u`` and ``v`` (zero current there when loaded). The .npz
+members carry a fixed timestamp (np.savez stamps the clock), so the bytes depend only on the
+input.
+
+Measured (tests/test_potential_flow.py): past a circular island of radius a on an a/10 grid in
+a box of ±10 a, the speed along its flank is the exact U (1 + a²/r²) to −3.5 % at r = 1.5 a,
+−0.8 % at 2 a and −0.5 % at 4 a, upstream U (1 − a²/r²) to −4.9 % at 2 a (the staircase shore
+is first order in the spacing). In harbour_otter_piers_tide's water (2 m grid): the normal
+component on every shore along the grid lines is 0 to rounding (< 1e-12 U), at most 0.15 U on
+the ships' slanted bows (staircases); the discharge through every cross-section x = const
+agrees to 1.3 % (trapezoid rule over the nodes). Convex corners of the land are singular in
+potential flow: the speed peaks there (3 to 4.5 × the free stream at the pier heads).
 """
 from __future__ import annotations
 

@@ -4,6 +4,7 @@ deterministic to the byte."""
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -100,3 +101,15 @@ def test_the_harbour_field_is_divergence_free_and_its_bytes_are_fixed(tmp_path):
     shipped = ROOT / "maacc_mj" / "assets" / "scenarios" / "harbour_otter_piers_tide.npz"
     assert shipped.read_bytes() == (tmp_path / "a.npz").read_bytes(), \
         "regenerate: python scripts/make_potential_flow.py scripts/harbour_otter_piers_flow.json -o " + str(shipped)
+
+
+def test_a_chart_scenarios_water_is_read_too(tmp_path):
+    mod = _script()
+    cfg = tmp_path / "flow.json"
+    chart = ROOT / "maacc_mj" / "assets" / "scenarios" / "synthetic_port_geojson.toml"
+    cfg.write_text(json.dumps({"scenario": chart.as_posix(), "resolution": 10.0, "flow": [0.2, 0.0],
+                               "open": ["west", "east"]}))
+    c = mod.read_input(cfg)
+    assert len(c["outline"]) == 12 and len(c["obstacles"]) == 2  # island, ship; pier, mole in the outline
+    g = GridField.from_arrays(mod.field_of(c))
+    assert g.land.any() and np.isfinite(g.u).all() and g.max_speed() > 0.1

@@ -37,7 +37,8 @@ def test_every_bundled_scenario_loads():
             "thesis_one_target_oscillating", "static_density"} <= names
     for name, path in bundled_scenarios().items():
         sc = load_scenario(path)
-        assert sc.agents.n == {"harbour_1000": 1000, "harbour_otter_piers": 6, "harbour_otter_piers_tide": 6}.get(name, 5), name
+        n = {"harbour_1000": 1000, "harbour_otter_piers": 6, "harbour_otter_piers_tide": 6}.get(name, 5)
+        assert sc.agents.n == n, name
         assert sc.sim.substeps * sc.sim.physics_step == pytest.approx(sc.sim.control_period)
 
 

@@ -1,4 +1,4 @@
-"""Geodesic coverage (issue 19): time of compute_geodesic_coverage and its accuracy vs rtol.
+"""Geodesic coverage: time of compute_geodesic_coverage and its accuracy vs rtol.
 
     PYTHONPATH=. python benchmarks/bench_geodesic.py [--repeat 3] [--skip-accuracy]
 

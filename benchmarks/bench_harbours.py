@@ -1,4 +1,4 @@
-"""Benchmark non-convex water (issue 19): a pier-harbour run against the same run on convex water.
+"""Benchmark non-convex water: a pier-harbour run against the same run on convex water.
 
 ``thesis_pier_harbour`` (a pier cut into the thesis harbour and a moored hull; geodesic cells)
 and ``thesis_one_target_linear`` (the same harbour, convex; today's exact partition), same

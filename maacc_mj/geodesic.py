@@ -1,4 +1,4 @@
-"""Geodesic coverage in non-convex water (issue 19; docs/spec.md "Geodesic coverage").
+"""Geodesic coverage in non-convex water (docs/spec.md "Geodesic coverage").
 
 :func:`compute_geodesic_coverage` is the non-convex counterpart of
 :func:`maacc_mj.partition.compute_coverage`; on convex water without obstacles it *is* that

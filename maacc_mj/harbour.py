@@ -1,4 +1,4 @@
-"""Non-convex water (issue 19): the scenario's side of it — building the water from a
+"""Non-convex water: the scenario's side of it — building the water from a
 scenario (an outline and ``[[workspace.obstacles]]``, or a GeoJSON chart projected with pyproj)
 and the workspace-like queries the run needs on it (containment, land, line of sight, walls).
 

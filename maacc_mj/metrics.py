@@ -239,7 +239,7 @@ def make_summary(scenario: Any, cname: str, params: Mapping[str, Any], seed: int
 
 @register_summary_metric
 def _water_summary(scenario: Any, metrics: Mapping[str, np.ndarray], world: Any) -> Mapping[str, Any]:
-    """Non-convex water (issue 19): what the water is and, for a chart, its projection
+    """Non-convex water: what the water is and, for a chart, its projection
     (``load_run(...).to_lonlat`` reads it); convex runs: nothing (unchanged summaries)."""
     from .harbour import is_harbour
 

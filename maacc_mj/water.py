@@ -1,4 +1,4 @@
-"""Free water: a simple polygon minus obstacles (issue 19; SPEC "Geodesic coverage").
+"""Free water: a simple polygon minus obstacles (SPEC "Geodesic coverage").
 
 :class:`Water` is the non-convex workspace of geodesic coverage: the outer boundary (any
 simple polygon, stored counter-clockwise) minus holes (land, piers, moored hulls, islands;

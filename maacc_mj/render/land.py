@@ -1,4 +1,4 @@
-"""Drawing non-convex water (issue 19): land filled, the geodesic cells' curved boundaries
+"""Drawing non-convex water: land filled, the geodesic cells' curved boundaries
 and each agent's geodesic path to its goal, for the video (:mod:`.video`) and the figure
 panels (:mod:`.plots`). Convex runs never come here.
 

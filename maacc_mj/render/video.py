@@ -358,7 +358,7 @@ class FrameRenderer:
         self._outline = np.vstack([verts, verts[:1]])
         from ..harbour import is_harbour
 
-        #: non-convex water (issue 19): its rings (outline, obstacles) and geodesic cells
+        #: non-convex water: its rings (outline, obstacles) and geodesic cells
         self._harbour = is_harbour(sc.workspace)
         if self._harbour:
             from .land import rings

@@ -82,8 +82,9 @@ def _key(d: Mapping[str, Any] | None) -> str:
 
 
 @functools.cache
-def _run(scenario: str, controller: str, params: str = "{}", overrides: str = "{}") -> dict[str, Any]:
-    """One run's summary (memoised: figures that share a run share it)."""
+def _run_full(scenario: str, controller: str, params: str = "{}", overrides: str = "{}",
+              seed: int | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One run's (summary, metrics) (memoised: figures that share a run share it)."""
     import warnings
 
     from maacc_mj.runner import run
@@ -92,8 +93,14 @@ def _run(scenario: str, controller: str, params: str = "{}", overrides: str = "{
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a clamp is recorded in summary["clamped"] / ["clamping"]
         r = run(load_scenario(scenario, json.loads(overrides)), controller,
-                params=json.loads(params) or None, progress=False)
-    return dict(r.summary)
+                params=json.loads(params) or None, progress=False,
+                **({} if seed is None else {"seed": seed}))
+    return dict(r.summary), dict(r.metrics)
+
+
+def _run(scenario: str, controller: str, params: str = "{}", overrides: str = "{}") -> dict[str, Any]:
+    """One run's summary (memoised with :func:`_run_full`)."""
+    return _run_full(scenario, controller, params, overrides)[0]
 
 
 def energy(scenario: str, controller: str, params: Mapping[str, Any] | None = None,
@@ -220,6 +227,52 @@ def learner_are_error() -> Values:
         out[key] = max(float(_run(sname, c, _key({"error_model": "consistent"}))["max_are_rel_error"])
                        for sname in THESIS)
     return out
+
+
+@figure("nn-p-lambda-min", lambda v: f"{v['lambda_min']:.2f}",
+        why="the smallest eigenvalue of Riccati solutions learned to ≤ 1e-7 in deterministic runs; "
+            "3 significant figures published")
+def nn_p_lambda_min() -> Values:
+    """The smallest eigenvalue of every freshly learned NN (DARE) P (status 0) over the three
+    thesis runs, with either error model (the consistent runs are those of learner-are-error)."""
+    import numpy as np
+
+    per: Values = {}
+    for sname in THESIS:
+        for model in ("thesis", "consistent"):
+            m = _run_full(sname, "maacc_nn", _key({"error_model": model}), "{}")[1]
+            ok = np.asarray(m["info_status"]) == 0
+            per[f"{sname}|{model}"] = float(np.linalg.eigvalsh(np.asarray(m["info_P"])[ok]).min())
+    return {"lambda_min": min(per.values()), "per_run": per}
+
+
+def _plant_turns(v: Values) -> str:
+    return f"{100 * v['lo']:.1f}–{100 * v['hi']:.1f} %"
+
+
+@figure("plant-turns-gain-error", _plant_turns, rtol=1e-2, atol=1e-4,
+        why="plant learning from deterministic MuJoCo rollouts (no random streams: turns use fixed "
+            "sinusoids); a least-squares fit on them moves like the physics (≈ 1e-9); 2 significant "
+            "figures of a percentage published")
+def plant_turns_gain_error() -> Values:
+    """PI learning from the MuJoCo vehicles in turns (`data_source = "plant"`, K₀ = −0.5 I) at
+    the Lloyd CVT of static_density: each agent's relative gain error against the consistent
+    model's CARE gain (step 0; tests/controllers/test_learned_physics.py runs the same set-up
+    for 20 s — the gains are learned once at t = 0, so a 1 s run gives the same errors)."""
+    import warnings
+
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    cvt = _run_full("static_density", "lloyd", "{}", "{}")[1]["positions"][-1].tolist()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = run(load_scenario("static_density", {"agents.positions": cvt, "sim.duration": 1.0}), "maacc_pi",
+                params={"data_source": "plant", "learning": "turns", "K0": -0.5, "relearn_period": 10_000},
+                progress=False).metrics
+    err = [float(x) for x in m["info_gain_rel_err"][0]]
+    return {"lo": min(err), "hi": max(err), "per_agent": err,
+            "status": [int(x) for x in m["info_status"][0]]}
 
 
 # ------------------------------------------------------------------------ docs/faults.md
@@ -463,6 +516,60 @@ FIGURES["faults-drops"] = Figure(
     "faults-drops", faults_drops, _drops, rtol=1e-2, atol=1.0, cheap=False, subset=faults_drops_subset,
     why="seeded drops (the same streams everywhere); settling times are whole control periods (±1 s), "
         "2–3 significant figures otherwise")
+
+
+def _cortes_latency(v: Values) -> str:
+    how = "does not settle at all" if v["settling"] is None else f"settles from {v['settling']:.0f} s"
+    return f"{how} with {v['latency']:.0f} s"
+
+
+def faults_cortes_latency() -> Values:
+    """CORTES on the moving threat with 2 s latency (and 50 % drops): the bundled
+    thesis_one_target_lossy_comms run of faults-bundled (the same memoised run)."""
+    from maacc_mj.scenario import load_scenario
+
+    raw = load_scenario("thesis_one_target_lossy_comms").raw
+    return {"settling": faults_bundled()["comms"]["settling"], "latency": float(raw["comms"]["latency"])}
+
+
+FIGURES["faults-cortes-latency"] = Figure(
+    "faults-cortes-latency", faults_cortes_latency, _cortes_latency, rtol=1e-2, atol=1.0, cheap=False,
+    why="as faults-bundled (whose run it is; recomputed with it by `make docs`)")
+
+
+@figure("faults-kinematic-lag", lambda v: f"{sci(v['final'])} m", rtol=1e-2, atol=1e-6,
+        why="a deterministic kinematic iteration (no MuJoCo): 60 partitions × 5 agents, errors of "
+            "~1e-2 m to ≈ 1e-9 relative; 2 significant figures published")
+def faults_kinematic_lag() -> Values:
+    """A kinematic full-step Lloyd on static_density, written out here: each agent moves to its
+    generalized centroid of the partition of its own current position and the others'
+    positions 2 control periods old (the start positions before that); no drops, no MuJoCo.
+    The largest ‖c̃ − p‖ of the true positions after 60 periods."""
+    import numpy as np
+
+    from maacc_mj.loop import ClosedLoop
+    from maacc_mj.partition import compute_coverage
+    from maacc_mj.scenario import load_scenario
+
+    sc = load_scenario("static_density")
+    loop = ClosedLoop(sc)
+    rho = loop.density(*loop.world.targets(0.0))
+
+    def centroids(p: Any) -> Any:
+        return compute_coverage(p, sc.workspace, rho, sensing=loop.sensing).gen_centroids
+
+    lag, steps = 2, 60
+    hist = [np.array(sc.agents.positions, dtype=float)]
+    for k in range(steps):
+        p, old = hist[-1], hist[max(0, k - lag)]
+        new = p.copy()
+        for i in range(len(p)):
+            g = old.copy()
+            g[i] = p[i]
+            new[i] = centroids(g)[i]
+        hist.append(new)
+    p = hist[-1]
+    return {"final": float(np.max(np.linalg.norm(centroids(p) - p, axis=1))), "lag": lag, "steps": steps}
 
 
 # ------------------------------------------------------------- docs/sweeps.md: the gains study

@@ -275,6 +275,87 @@ def plant_turns_gain_error() -> Values:
             "status": [int(x) for x in m["info_status"][0]]}
 
 
+def _random_team(n: int, seed: int) -> list[list[float]]:
+    """n positions uniform in the thesis harbour, 5 cm inside its edges (as in
+    tests/controllers/test_learned_physics.py)."""
+    import numpy as np
+
+    from maacc_mj.scenario import load_scenario
+
+    ws = load_scenario("static_density").workspace
+    rng = np.random.default_rng(seed)
+    v = np.asarray(ws.vertices)
+    pts = rng.uniform(v.min(axis=0), v.max(axis=0), (20 * n, 2))
+    return ws.project_inside(pts[ws.contains(pts, 0.0)][:n], margin=0.05).tolist()
+
+
+ASCENT_N, ASCENT_SEED, ASCENT_LONG = 128, 1, 20.0
+
+
+def _ascent_runs(long: float) -> Values:
+    """maacc_pi on static_density from 128 random positions (seed 1), Δ = 0.1 s: with the ascent
+    guard for 3 s, without it for ``long`` s (its first 3 s are the 3-s run's)."""
+    import warnings
+
+    import numpy as np
+    from scipy.spatial.distance import pdist
+
+    from maacc_mj.loop import ClosedLoop
+    from maacc_mj.partition import compute_coverage
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    pos = _random_team(ASCENT_N, ASCENT_SEED)
+
+    def go(guard: bool, duration: float) -> tuple[Any, Any]:
+        sc = load_scenario("static_density", {"agents.positions": pos, "sim.control_period": 0.1,
+                                              "sim.duration": duration})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return sc, run(sc, "maacc_pi", params={"require_ascent": guard}, progress=False).metrics
+
+    _, g = go(True, 3.0)
+    sc, u = go(False, long)
+    t, H = np.asarray(u["t"]), np.asarray(u["H_norm"])
+    d = np.array([pdist(p).min() for p in u["positions"]])
+    first3, i1, i3 = t <= 3.0 + 1e-9, int(np.searchsorted(t, 1.0 - 1e-9)), int(np.searchsorted(t, 3.0 - 1e-9))
+    loop = ClosedLoop(sc)
+    cs = compute_coverage(np.asarray(u["positions"][i1]), sc.workspace, loop.density(*loop.world.targets(t[i1])),
+                          sensing=loop.sensing)
+    diag = [k for k, (i, j) in enumerate(cs.jac_pairs) if i == j]
+    over = int(sum(np.linalg.eigvals(cs.jac_blocks[k]).real.max() > 1.0 for k in diag))
+    gH = np.asarray(g["H_norm"])
+    gd = np.array([pdist(p).min() for p in g["positions"]])
+    return {"over": over, "h_max3": float(H[first3].max()), "h3": float(H[i3]),
+            "g_h0": float(gH[0]), "g_h3": float(gH[-1]),
+            "g_fall": float(np.max(np.maximum.accumulate(gH) - gH)),
+            "g_closer": bool(gd.min() < gd[0]),
+            "g_refused": float(np.mean(np.asarray(g["info_status"]) == 6)),
+            **({"long": long, "h_low": float(H.min()), "closest": float(d.min())} if long > 3.0 else {})}
+
+
+def _ascent(v: Values) -> str:
+    mono = "rises monotonically" if v["g_fall"] <= 1e-9 else f"rises (falling by at most {sci(v['g_fall'])})"
+    closer = "some pair gets closer than at the start" if v["g_closer"] else "no pair gets closer than at the start"
+    return (f"On the static density from {ASCENT_N} random positions (Δ = 0.1 s) {v['over']} of {ASCENT_N} agents had "
+            f"such a J_ii at t = 1 s; H_norm rose to {v['h_max3']:.4f} and fell ({v['h3']:.4f} at 3 s, "
+            f"{v['h_low']:.3f} within {v['long']:.0f} s) while agents closed in on each other "
+            f"({1e3 * v['closest']:.1f} mm). With the guard H_norm {mono} ({v['g_h0']:.4f} → {v['g_h3']:.4f} in "
+            f"3 s), {closer}, and {100 * v['g_refused']:.0f} % of the (step, agent) learns are refused.")
+
+
+def ascent_study_subset() -> Values:
+    """The 3-s runs for real (with and without the guard), ≈ 2 s: every value but the long
+    run's lowest H and closest pair."""
+    return _ascent_runs(3.0)
+
+
+FIGURES["ascent-128"] = Figure(
+    "ascent-128", lambda: _ascent_runs(ASCENT_LONG), _ascent, rtol=1e-3, cheap=False, subset=ascent_study_subset,
+    why="deterministic runs (the learner's exploration is seeded) of learned gains to ≤ 1e-7; H_norm at 4 "
+        "significant figures, counts exact")
+
+
 # ------------------------------------------------------------------------ docs/faults.md
 def _fault_scenario(agent: int, *, silent: bool, announce: bool = False, duration: float | None = None,
                     reference: str | None = None) -> Any:

@@ -131,3 +131,12 @@ def test_the_bundled_fault_scenarios_subset_recomputes():
     got = f.subset()
     d = dn.differences({"loss": cached["loss"]}, got, f.rtol, f.atol)
     assert not d, f"faults-bundled moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_128_agent_ascent_study_subset_recomputes():
+    f = dn.FIGURES["ascent-128"]
+    cached = CACHE["figures"]["ascent-128"]["values"]
+    got = f.subset()
+    d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
+    assert not d, f"ascent-128 moved ({f.why}): {d}; run `make docs`"

@@ -653,6 +653,86 @@ def faults_kinematic_lag() -> Values:
     return {"final": float(np.max(np.linalg.norm(centroids(p) - p, axis=1))), "lag": lag, "steps": steps}
 
 
+# ----------------------------------------------------------- docs/vehicles.md: the Otter
+OTTER_TURNS = ("60/30", "100/0", "60/-60", "full", "80/60", "30/90")
+
+
+def _pct(x: float, digits: int) -> str:
+    return f"{x:+.{digits}f} %".replace("-", "−")
+
+
+@functools.cache
+def otter_calibration() -> Values:
+    """The MuJoCo Otter from rest under constant thrusts against the independent SciPy
+    reference of Fossen's model (tests/vehicles/otter_reference.py; ≈ 4 s): the reference's
+    own figures, and per turn the steady yaw rate (40 s) and MuJoCo's relative error at
+    dt = 0.05 s and 0.01 s (60/30 also surge and sway)."""
+    import math
+
+    sys.path.insert(0, str(ROOT))
+    from maacc_mj.vehicles import OTTER, open_loop
+    from tests.vehicles.otter_reference import rise_time, simulate
+
+    thrusts = {"60/30": (60.0, 30.0), "100/0": (100.0, 0.0), "60/-60": (60.0, -60.0),
+               "full": (OTTER.thrust_max, OTTER.thrust_min), "80/60": (80.0, 60.0), "30/90": (30.0, 90.0)}
+    s10, sfull, s60 = simulate((10.0, 10.0), 20.0), simulate((119.682, 119.682), 20.0), simulate((60.0, 60.0), 20.0)
+    out: Values = {"ref": {"surge10": float(s10.surge[-1]), "surge_full": float(sfull.surge[-1]),
+                           "t63": float(rise_time(s60.t, s60.surge))},
+                   "thrust_full": [float(OTTER.thrust_max), float(OTTER.thrust_min)], "turns": {}}
+    for key, th in thrusts.items():
+        r = simulate(th, 40.0)
+        row: Values = {"yaw": math.degrees(float(r.yaw_rate[-1])), "surge": float(r.surge[-1]),
+                       "sway": float(r.sway[-1])}
+        for dt in (0.05, 0.01):
+            m = open_loop("otter", th, 40.0, physics_step=dt)
+            row[f"err_{dt}"] = {q: 100 * (float(getattr(m, a)[-1]) / float(getattr(r, a)[-1]) - 1)
+                                for q, a in (("yaw", "yaw_rate"), ("surge", "surge"), ("sway", "sway"))}
+        out["turns"][key] = row
+    return out
+
+
+def _otter_fossen(v: Values) -> str:
+    r, t = v["ref"], v["turns"]
+    return (f"{r['surge10']:.3f} m/s at 10 N each, {r['surge_full']:.3f} m/s at full thrust, t63 = {r['t63']:.2f} s; "
+            f"{abs(t['60/30']['yaw']):.2f}, {abs(t['100/0']['yaw']):.2f}, {abs(t['60/-60']['yaw']):.2f} °/s")
+
+
+def _otter_turns(v: Values) -> str:
+    t = v["turns"]
+
+    def yaw(k: str) -> str:
+        return f"{t[k]['yaw']:+.3f}".replace("-", "−")
+
+    def e(k: str, dt: float, q: str = "yaw") -> str:
+        return _pct(t[k][f"err_{dt}"][q], 2 if dt == 0.05 else 3)
+
+    a, full = t["60/30"], v["thrust_full"]
+    rows = [f"| turn 60/30: yaw rate; surge; sway | {yaw('60/30')} °/s; {a['surge']:.3f}; {a['sway']:.3f} m/s | "
+            f"{e('60/30', 0.05)}; {e('60/30', 0.05, 'surge')}; {e('60/30', 0.05, 'sway')} | "
+            f"{e('60/30', 0.01)}; {e('60/30', 0.01, 'surge')}; {e('60/30', 0.01, 'sway')} |",
+            f"| turn 100/0 | {yaw('100/0')} °/s | {e('100/0', 0.05)} | {e('100/0', 0.01)} |",
+            f"| turn 60/−60 (spin on the spot) | {yaw('60/-60')} °/s | {e('60/-60', 0.05)} | {e('60/-60', 0.01)} |",
+            f"| turn {full[0]:.1f}/{full[1]:.1f} (full differential) | {yaw('full')} °/s | {e('full', 0.05)} | "
+            f"{e('full', 0.01)} |".replace("-", "−"),
+            f"| turn 80/60; 30/90 | {yaw('80/60')}; {yaw('30/90')} °/s | {e('80/60', 0.05)}; {e('30/90', 0.05)} | "
+            f"{e('80/60', 0.01)}; {e('30/90', 0.01)} |"]
+    # the markers sit at the ends of table rows (an extra, empty cell GFM ignores): no newline after
+    return "\n" + "\n".join(rows)
+
+
+OTTER_WHY = ("a deterministic MuJoCo hull and a SciPy DOP853 reference at rtol 1e-9: relative errors of "
+             "1e-4 and more are the Euler integrator's O(dt), identical across machines to ≈ 1e-9; "
+             "checked to 1e-4 absolute (the last printed digit of a per-cent figure is 1e-3 %)")
+
+
+@figure("otter-fossen", _otter_fossen, rtol=1e-3, atol=1e-4, why=OTTER_WHY)
+def otter_fossen() -> Values:
+    return otter_calibration()
+
+
+FIGURES["otter-turns"] = Figure("otter-turns", otter_fossen, _otter_turns, rtol=1e-3, atol=1e-4, why=OTTER_WHY)
+
+
 # ------------------------------------------------------------- docs/sweeps.md: the gains study
 GAINS = ROOT / "docs" / "study" / "gains.toml"
 GAIN_LABELS = {"thesis_one_target_linear": "one target, linear",

@@ -733,6 +733,54 @@ def otter_fossen() -> Values:
 FIGURES["otter-turns"] = Figure("otter-turns", otter_fossen, _otter_turns, rtol=1e-3, atol=1e-4, why=OTTER_WHY)
 
 
+@functools.cache
+def station_keeping() -> Values:
+    """benchmarks/bench_current_estimation.py's station keeping (one Otter, command 0, 0.3 m/s
+    current from broadside, 120 s) for each ``current_feedforward``, without and with 0.05 m/s
+    GNSS velocity noise: the largest drift and the estimate's worst error after 30 s (≈ 4 s)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_current_estimation",
+                                                  ROOT / "benchmarks" / "bench_current_estimation.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out: Values = {}
+    for mode in bench.MODES:
+        for noise in (0.0, 0.05):
+            d, e = bench.station(mode, noise)
+            out[f"{mode}|{noise:g}"] = {"drift": float(d), "error": float(e)}
+    return out
+
+
+def _station(v: Values) -> str:
+    def est(e: float) -> str:
+        return "< 1e-4 m/s" if e < 1e-4 else f"{sci(e)} m/s"
+    lines = ["| `current_feedforward` | max drift | estimate error after 30 s | with 0.05 m/s GNSS velocity noise |",
+             "|---|---|---|---|"]
+    for mode, label in (("estimated", '`"estimated"` (default)'), ("true", '`"true"` (oracle)'),
+                        ("off", '`"off"` (integral only)')):
+        a, b = v[f"{mode}|0"], v[f"{mode}|0.05"]
+        if mode == "estimated":
+            lines.append(f"| {label} | {a['drift']:.2f} m | {est(a['error'])} | {b['drift']:.2f} m, "
+                         f"{b['error']:.3f} m/s |")
+        else:
+            lines.append(f"| {label} | {a['drift']:.2f} m | (not used) | {b['drift']:.2f} m |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+STATION_WHY = ("a deterministic MuJoCo hull, its autopilot and a seeded GNSS noise stream: the same on every "
+               "machine to round-off; 2–3 significant figures published")
+FIGURES["station-keeping"] = Figure("station-keeping", station_keeping, _station, rtol=1e-2, atol=1e-4,
+                                    why=STATION_WHY)
+FIGURES["station-oracle-drift"] = Figure(
+    "station-oracle-drift", lambda: {"drift": station_keeping()["true|0"]["drift"]},
+    lambda v: f"{v['drift']:.2f} m", rtol=1e-2, why=STATION_WHY)
+FIGURES["station-off-drift"] = Figure(
+    "station-off-drift", lambda: {"drift": station_keeping()["off|0"]["drift"]},
+    lambda v: f"{v['drift']:.1f} m", rtol=1e-2, why=STATION_WHY)
+
+
 # ------------------------------------------------------------- docs/sweeps.md: the gains study
 GAINS = ROOT / "docs" / "study" / "gains.toml"
 GAIN_LABELS = {"thesis_one_target_linear": "one target, linear",

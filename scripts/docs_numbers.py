@@ -839,6 +839,31 @@ def gains_subset() -> Values:
     return {"cells": cells}
 
 
+PLANT_SEEDS = (0, 1)
+
+
+def plant_seeds() -> Values:
+    """MAACC-RL PI learning from the MuJoCo vehicles (`data_source = "plant"`, relearning every
+    step) on the one-target scenario for 60 s, per seed (≈ 200 s a run on an idle core, ≈ 470 s
+    on a shared one). Not recomputed by the test: plant learning itself is checked there by
+    plant-turns-gain-error."""
+    return {"energy": {str(seed): float(_run_full("thesis_one_target_linear", "maacc_pi",
+                                                  _key({"data_source": "plant"}), _key({"sim.duration": 60.0}),
+                                                  seed)[0]["team_energy"]) for seed in PLANT_SEEDS}}
+
+
+def _plant_seeds(v: Values) -> str:
+    e = [v["energy"][str(s)] for s in PLANT_SEEDS]
+    return (f"seeds {' and '.join(map(str, PLANT_SEEDS))} gave team energies "
+            f"{' and '.join(f'{x:.1f}' for x in e)}")
+
+
+FIGURES["plant-seeds"] = Figure(
+    "plant-seeds", plant_seeds, _plant_seeds, rtol=1e-2, cheap=False,
+    why="seeded exploration of the MuJoCo vehicles: the same streams everywhere, but a 60-s run of "
+        "per-step least squares on simulated data amplifies round-off; 2–3 significant figures published")
+
+
 def _gain_tables(v: Values) -> str:
     out = []
     for sname, label in GAIN_LABELS.items():

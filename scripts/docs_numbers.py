@@ -738,13 +738,7 @@ def station_keeping() -> Values:
     """benchmarks/bench_current_estimation.py's station keeping (one Otter, command 0, 0.3 m/s
     current from broadside, 120 s) for each ``current_feedforward``, without and with 0.05 m/s
     GNSS velocity noise: the largest drift and the estimate's worst error after 30 s (≈ 4 s)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_current_estimation",
-                                                  ROOT / "benchmarks" / "bench_current_estimation.py")
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _bench("bench_current_estimation")
     out: Values = {}
     for mode in bench.MODES:
         for noise in (0.0, 0.05):
@@ -779,6 +773,60 @@ FIGURES["station-oracle-drift"] = Figure(
 FIGURES["station-off-drift"] = Figure(
     "station-off-drift", lambda: {"drift": station_keeping()["off|0"]["drift"]},
     lambda v: f"{v['drift']:.1f} m", rtol=1e-2, why=STATION_WHY)
+
+
+# ------------------------------------------------------- docs/benchmarks.md: partition accuracy
+def _bench(name: str) -> Any:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+PA_CONFIGS = 3
+
+
+def _partition_accuracy(seeds: range) -> Values:
+    """benchmarks/partition_accuracy.py's errors of compute_coverage at each rtol against its
+    converged reference, per (workspace, configuration, n): ≈ 5 s a configuration."""
+    from maacc_mj.partition import compute_coverage, coverage_errors
+
+    pa = _bench("partition_accuracy")
+    cases: Values = {}
+    for name, (make, sizes) in pa.CASES.items():
+        for seed in seeds:
+            for n in sizes:
+                p, ws, dens, sens, fine = make(seed, n)
+                ref = compute_coverage(p, ws, dens, sens, rtol=1e-12, **fine)
+                for rt in pa.RTOLS:
+                    e = coverage_errors(compute_coverage(p, ws, dens, sens, rtol=rt), ref, dens)
+                    cases[f"{name}|{seed}|{n}|{rt:.0e}"] = {k: float(v) for k, v in e.items()}
+    return {"cases": cases}
+
+
+def _pa_table(v: Values) -> str:
+    worst: dict[tuple[str, str], dict[str, float]] = {}
+    for key, e in v["cases"].items():
+        name, _, _, rt = key.split("|")
+        w = worst.setdefault((name, rt), {})
+        for k, x in e.items():
+            w[k] = max(w.get(k, 0.0), x)
+    lines = ["| workspace | rtol | masses | centroids | Jacobian blocks | ∂t c |", "|---|---:|---:|---:|---:|---:|"]
+    for (name, rt), e in worst.items():
+        lines.append(f"| {name} | {rt} | {e['masses']:.1e} | {e['centroids']:.1e} | {e['jacobian']:.1e} | "
+                     f"{e['dcdt']:.1e} |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+FIGURES["partition-accuracy"] = Figure(
+    "partition-accuracy", lambda: _partition_accuracy(range(PA_CONFIGS)), _pa_table, rtol=0.05, atol=1e-14,
+    cheap=False, subset=lambda: _partition_accuracy(range(1)),
+    why="quadrature errors against a fixed fine rule: deterministic, but the smallest (1e-12 at rtol "
+        "1e-10) are differences near round-off that move by ~1e-3 relative across BLAS kernels; "
+        "2 significant figures published")
 
 
 # ------------------------------------------------------------- docs/sweeps.md: the gains study

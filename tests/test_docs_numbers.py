@@ -140,3 +140,14 @@ def test_the_128_agent_ascent_study_subset_recomputes():
     got = f.subset()
     d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
     assert not d, f"ascent-128 moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_partition_accuracy_subset_recomputes():
+    """Configuration 0 of the three (both workspaces, every n and rtol), ≈ 5 s."""
+    f = dn.FIGURES["partition-accuracy"]
+    cached = CACHE["figures"]["partition-accuracy"]["values"]["cases"]
+    got = f.subset()["cases"]
+    assert len(got) == 25
+    d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
+    assert not d, f"partition-accuracy moved ({f.why}): {d}; run `make docs`"

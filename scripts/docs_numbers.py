@@ -775,6 +775,61 @@ FIGURES["station-off-drift"] = Figure(
     lambda v: f"{v['drift']:.1f} m", rtol=1e-2, why=STATION_WHY)
 
 
+# ------------------------------------------------------------------ docs/safety.md: swaps
+def safety_swaps() -> Values:
+    """tests/test_safety.py's holonomic ring swaps (SwapController, 0.8 m ring, 0.1 m/s, 40 s,
+    hulls colliding) of 2–8 agents with the layer off and on (≈ 3 s): contacts, distance from
+    the goals, the smallest separation, arrival (every agent within 1 mm from then on)."""
+    import warnings
+
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT))
+    from tests.test_safety import _swap
+
+    out: Values = {}
+    for n in (2, 4, 6, 8):
+        row: Values = {}
+        for mode in ("off", "cbf"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                r, goal_err = _swap(n, mode)
+            row[mode] = {"contacts": int(r.summary["hull_contacts"]), "goal_err": float(goal_err)}
+            if mode == "cbf":
+                sf = r.summary["safety"]
+                p0 = np.asarray(r.metrics["positions"][0])
+                err = np.linalg.norm(np.asarray(r.metrics["positions"]) - (2 * p0.mean(0) - p0), axis=2).max(axis=1)
+                row[mode].update(arrival=_below_from(r.metrics["t"], err, 1e-3), min_sep=float(sf["min_separation"]),
+                                 required=float(sf["min_separation_required"]), layer_contacts=int(sf["contacts"]),
+                                 deviation=float(sf["deviation_integral"]),
+                                 agent_steps=int(sf["agent_steps_modified"]))
+        out[str(n)] = row
+    return out
+
+
+def _swaps(v: Values) -> str:
+    lines = ["| holonomic agents on a 0.8 m ring, 0.1 m/s, 40 s | without the layer | with it |", "|---|---|---|"]
+    for n, r in v.items():
+        a, b = r["off"], r["cbf"]
+        arr = "never" if b["arrival"] is None else f"{b['arrival']:.0f} s"
+        if n == "2":
+            lines.append(f"| 2 | stuck in contact ({a['contacts']} contact × steps), {a['goal_err']:.2f} m "
+                         f"from the goals | {b['contacts']} contacts, min separation {b['min_sep']:.3f} m "
+                         f"({b['required']:.2g} required), all at their goals (< 1 mm) at {arr} |")
+        else:
+            extra = (f" (∫‖u − u_cmd‖ dt {b['deviation']:.1f} m, {b['agent_steps']} agent-steps changed)"
+                     if n == max(v, key=int) else "")
+            lines.append(f"| {n} | {a['contacts']}, {a['goal_err']:.2f} m short | {b['contacts']}, "
+                         f"{b['min_sep']:.3f} m, {arr}{extra} |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+FIGURES["safety-swaps"] = Figure(
+    "safety-swaps", safety_swaps, _swaps, rtol=1e-2, atol=1.0,
+    why="deterministic runs; contact counts are physics steps in contact and arrival times whole control "
+        "periods (±1); separations and distances at 2–3 significant figures")
+
+
 # ------------------------------------------------------- docs/benchmarks.md: partition accuracy
 def _bench(name: str) -> Any:
     import importlib.util

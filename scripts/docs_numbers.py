@@ -884,6 +884,62 @@ FIGURES["partition-accuracy"] = Figure(
         "2 significant figures published")
 
 
+# ----------------------------------------------------------- docs/spec.md §8: geodesic accuracy
+def geodesic_accuracy() -> Values:
+    """benchmarks/bench_geodesic.py's accuracy table: compute_geodesic_coverage on its pier
+    harbour (n = 5, one moving target) at each rtol against rtol = 1e-10 (the same error
+    measures as the benchmark's accuracy())."""
+    import numpy as np
+
+    from maacc_mj.geodesic import compute_geodesic_coverage
+
+    w, p, dens, sens = _bench("bench_geodesic").pier_harbour()
+    ref = compute_geodesic_coverage(p, w, dens, sens, rtol=1e-10)
+    size = np.sqrt(ref.areas)[:, None]
+    out: Values = {}
+    for rtol in (1e-3, 1e-4, 1e-6, 1e-8):
+        s = compute_geodesic_coverage(p, w, dens, sens, rtol=rtol)
+        out[f"{rtol:g}"] = {
+            "masses": float(max(np.max(np.abs(s.masses / ref.masses - 1)),
+                                np.max(np.abs(s.gen_masses / ref.gen_masses - 1)))),
+            "centroids": float(max(np.max(np.abs(s.centroids - ref.centroids) / size),
+                                   np.max(np.abs(s.gen_centroids - ref.gen_centroids) / size))),
+            "H": float(abs(s.H / ref.H - 1)),
+            "dcdt": float(max(np.max(np.abs(s.dcdt - ref.dcdt)), np.max(np.abs(s.plain_dcdt - ref.plain_dcdt)))),
+            "elements": int(s.partition.n_leaves), "fallback": int(s.partition.n_fallback)}
+    return out
+
+
+def _geodesic_table(v: Values) -> str:
+    lines = ["| rtol | masses | centroids | H | ∂t c | elements | per-point labelled |",
+             "|---|---|---|---|---|---|---|"]
+    for rt, e in v.items():
+        lines.append(f"| {sci(float(rt), 0)} | {sci(e['masses'])} | {sci(e['centroids'])} | {sci(e['H'])} | "
+                     f"{sci(e['dcdt'])} | {e['elements']} | {e['fallback']} |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def geodesic_subset() -> Values:
+    """The partition's element and per-point-labelled counts at rtol 1e-3 and 1e-4 for real
+    (≈ 1 s; the rtol = 1e-10 reference the errors need takes ≈ 25 s of CPU)."""
+    from maacc_mj.geodesic import compute_geodesic_coverage
+
+    w, p, dens, sens = _bench("bench_geodesic").pier_harbour()
+    out: Values = {}
+    for rtol in (1e-3, 1e-4):
+        part = compute_geodesic_coverage(p, w, dens, sens, rtol=rtol).partition
+        out[f"{rtol:g}"] = {"elements": int(part.n_leaves), "fallback": int(part.n_fallback)}
+    return out
+
+
+FIGURES["geodesic-accuracy"] = Figure(
+    "geodesic-accuracy", geodesic_accuracy, _geodesic_table, rtol=0.05, atol=1e-13, cheap=False,
+    subset=geodesic_subset,
+    why="self-convergence of a deterministic adaptive quadrature; the smallest errors (1e-11) are near "
+        "round-off and move by ~1e-3 relative across BLAS kernels, element counts are exact; 2 "
+        "significant figures published")
+
+
 # ------------------------------------------------------------- docs/sweeps.md: the gains study
 GAINS = ROOT / "docs" / "study" / "gains.toml"
 GAIN_LABELS = {"thesis_one_target_linear": "one target, linear",

@@ -151,3 +151,14 @@ def test_the_partition_accuracy_subset_recomputes():
     assert len(got) == 25
     d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
     assert not d, f"partition-accuracy moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_geodesic_accuracy_subset_recomputes():
+    """The geodesic partition's element counts at rtol 1e-3 and 1e-4 (the errors need the slow
+    rtol = 1e-10 reference: `make docs`)."""
+    f = dn.FIGURES["geodesic-accuracy"]
+    cached = CACHE["figures"]["geodesic-accuracy"]["values"]
+    got = f.subset()
+    d = dn.differences({rt: {k: cached[rt][k] for k in e} for rt, e in got.items()}, got, 0.0, 0.0)
+    assert not d, f"geodesic-accuracy moved ({f.why}): {d}; run `make docs`"

@@ -940,6 +940,28 @@ FIGURES["geodesic-accuracy"] = Figure(
         "significant figures published")
 
 
+# --------------------------------------------------------------- docs/errors.md: hostile inputs
+@functools.cache
+def fuzz_cases() -> Values:
+    """How many cases tests/test_fuzz_inputs.py holds, per test function (pytest's own
+    collection, ≈ 1 s)."""
+    import subprocess
+    from collections import Counter
+
+    out = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
+                          "tests/test_fuzz_inputs.py"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    per = Counter(line.split("::", 1)[1].split("[", 1)[0] for line in out.splitlines() if "::" in line)
+    return {"total": sum(per.values()), "per_test": dict(sorted(per.items()))}
+
+
+COUNT_WHY = "a count of deterministic test cases: exact"
+FIGURES["fuzz-cases"] = Figure("fuzz-cases", fuzz_cases, lambda v: f"{v['total']} deterministic cases",
+                               rtol=0.0, why=COUNT_WHY)
+FIGURES["fuzz-damages"] = Figure("fuzz-damages", fuzz_cases,
+                                 lambda v: f"{v['per_test']['test_load_run_damage']} kinds of damage",
+                                 rtol=0.0, why=COUNT_WHY)
+
+
 # ------------------------------------------------------------- docs/sweeps.md: the gains study
 GAINS = ROOT / "docs" / "study" / "gains.toml"
 GAIN_LABELS = {"thesis_one_target_linear": "one target, linear",

@@ -669,6 +669,8 @@ def otter_calibration() -> Values:
     dt = 0.05 s and 0.01 s (60/30 also surge and sway)."""
     import math
 
+    import numpy as np
+
     sys.path.insert(0, str(ROOT))
     from maacc_mj.vehicles import OTTER, open_loop
     from tests.vehicles.otter_reference import rise_time, simulate
@@ -688,7 +690,50 @@ def otter_calibration() -> Values:
             row[f"err_{dt}"] = {q: 100 * (float(getattr(m, a)[-1]) / float(getattr(r, a)[-1]) - 1)
                                 for q, a in (("yaw", "yaw_rate"), ("surge", "surge"), ("sway", "sway"))}
         out["turns"][key] = row
+        ry, rs = rise_time(r.t, r.yaw_rate), rise_time(r.t, r.sway)
+        row.update(rise_yaw=float(ry), sailed=_track(r.x, r.y))
+        for dt in (0.05, 0.01):
+            m = open_loop("otter", th, 40.0, physics_step=dt)
+            row[f"err_{dt}"].update(rise_yaw=100 * (float(rise_time(m.t, m.yaw_rate)) / ry - 1),
+                                    rise_sway=100 * (float(rise_time(m.t, m.sway)) / rs - 1),
+                                    position=math.hypot(m.x[-1] - r.x[-1], m.y[-1] - r.y[-1]))
+    straight: Values = {}
+    for T in (10.0, 30.0, 60.0, 90.0, 120.0):
+        r = simulate((T, T), 20.0)
+        row = {"surge": float(r.surge[-1]), "rise": float(rise_time(r.t, r.surge))}
+        for dt in (0.05, 0.01):
+            m = open_loop("otter", (T, T), 20.0, physics_step=dt)
+            row[f"err_{dt}"] = {"surge": 100 * (float(m.surge[-1]) / row["surge"] - 1),
+                                "rise": 100 * (float(rise_time(m.t, m.surge)) / row["rise"] - 1)}
+        straight[f"{T:g}"] = row
+    out["straight"] = straight
+    drift: Values = {}
+    for key, cur in (("head", (0.3, 0.0)), ("beam", (0.0, 0.3))):
+        r = simulate((0.0, 0.0), 30.0, cur)
+        vr = np.hypot(np.gradient(r.x, r.t), np.gradient(r.y, r.t))
+        row = {"speed": float(vr[-1]), "rise": float(rise_time(r.t, vr))}
+        for dt in (0.05, 0.01):
+            m = open_loop("otter", (0.0, 0.0), 30.0, cur, physics_step=dt)
+            vm = np.hypot(np.gradient(m.x, m.t), np.gradient(m.y, m.t))
+            row[f"err_{dt}"] = {"speed": float(np.hypot(m.x[-1] - m.x[-2], m.y[-1] - m.y[-2]) / dt),
+                                "rise": 100 * (float(rise_time(m.t, vm)) / row["rise"] - 1)}
+        drift[key] = row
+    out["drift"] = drift
+    r = simulate((60.0, 30.0), 60.0, (0.3, 0.1))
+    cur_turn: Values = {"sailed": _track(r.x, r.y)}
+    for dt in (0.05, 0.01):
+        m = open_loop("otter", (60.0, 30.0), 60.0, (0.3, 0.1), physics_step=dt)
+        cur_turn[f"err_{dt}"] = {"position": math.hypot(m.x[-1] - r.x[-1], m.y[-1] - r.y[-1]),
+                                 "heading": math.degrees(float(m.heading[-1] - r.heading[-1]))}
+    out["current_turn"] = cur_turn
     return out
+
+
+def _track(x: Any, y: Any) -> float:
+    """Length of a sampled track (m)."""
+    import numpy as np
+
+    return float(np.sum(np.hypot(np.diff(x), np.diff(y))))
 
 
 def _otter_fossen(v: Values) -> str:
@@ -716,8 +761,46 @@ def _otter_turns(v: Values) -> str:
             f"{e('full', 0.01)} |".replace("-", "−"),
             f"| turn 80/60; 30/90 | {yaw('80/60')}; {yaw('30/90')} °/s | {e('80/60', 0.05)}; {e('30/90', 0.05)} | "
             f"{e('80/60', 0.01)}; {e('30/90', 0.01)} |"]
-    # the markers sit at the ends of table rows (an extra, empty cell GFM ignores): no newline after
-    return "\n" + "\n".join(rows)
+    st, dr, ct = v["straight"], v["drift"], v["current_turn"]
+    lows = ("10", "30", "60", "90")
+
+    def worst(dt: float, q: str, keys: Any = lows) -> float:
+        return max((st[k][f"err_{dt}"][q] for k in keys), key=abs)
+
+    def span(xs: list[float], digits: int, unit: str = " %") -> str:
+        lo, hi = f"{min(xs):+.{digits}f}", f"{max(xs):+.{digits}f}"
+        return (lo if lo == hi else f"{lo} … {hi}").replace("-", "−") + unit
+
+    moving = [k for k in OTTER_TURNS if k != "60/-60"]
+    head = ["| manoeuvre (port / starboard N) | reference | MuJoCo, dt = 0.05 s | dt = 0.01 s |",
+            "|---|---|---|---|",
+            f"| straight 10/10 … 90/90: steady surge | {st['10']['surge']:.3f} … {st['90']['surge']:.3f} m/s | "
+            f"{_pct(worst(0.05, 'surge'), 4)} | {_pct(worst(0.01, 'surge'), 4)} |",
+            f"| straight 120/120 (saturates at {full[0]:.1f}): surge | {st['120']['surge']:.3f} m/s | "
+            f"{_pct(st['120']['err_0.05']['surge'], 4)} | {_pct(st['120']['err_0.01']['surge'], 4)} |",
+            f"| straight: 63 % rise time | {st['60']['rise']:.3f} s | {_pct(st['60']['err_0.05']['rise'], 2)} "
+            f"({_pct(st['120']['err_0.05']['rise'], 2)} at full thrust) | {_pct(st['60']['err_0.01']['rise'], 2)} "
+            f"({_pct(st['120']['err_0.01']['rise'], 2)}) |"]
+    tail = [f"| yaw-rate 63 % rise, the six turns | {min(t[k]['rise_yaw'] for k in t):.2f} … "
+            f"{max(t[k]['rise_yaw'] for k in t):.2f} s | {span([t[k]['err_0.05']['rise_yaw'] for k in t], 1)} | "
+            f"{span([t[k]['err_0.01']['rise_yaw'] for k in t], 1)} |",
+            f"| sway 63 % rise, five turns (not 60/−60: v ≈ 1 mm/s) | | "
+            f"{span([t[k]['err_0.05']['rise_sway'] for k in moving], 1)} | "
+            f"{span([t[k]['err_0.01']['rise_sway'] for k in moving], 1)} |",
+            f"| position after 40 s of turning | {min(t[k]['sailed'] for k in moving):.0f} … "
+            f"{max(t[k]['sailed'] for k in moving):.0f} m sailed (the five moving turns) | "
+            f"≤ {max(t[k]['err_0.05']['position'] for k in t):.2f} m | "
+            f"≤ {max(t[k]['err_0.01']['position'] for k in t):.2f} m |",
+            f"| zero thrust in 0.3 m/s current (head, beam): drift | {dr['head']['speed']:.3f} m/s | "
+            f"{max(dr[k]['err_0.05']['speed'] for k in dr):.3f} m/s | "
+            f"{max(dr[k]['err_0.01']['speed'] for k in dr):.3f} m/s |",
+            f"| drift 63 % rise (head; beam) | {dr['head']['rise']:.2f}; {dr['beam']['rise']:.2f} s | "
+            f"{_pct(dr['head']['err_0.05']['rise'], 1)}; {_pct(dr['beam']['err_0.05']['rise'], 1)} | "
+            f"{_pct(dr['head']['err_0.01']['rise'], 1)}; {_pct(dr['beam']['err_0.01']['rise'], 1)} |",
+            f"| 60/30 turn in a (0.3, 0.1) m/s current, 60 s | {ct['sailed']:.1f} m sailed | "
+            f"{ct['err_0.05']['position']:.2f} m, heading {ct['err_0.05']['heading']:+.2f}° | "
+            f"{ct['err_0.01']['position']:.2f} m, {ct['err_0.01']['heading']:+.2f}° |".replace("-", "−")]
+    return "\n" + "\n".join(head + rows + tail) + "\n"
 
 
 OTTER_WHY = ("a deterministic MuJoCo hull and a SciPy DOP853 reference at rtol 1e-9: relative errors of "

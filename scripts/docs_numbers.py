@@ -913,6 +913,66 @@ FIGURES["safety-swaps"] = Figure(
         "periods (±1); separations and distances at 2–3 significant figures")
 
 
+# ------------------------------------------------------- docs/vehicles.md: Otter coverage
+OTTER_COVERAGE = (("harbour_otter_static", {"environment.current": [0.3, 0.0]}), ("harbour_otter_tide", {}))
+
+
+def _otter_coverage_run(name: str, ov: Mapping[str, Any], mode: str | None) -> Values:
+    """Five Otters under Lloyd (the scenario's k_p = 0.2), 300 s, as benchmarks/bench_current_estimation.py
+    runs them: the final max ‖c − p‖, its first time below 1 m (and from when it stays below),
+    the thrust energy holding / moving, the current estimate's RMS error."""
+    import numpy as np
+
+    ovr = {**ov, **({"agents.current_feedforward": mode} if mode else {})}
+    s, m = _run_full(name, "lloyd", "{}", _key(ovr))
+    b = s["boat"]
+    err = np.asarray(m["error_norm"]).max(axis=1)
+    below = np.nonzero(err < 1.0)[0]
+    return {"final": float(err[-1]), "first": float(m["t"][below[0]]) if len(below) else None,
+            "stays": _below_from(m["t"], err, 1.0), "hold": float(b["team_hold_thrust_energy"]),
+            "move": float(b["team_move_thrust_energy"]), "est_rms": float(np.mean(b["current_estimate_rms_error"]))}
+
+
+def otter_coverage(subset: bool = False) -> Values:
+    out: Values = {}
+    for name, ov in OTTER_COVERAGE[:1] if subset else OTTER_COVERAGE:
+        for mode in ("estimated",) if subset else ("estimated", "true", "off"):
+            out[f"{name}|{mode}"] = _otter_coverage_run(name, ov, mode)
+    if not subset:
+        out["harbour_otter_static|still"] = _otter_coverage_run("harbour_otter_static", {}, None)
+    return out
+
+
+def _otter_cov_table(v: Values) -> str:
+    lines = ["| scenario | setting | final max ‖c − p‖ | first < 1 m | thrust energy holding / moving | estimate RMS |",
+             "|---|---|---|---|---|---|"]
+    for name, ov in OTTER_COVERAGE:
+        for mode in ("estimated", "true", "off"):
+            r = v[f"{name}|{mode}"]
+            label = (f"`{name}`" + (", 0.3 m/s" if ov else "")) if mode == "estimated" else ""
+            first = "—" if r["first"] is None else f"{r['first']:.0f} s"
+            lines.append(f"|{' ' + label if label else ''} | {mode} | {r['final']:.2f} m | {first} | "
+                         f"{r['hold'] / 1e3:.1f} / {r['move'] / 1e3:.1f} kJ | {r['est_rms']:.3f} m/s |")
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _otter_cov_text(v: Values) -> str:
+    still, cur = v["harbour_otter_static|still"], v["harbour_otter_static|estimated"]
+
+    def t(x: float | None) -> str:
+        return "never" if x is None else f"{x:.0f} s"
+    return (f"reach max ‖c − p‖ < 1 m at t = {t(still['stays'])} and stay ({still['final']:.2f} m at 300 s); "
+            f"with a 0.3 m/s current {t(cur['stays'])}")
+
+
+OTTER_COV_WHY = ("deterministic runs of five MuJoCo Otters under Lloyd: the same on every machine to round-off "
+                 "(≈ 1e-9); times are whole control periods (±1 s); 2–3 significant figures published")
+FIGURES["otter-coverage"] = Figure("otter-coverage", otter_coverage, _otter_cov_table, rtol=1e-2, atol=1.0,
+                                   cheap=False, subset=lambda: otter_coverage(subset=True), why=OTTER_COV_WHY)
+FIGURES["otter-coverage-text"] = Figure("otter-coverage-text", otter_coverage, _otter_cov_text, rtol=1e-2,
+                                        atol=1.0, cheap=False, why=OTTER_COV_WHY + "; recomputed with otter-coverage")
+
+
 # ------------------------------------------------------- docs/benchmarks.md: partition accuracy
 def _bench(name: str) -> Any:
     import importlib.util

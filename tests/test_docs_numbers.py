@@ -162,3 +162,15 @@ def test_the_geodesic_accuracy_subset_recomputes():
     got = f.subset()
     d = dn.differences({rt: {k: cached[rt][k] for k in e} for rt, e in got.items()}, got, 0.0, 0.0)
     assert not d, f"geodesic-accuracy moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_otter_coverage_subset_recomputes():
+    """One of the seven 300-s five-Otter runs (harbour_otter_static in a 0.3 m/s current, the
+    estimated feed-forward), ≈ 2 s."""
+    f = dn.FIGURES["otter-coverage"]
+    cached = CACHE["figures"]["otter-coverage"]["values"]
+    got = f.subset()
+    assert len(got) == 1
+    d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
+    assert not d, f"otter-coverage moved ({f.why}): {d}; run `make docs`"

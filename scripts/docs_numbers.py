@@ -913,6 +913,33 @@ FIGURES["safety-swaps"] = Figure(
         "periods (±1); separations and distances at 2–3 significant figures")
 
 
+def autopilot_steps() -> Values:
+    """tests/vehicles/test_autopilot.py's velocity steps: one Otter from rest, heading 0, a
+    1 m/s command at 90°, 180° and 0° to the heading, 20 s at dt = 0.05 s: when the velocity
+    error stays within 10 %, and the overshoot along the command (≈ 1 s)."""
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT))
+    from tests.vehicles.test_autopilot import _run, _settling
+
+    out: Values = {}
+    for key, vd in (("90", (0.0, 1.0)), ("180", (-1.0, 0.0)), ("0", (1.0, 0.0))):
+        cmd = np.array(vd)
+        t, _, v, _, _ = _run(cmd, 20.0)
+        out[key] = {"settle": float(_settling(t, v, cmd)), "overshoot": float(100 * ((v @ cmd).max() - 1))}
+    return out
+
+
+FIGURES["autopilot-steps"] = Figure(
+    "autopilot-steps", autopilot_steps,
+    lambda v: (f"a 1 m/s command at 90° to the heading from rest is within 10 % after {v['90']['settle']:.2f} s, "
+               f"overshoot {v['90']['overshoot']:.1f} %; 180°: {v['180']['settle']:.2f} s; straight ahead: "
+               f"{v['0']['settle']:.2f} s"),
+    rtol=1e-2, atol=0.05,
+    why="a deterministic MuJoCo hull and autopilot; settling times are whole physics steps (0.05 s) that "
+        "may move by one where the error grazes 10 %")
+
+
 # ------------------------------------------------------- docs/vehicles.md: Otter coverage
 OTTER_COVERAGE = (("harbour_otter_static", {"environment.current": [0.3, 0.0]}), ("harbour_otter_tide", {}))
 

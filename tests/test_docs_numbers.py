@@ -131,3 +131,46 @@ def test_the_bundled_fault_scenarios_subset_recomputes():
     got = f.subset()
     d = dn.differences({"loss": cached["loss"]}, got, f.rtol, f.atol)
     assert not d, f"faults-bundled moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_128_agent_ascent_study_subset_recomputes():
+    f = dn.FIGURES["ascent-128"]
+    cached = CACHE["figures"]["ascent-128"]["values"]
+    got = f.subset()
+    d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
+    assert not d, f"ascent-128 moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_partition_accuracy_subset_recomputes():
+    """Configuration 0 of the three (both workspaces, every n and rtol), ≈ 5 s."""
+    f = dn.FIGURES["partition-accuracy"]
+    cached = CACHE["figures"]["partition-accuracy"]["values"]["cases"]
+    got = f.subset()["cases"]
+    assert len(got) == 25
+    d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
+    assert not d, f"partition-accuracy moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_geodesic_accuracy_subset_recomputes():
+    """The geodesic partition's element counts at rtol 1e-3 and 1e-4 (the errors need the slow
+    rtol = 1e-10 reference: `make docs`)."""
+    f = dn.FIGURES["geodesic-accuracy"]
+    cached = CACHE["figures"]["geodesic-accuracy"]["values"]
+    got = f.subset()
+    d = dn.differences({rt: {k: cached[rt][k] for k in e} for rt, e in got.items()}, got, 0.0, 0.0)
+    assert not d, f"geodesic-accuracy moved ({f.why}): {d}; run `make docs`"
+
+
+@pytest.mark.physics
+def test_the_otter_coverage_subset_recomputes():
+    """One of the seven 300-s five-Otter runs (harbour_otter_static in a 0.3 m/s current, the
+    estimated feed-forward), ≈ 2 s."""
+    f = dn.FIGURES["otter-coverage"]
+    cached = CACHE["figures"]["otter-coverage"]["values"]
+    got = f.subset()
+    assert len(got) == 1
+    d = dn.differences({k: cached[k] for k in got}, got, f.rtol, f.atol)
+    assert not d, f"otter-coverage moved ({f.why}): {d}; run `make docs`"

@@ -46,7 +46,7 @@ import numpy as np
 from .density import RiskDensity, Sensing
 from .partition import CentroidSet, CoverageState, compute_coverage, local_rule, local_scale, triangle_discs
 from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
-from .water import Sources, Star, Water, nearest_labels
+from .water import Sources, StarSet, Water, nearest_labels
 
 __all__ = ["compute_geodesic_coverage", "GeodesicCoverageState", "GeodesicPartition", "build_partition",
            "DEFAULT_RTOL", "TIGHT_RTOL", "FD_STEP", "min_size", "grid_reference",
@@ -181,7 +181,7 @@ class GeodesicPartition:
     leaf_agent: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
 
-def _label_codes(water: Water, S: Sources, stars: list[Star], Q: np.ndarray
+def _label_codes(water: Water, S: Sources, stars: StarSet, Q: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, code) of the nearest source at each point; code −1 where no source
     reaches the point."""
@@ -241,12 +241,13 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
         ob = np.where(ab < 0, 0.0, ag.off[ib, np.maximum(ab, 0)] if C.shape[0] else 0.0)
 
         def h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            q = Xr + t[:, None] * Dr
-            va, vb = q - xa, q - xb
-            la, lb = np.hypot(va[:, 0], va[:, 1]), np.hypot(vb[:, 0], vb[:, 1])
-            val = la + oa - lb - ob
-            da = (va * Dr).sum(1) / np.maximum(la, 1e-300)
-            db = (vb * Dr).sum(1) / np.maximum(lb, 1e-300)
+            # t (R, c): c parameters per ray at once
+            q = Xr[:, None, :] + t[..., None] * Dr[:, None, :]
+            va, vb = q - xa[:, None, :], q - xb[:, None, :]
+            la, lb = np.hypot(va[..., 0], va[..., 1]), np.hypot(vb[..., 0], vb[..., 1])
+            val = la + oa[:, None] - lb - ob[:, None]
+            da = (va[..., 0] * Dr[:, None, 0] + va[..., 1] * Dr[:, None, 1]) / np.maximum(la, 1e-300)
+            db = (vb[..., 0] * Dr[:, None, 0] + vb[..., 1] * Dr[:, None, 1]) / np.maximum(lb, 1e-300)
             return val, da - db
 
         # |q − x_a| − |q − x_b| = c on q = X + r D: squaring once leaves
@@ -268,26 +269,26 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
             lin = -al / be
         cands = np.stack([r1, r2, lin], 1)
         cands = np.where(np.isfinite(cands), cands, np.nan)
+        inb = (cands >= -1e-9) & (cands <= 1 + 1e-9)
+        tk = np.clip(np.nan_to_num(cands, nan=0.5), 0.0, 1.0)
+        # the three candidates and the ends r = 0, 1 in one evaluation
+        v5, _ = h(np.concatenate([tk, np.zeros((rt.size, 1)), np.ones((rt.size, 1))], axis=1))
+        v3 = np.where(inb, np.abs(v5[:, :3]), np.inf)
+        h0, h1 = v5[:, 3], v5[:, 4]
         best = np.full(rt.size, np.nan)
         bestv = np.full(rt.size, np.inf)
-        for kk in range(3):
-            tk = cands[:, kk]
-            inb = (tk >= -1e-9) & (tk <= 1 + 1e-9)
-            tk = np.clip(np.nan_to_num(tk, nan=0.5), 0.0, 1.0)
-            v, _ = h(tk)
-            v = np.where(inb, np.abs(v), np.inf)
-            take = v < bestv
-            best = np.where(take, tk, best)
-            bestv = np.where(take, v, bestv)
+        for kk in range(3):                      # the first smallest |h| (as a strict running min)
+            take = v3[:, kk] < bestv
+            best = np.where(take, tk[:, kk], best)
+            bestv = np.where(take, v3[:, kk], bestv)
         t = np.nan_to_num(best, nan=0.5)
         for _ in range(2):
-            v, dv = h(t)
+            v, dv = h(t[:, None])
+            v, dv = v[:, 0], dv[:, 0]
             with np.errstate(divide="ignore", invalid="ignore"):
                 tn = t - v / dv
             t = np.where(np.isfinite(tn) & (np.abs(tn - t) < 1e-3), tn, t)
-        v, _ = h(t)
-        h0, _ = h(np.zeros(rt.size))
-        h1, _ = h(np.ones(rt.size))
+        v = h(t[:, None])[0][:, 0]
         scl = np.hypot(Dr[:, 0], Dr[:, 1])
         good = (h0 <= 0) & (h1 >= 0) & (np.abs(v) <= 1e-9 * np.maximum(scl, 1e-300)) & (t >= 0) & (t <= 1)
         r[rt] = np.where(good, t, np.nan)
@@ -318,6 +319,8 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
     outs_Q, outs_W, outs_i, outs_a = [], [], [], []
     ok = True
     orders = part.border[sel]
+    groups = []
+    Xs, Ds, reps = [], [], []
     for o in np.unique(orders).tolist():
         e = sel[orders == o]
         tri = part.btri[e]
@@ -325,10 +328,20 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
         X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
         P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]       # (T, o, 2) ray ends
         Dv = P - X[:, None, :]
+        Xs.append(np.repeat(X, o, axis=0))
+        Ds.append(Dv.reshape(-1, 2))
+        reps.append(np.repeat(e, o))
+        groups.append((o, e, tri, x, w, X, Y, Z, Dv))
+    rs_all = np.zeros(0)
+    if groups:
+        rep = np.concatenate(reps)
+        rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, part.bA[rep], part.bB[rep],
+                        part.bshadow[rep], part.pred)
+    at = 0
+    for o, e, tri, x, w, X, Y, Z, Dv in groups:
         T = tri.shape[0]
-        rep = np.repeat(np.arange(T), o)
-        rs = _roots(np.repeat(X, o, axis=0), Dv.reshape(-1, 2), ag, C, part.bA[e][rep], part.bB[e][rep],
-                    part.bshadow[e][rep], part.pred).reshape(T, o)
+        rs = rs_all[at:at + T * o].reshape(T, o)
+        at += T * o
         if not np.all(np.isfinite(rs)):
             ok = False
             rs = np.nan_to_num(rs, nan=0.5)
@@ -360,7 +373,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
     C = water.reflex_vertices
     G, _ = water.corner_graph
     S = water.sources(p)
-    stars = [water.star(q) for q in p]
+    stars = StarSet.of([water.star(q) for q in p])
     ag = _agents(p, S.first, C, G)
     n = p.shape[0]
     scale = min(1.0 / math.sqrt(2.0 * sensing.lam), water.diameter)
@@ -571,19 +584,28 @@ def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: 
         if tri.shape[0] == 0:
             break
         err = np.zeros(tri.shape[0])
+        groups = []
+        Xs, Ds, reps = [], [], []
         for o in np.unique(order).tolist():
             e = np.flatnonzero(order == o)
             X, Y, Z = tri[e, 0], tri[e, 1], tri[e, 2]
-            vals = []
             for oo in (o, 2 * o):
                 x, w = gauss_legendre_01(oo)
                 P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]
-                Dv = (P - X[:, None, :]).reshape(-1, 2)
-                rep = np.repeat(np.arange(e.size), oo)
-                rs = _roots(np.repeat(X, oo, axis=0), Dv, ag, C, A[e][rep], B[e][rep], shadow[e][rep],
-                            pred).reshape(e.size, oo)
+                Ds.append((P - X[:, None, :]).reshape(-1, 2))
+                Xs.append(np.repeat(X, oo, axis=0))
+                reps.append(np.repeat(e, oo))
+                groups.append((e, oo, w))
+        rep = np.concatenate(reps)
+        rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, A[rep], B[rep], shadow[rep], pred)
+        at = 0
+        for g_ in range(0, len(groups), 2):
+            vals = []
+            for e, oo, w in groups[g_:g_ + 2]:
+                rs = rs_all[at:at + e.size * oo].reshape(e.size, oo)
+                at += e.size * oo
                 vals.append((np.nan_to_num(rs) ** 2) @ w)
-            err[e] = np.abs(vals[0] - vals[1])
+            err[groups[g_][0]] = np.abs(vals[0] - vals[1])
         ok = err <= FAN_SAFETY * rtol
         done.append((tri[ok], A[ok], B[ok], shadow[ok], order[ok]))
         bad = ~ok
@@ -605,7 +627,7 @@ def _roll_rows(a: np.ndarray, shift: np.ndarray) -> np.ndarray:
 
 
 def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
-             stars: list[Star] | None = None) -> np.ndarray:
+             stars: StarSet | None = None) -> np.ndarray:
     """Per boundary element: every Gauss ray, the two edges and the rays half-way between
     cross the boundary once in (0, 1), as the element's labels require, and (given the
     sources) no third label is nearer than the two at those crossing points."""
@@ -613,6 +635,10 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
     C = water.reflex_vertices
     B = part.btri.shape[0]
     out = np.ones(B, dtype=bool)
+    if B == 0:
+        return out
+    # every element's rays (its order's s), all orders in one evaluation
+    Xs, Ds, es = [], [], []
     for o in np.unique(part.border).tolist():
         e = np.flatnonzero(part.border == o)
         x, _ = gauss_legendre_01(o)
@@ -621,18 +647,19 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
         tri = part.btri[e]
         X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
         P = Y[:, None, :] + s[None, :, None] * (Z - Y)[:, None, :]
-        Dv = (P - X[:, None, :]).reshape(-1, 2)
-        rep = np.repeat(np.arange(e.size), s.size)
-        Xr = np.repeat(X, s.size, axis=0)
-        rs = _roots(Xr, Dv, ag, C, part.bA[e][rep], part.bB[e][rep], part.bshadow[e][rep], part.pred)
-        good = np.isfinite(rs) & (rs > 0) & (rs < 1)
-        if S is not None and stars is not None:
-            q = Xr + np.nan_to_num(rs)[:, None] * Dv
-            _, _, dmin = nearest_labels(water, S, q, stars)
-            A = part.bA[e][rep]
-            dA = _g(q, ag, C, A[:, 0], A[:, 1])
-            good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
-        out[e] = np.all(good.reshape(e.size, s.size), axis=1)
+        Ds.append((P - X[:, None, :]).reshape(-1, 2))
+        Xs.append(np.repeat(X, s.size, axis=0))
+        es.append(np.repeat(e, s.size))
+    Xr, Dv, rep = np.concatenate(Xs), np.concatenate(Ds), np.concatenate(es)
+    rs = _roots(Xr, Dv, ag, C, part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred)
+    good = np.isfinite(rs) & (rs > 0) & (rs < 1)
+    if S is not None and stars is not None:
+        q = Xr + np.nan_to_num(rs)[:, None] * Dv
+        _, _, dmin = nearest_labels(water, S, q, stars)
+        A = part.bA[rep]
+        dA = _g(q, ag, C, A[:, 0], A[:, 1])
+        good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
+    out[np.unique(rep[~good])] = False
     return out
 
 

@@ -42,7 +42,7 @@ import numpy as np
 
 from .geometry import Workspace
 
-__all__ = ["Water", "Star", "RAY_EPS", "DEGENERATE_REL_AREA"]
+__all__ = ["Water", "Star", "StarSet", "stars_contain", "RAY_EPS", "DEGENERATE_REL_AREA"]
 
 #: angular offset (rad) of the rays cast either side of each vertex direction (see module doc)
 RAY_EPS = 1e-9
@@ -131,6 +131,68 @@ class Star(NamedTuple):
     rel: np.ndarray
     hits: np.ndarray
     full: bool
+
+
+#: offset between stars' angle ranges in :class:`StarSet` (a star's angles lie in [0, 4π])
+_STAR_OFFSET = 8.0 * math.pi
+
+
+class StarSet(NamedTuple):
+    """Several :class:`Star` s concatenated, for testing many (point, star) pairs in one
+    vectorized call (:func:`stars_contain`); the same arithmetic as
+    :meth:`Water.star_contains`, pair by pair."""
+
+    src: np.ndarray       # (s, 2)
+    start: np.ndarray     # (s,)
+    full: np.ndarray      # (s,) bool
+    lo: np.ndarray        # (s,) first index of each star's rays
+    size: np.ndarray      # (s,) number of rays
+    rel: np.ndarray       # (L,) ray angles, star by star
+    key: np.ndarray       # (L,) rel + _STAR_OFFSET · star (sorted)
+    hits: np.ndarray      # (L, 2)
+
+    @classmethod
+    def of(cls, stars: Sequence[Star]) -> "StarSet":
+        sizes = np.array([st.rel.size for st in stars], dtype=np.intp)
+        lo = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.intp) if len(stars) else np.zeros(0, np.intp)
+        rel = np.concatenate([st.rel for st in stars]) if len(stars) else np.zeros(0)
+        sid = np.repeat(np.arange(len(stars)), sizes)
+        return cls(np.array([st.source for st in stars], dtype=np.float64).reshape(-1, 2),
+                   np.array([st.start for st in stars], dtype=np.float64),
+                   np.array([st.full for st in stars], dtype=bool), lo, sizes, rel,
+                   rel + _STAR_OFFSET * sid,
+                   np.concatenate([st.hits for st in stars]) if len(stars) else np.zeros((0, 2)))
+
+
+def stars_contain(ss: StarSet, sid: np.ndarray, q: np.ndarray, tol: float) -> np.ndarray:
+    """Point q[t] (P, 2) visible from the source of star sid[t] (P,): :meth:`Water.star_contains`
+    for many pairs at once (the search in the concatenated angles is corrected to the exact
+    per-star position, so the result is the per-star one)."""
+    src = ss.src[sid]
+    dx = q[:, 0] - src[:, 0]
+    dy = q[:, 1] - src[:, 1]
+    two_pi = 2.0 * math.pi
+    rel = np.mod(np.arctan2(dy, dx) - ss.start[sid], two_pi)
+    lo, size = ss.lo[sid], ss.size[sid]
+    rel = np.where(ss.full[sid] & (rel < ss.rel[lo]), rel + two_pi, rel)
+    k = np.searchsorted(ss.key, rel + _STAR_OFFSET * sid, side="right") - lo
+    k = np.clip(k, 0, size)
+    last = ss.rel.size - 1
+    for _ in range(8):                    # the offset's rounding: step to the exact position
+        up = (k < size) & (ss.rel[np.minimum(lo + k, last)] <= rel)
+        dn = (k > 0) & (ss.rel[np.maximum(lo + k - 1, 0)] > rel)
+        if not (up.any() or dn.any()):
+            break
+        k = k + up - dn
+    inside = (k > 0) & (k < size)
+    k = np.clip(k, 1, size - 1)
+    h0, h1 = ss.hits[lo + k - 1], ss.hits[lo + k]
+    ex, ey = h1[:, 0] - h0[:, 0], h1[:, 1] - h0[:, 1]
+    cq = ex * (q[:, 1] - h0[:, 1]) - ey * (q[:, 0] - h0[:, 0])
+    cs = ex * (src[:, 1] - h0[:, 1]) - ey * (src[:, 0] - h0[:, 0])
+    vis = inside & (cq * np.sign(cs) >= -tol * np.hypot(ex, ey))
+    vis |= (dx * dx + dy * dy) <= 0.0
+    return vis
 
 
 @dataclass(frozen=True, eq=False)
@@ -541,6 +603,10 @@ class Water:
     def corner_stars(self) -> tuple[Star, ...]:
         return tuple(self.star(self.vertices[c], corner=int(c)) for c in self._reflex_index)
 
+    @cached_property
+    def corner_star_set(self) -> StarSet:
+        return StarSet.of(self.corner_stars)
+
     # ------------------------------------------------------------------ shortest paths
     @cached_property
     def corner_graph(self) -> tuple[np.ndarray, np.ndarray]:
@@ -643,12 +709,20 @@ class PointLabels(NamedTuple):
     agent: np.ndarray     # (m,)
 
 
-def point_visibility(water: Water, Q: np.ndarray) -> np.ndarray:
+def point_visibility(water: Water, Q: np.ndarray, chunk: int = 1 << 18) -> np.ndarray:
     """(m, k) visibility of points from the reflex corners."""
     k = water.reflex_vertices.shape[0]
-    out = np.empty((Q.shape[0], k), dtype=bool)
-    for c, st in enumerate(water.corner_stars):
-        out[:, c] = water.star_contains(st, Q)
+    m = Q.shape[0]
+    out = np.empty((m, k), dtype=bool)
+    if k == 0 or m == 0:
+        return out
+    ss = water.corner_star_set
+    step = max(1, chunk // k)
+    cid = np.arange(k)
+    for a in range(0, m, step):
+        q = Q[a:a + step]
+        mm = q.shape[0]
+        out[a:a + mm] = stars_contain(ss, np.tile(cid, mm), np.repeat(q, k, axis=0), water.tol).reshape(mm, k)
     return out
 
 
@@ -715,42 +789,87 @@ def _agent_distance(water: Water, S: Sources, star: Star, i: int, Q: np.ndarray,
     return best, anc
 
 
-def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star], K: int = 3
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _pair_distance(water: Water, S: Sources, ss: StarSet, qi: np.ndarray, ai: np.ndarray, Q: np.ndarray,
+                   Eq: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(d_g, anchor) of point Q[qi[t]] from source ai[t]: :func:`_agent_distance` pair by pair."""
+    q = Q[qi]
+    vis = stars_contain(ss, ai, q, water.tol)
+    pp = S.P[ai]
+    best = np.where(vis, np.hypot(q[:, 0] - pp[:, 0], q[:, 1] - pp[:, 1]), np.inf)
+    anc = np.full(qi.size, -1, dtype=np.intp)
+    if Eq is not None and Eq.shape[1] and qi.size:
+        via = Eq[qi] + S.D[ai]
+        a = np.argmin(via, axis=1)
+        dv = via[np.arange(qi.size), a]
+        better = dv < best
+        best = np.where(better, dv, best)
+        anc = np.where(better, a, anc)
+    return best, anc
+
+
+def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star] | StarSet, K: int = 3,
+                   chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, d_g) of the geodesically nearest source of each point, pruned: the K
     Euclidean-nearest sources give an upper bound U(q); a source i is evaluated at q only if
-    |q − p_i| < U(q) (d_g ≥ the Euclidean distance). Exact like :func:`label_points`."""
-    C = water.reflex_vertices
+    |q − p_i| < U(q) (d_g ≥ the Euclidean distance). Exact like :func:`label_points`; on a
+    tie the Euclidean-nearer source wins."""
+    ss = stars if isinstance(stars, StarSet) else StarSet.of(stars)
     n, m = S.P.shape[0], Q.shape[0]
-    Eq = None
-    if C.shape[0]:
-        visC = point_visibility(water, Q)
-        Eq = np.where(visC, np.hypot(Q[:, None, 0] - C[None, :, 0], Q[:, None, 1] - C[None, :, 1]), np.inf)
-    E = np.hypot(Q[:, None, 0] - S.P[None, :, 0], Q[:, None, 1] - S.P[None, :, 1])     # (m, n)
-    K = min(K, n)
-    near = np.argpartition(E, K - 1, axis=1)[:, :K] if n > K else np.broadcast_to(np.arange(n), (m, n))
-    best = np.full(m, np.inf)
     agent = np.zeros(m, dtype=np.intp)
     anchor = np.full(m, -1, dtype=np.intp)
-    done = np.zeros((m, n), dtype=bool)
-    rows = np.arange(m)
-    for kk in range(near.shape[1]):
-        col = near[:, kk]
-        order = np.argsort(col, kind="stable")
-        cs = col[order]
-        cuts = np.flatnonzero(np.diff(cs)) + 1
-        for grp in np.split(order, cuts):
-            if grp.size == 0:
-                continue
-            i = int(col[grp[0]])
-            d, a = _agent_distance(water, S, stars[i], i, Q[grp], None if Eq is None else Eq[grp])
-            take = d < best[grp]
-            best[grp[take]], agent[grp[take]], anchor[grp[take]] = d[take], i, a[take]
-        done[rows, col] = True
-    need = (E < best[:, None]) & ~done
-    for i in np.flatnonzero(need.any(axis=0)).tolist():
-        grp = np.flatnonzero(need[:, i])
-        d, a = _agent_distance(water, S, stars[i], i, Q[grp], None if Eq is None else Eq[grp])
-        take = d < best[grp]
-        best[grp[take]], agent[grp[take]], anchor[grp[take]] = d[take], i, a[take]
+    best = np.full(m, np.inf)
+    if m == 0 or n == 0:
+        return agent, anchor, best
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(S.P)
+    KK = min(n, max(K, 8))
+    K = min(K, n)
+    for c0 in range(0, m, chunk):
+        Qc = Q[c0:c0 + chunk]
+        mc = Qc.shape[0]
+        Eq = None
+        if water.reflex_vertices.shape[0]:
+            C = water.reflex_vertices
+            visC = point_visibility(water, Qc)
+            Eq = np.where(visC, np.hypot(Qc[:, None, 0] - C[None, :, 0], Qc[:, None, 1] - C[None, :, 1]), np.inf)
+        dk, ik = tree.query(Qc, k=KK)
+        dk, ik = dk.reshape(mc, KK), ik.reshape(mc, KK)
+        rows = np.arange(mc)
+        # the K nearest, then the other candidates nearer than the bound
+        qi = np.repeat(rows, K)
+        ai = ik[:, :K].reshape(-1)
+        d, a = _pair_distance(water, S, ss, qi, ai, Qc, Eq)
+        bc = d.reshape(mc, K).min(axis=1)
+        more = dk[:, K:] < bc[:, None]
+        qe, ce = np.nonzero(more)
+        qs, as_, ds, ans, rank = [qi], [ai], [d], [a], [np.tile(np.arange(K), mc)]
+        if qe.size:
+            ae = ik[qe, K + ce]
+            d2, a2 = _pair_distance(water, S, ss, qe, ae, Qc, Eq)
+            for lst, x in zip((qs, as_, ds, ans, rank), (qe, ae, d2, a2, K + ce)):
+                lst.append(x)
+        if KK < n:
+            far = np.flatnonzero(dk[:, -1] < bc)
+            if far.size:
+                lists = tree.query_ball_point(Qc[far], bc[far])
+                cnt = np.array([len(x) for x in lists], dtype=np.intp)
+                qf = np.repeat(far, cnt)
+                af = np.fromiter((j for x in lists for j in x), dtype=np.intp, count=int(cnt.sum()))
+                seen = (ik[qf] == af[:, None]).any(axis=1)
+                qf, af = qf[~seen], af[~seen]
+                if qf.size:
+                    d3, a3 = _pair_distance(water, S, ss, qf, af, Qc, Eq)
+                    for lst, x in zip((qs, as_, ds, ans, rank), (qf, af, d3, a3, KK + af)):
+                        lst.append(x)
+        qa, aa, da, na, ra = (np.concatenate(x) for x in (qs, as_, ds, ans, rank))
+        o = np.lexsort((ra, da, qa))
+        first = np.ones(o.size, dtype=bool)
+        first[1:] = qa[o][1:] != qa[o][:-1]
+        sel = o[first]
+        fin = np.isfinite(da[sel])
+        qq = qa[sel]
+        best[c0 + qq] = da[sel]
+        agent[c0 + qq] = np.where(fin, aa[sel], 0)
+        anchor[c0 + qq] = np.where(fin, na[sel], -1)
     return agent, anchor, best

@@ -790,20 +790,22 @@ def _agent_distance(water: Water, S: Sources, star: Star, i: int, Q: np.ndarray,
 
 
 def _pair_distance(water: Water, S: Sources, ss: StarSet, qi: np.ndarray, ai: np.ndarray, Q: np.ndarray,
-                   Eq: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """(d_g, anchor) of point Q[qi[t]] from source ai[t]: :func:`_agent_distance` pair by pair."""
+                   eq: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(d_g, anchor) of point Q[qi[t]] from source ai[t]. Seen directly: |q − p| (a path via a
+    corner is never shorter, by the triangle inequality); otherwise min over the corners v
+    visible from q of |q − v| + D(p, v). ``eq(rows)`` gives the (len(rows), k) masked
+    point–corner distances (computed only for the points that need them)."""
     q = Q[qi]
     vis = stars_contain(ss, ai, q, water.tol)
     pp = S.P[ai]
     best = np.where(vis, np.hypot(q[:, 0] - pp[:, 0], q[:, 1] - pp[:, 1]), np.inf)
     anc = np.full(qi.size, -1, dtype=np.intp)
-    if Eq is not None and Eq.shape[1] and qi.size:
-        via = Eq[qi] + S.D[ai]
+    hid = np.flatnonzero(~vis)
+    if water.reflex_vertices.shape[0] and hid.size:
+        via = eq(qi[hid]) + S.D[ai[hid]]
         a = np.argmin(via, axis=1)
-        dv = via[np.arange(qi.size), a]
-        better = dv < best
-        best = np.where(better, dv, best)
-        anc = np.where(better, a, anc)
+        best[hid] = via[np.arange(hid.size), a]
+        anc[hid] = np.where(np.isfinite(best[hid]), a, -1)
     return best, anc
 
 
@@ -811,8 +813,9 @@ def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star
                    chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, d_g) of the geodesically nearest source of each point, pruned: the K
     Euclidean-nearest sources give an upper bound U(q); a source i is evaluated at q only if
-    |q − p_i| < U(q) (d_g ≥ the Euclidean distance). Exact like :func:`label_points`; on a
-    tie the Euclidean-nearer source wins."""
+    |q − p_i| < U(q) (d_g ≥ the Euclidean distance), and the corners' visibility of q only
+    where a source that q does not see directly is evaluated. Exact like
+    :func:`label_points`; on a tie the Euclidean-nearer source wins."""
     ss = stars if isinstance(stars, StarSet) else StarSet.of(stars)
     n, m = S.P.shape[0], Q.shape[0]
     agent = np.zeros(m, dtype=np.intp)
@@ -825,28 +828,45 @@ def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star
     tree = cKDTree(S.P)
     KK = min(n, max(K, 8))
     K = min(K, n)
+    C = water.reflex_vertices
+    k = C.shape[0]
     for c0 in range(0, m, chunk):
         Qc = Q[c0:c0 + chunk]
         mc = Qc.shape[0]
-        Eq = None
-        if water.reflex_vertices.shape[0]:
-            C = water.reflex_vertices
-            visC = point_visibility(water, Qc)
-            Eq = np.where(visC, np.hypot(Qc[:, None, 0] - C[None, :, 0], Qc[:, None, 1] - C[None, :, 1]), np.inf)
+        # the masked point-corner distances, row by row on demand
+        slot = np.full(mc, -1, dtype=np.intp)
+        store: list[np.ndarray] = []
+        filled = [0]
+
+        def eq(rows: np.ndarray, Qc: np.ndarray = Qc, slot: np.ndarray = slot, store: list[np.ndarray] = store,
+               filled: list[int] = filled) -> np.ndarray:
+            new = np.unique(rows[slot[rows] < 0])
+            if new.size:
+                qn = Qc[new]
+                vis = point_visibility(water, qn)
+                store.append(np.where(vis, np.hypot(qn[:, None, 0] - C[None, :, 0], qn[:, None, 1] - C[None, :, 1]),
+                                      np.inf))
+                slot[new] = filled[0] + np.arange(new.size)
+                filled[0] += new.size
+            allq = store[0] if len(store) == 1 else np.concatenate(store)
+            if len(store) > 1:
+                store[:] = [allq]
+            return allq[slot[rows]] if k else np.zeros((rows.size, 0))
+
         dk, ik = tree.query(Qc, k=KK)
         dk, ik = dk.reshape(mc, KK), ik.reshape(mc, KK)
         rows = np.arange(mc)
         # the K nearest, then the other candidates nearer than the bound
         qi = np.repeat(rows, K)
         ai = ik[:, :K].reshape(-1)
-        d, a = _pair_distance(water, S, ss, qi, ai, Qc, Eq)
+        d, a = _pair_distance(water, S, ss, qi, ai, Qc, eq)
         bc = d.reshape(mc, K).min(axis=1)
         more = dk[:, K:] < bc[:, None]
         qe, ce = np.nonzero(more)
         qs, as_, ds, ans, rank = [qi], [ai], [d], [a], [np.tile(np.arange(K), mc)]
         if qe.size:
             ae = ik[qe, K + ce]
-            d2, a2 = _pair_distance(water, S, ss, qe, ae, Qc, Eq)
+            d2, a2 = _pair_distance(water, S, ss, qe, ae, Qc, eq)
             for lst, x in zip((qs, as_, ds, ans, rank), (qe, ae, d2, a2, K + ce)):
                 lst.append(x)
         if KK < n:
@@ -859,7 +879,7 @@ def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star
                 seen = (ik[qf] == af[:, None]).any(axis=1)
                 qf, af = qf[~seen], af[~seen]
                 if qf.size:
-                    d3, a3 = _pair_distance(water, S, ss, qf, af, Qc, Eq)
+                    d3, a3 = _pair_distance(water, S, ss, qf, af, Qc, eq)
                     for lst, x in zip((qs, as_, ds, ans, rank), (qf, af, d3, a3, KK + af)):
                         lst.append(x)
         qa, aa, da, na, ra = (np.concatenate(x) for x in (qs, as_, ds, ans, rank))

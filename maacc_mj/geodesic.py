@@ -427,14 +427,15 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
         # a triangle holding an agent must be small against that agent's spacing
         holds = np.zeros(T, dtype=bool)
-        for j in range(n):
-            x0, x1, x2 = tri[:, 0], tri[:, 1], tri[:, 2]
-            pj = p[j]
-            c0 = (x1[:, 0] - x0[:, 0]) * (pj[1] - x0[:, 1]) - (x1[:, 1] - x0[:, 1]) * (pj[0] - x0[:, 0])
-            c1 = (x2[:, 0] - x1[:, 0]) * (pj[1] - x1[:, 1]) - (x2[:, 1] - x1[:, 1]) * (pj[0] - x1[:, 0])
-            c2 = (x0[:, 0] - x2[:, 0]) * (pj[1] - x2[:, 1]) - (x0[:, 1] - x2[:, 1]) * (pj[0] - x2[:, 0])
+        step = max(1, (1 << 20) // max(T, 1))
+        for j0 in range(0, n, step):                 # agents in blocks: (T, block) at once
+            x0, x1, x2 = tri[:, None, 0], tri[:, None, 1], tri[:, None, 2]
+            px, py = p[None, j0:j0 + step, 0], p[None, j0:j0 + step, 1]
+            c0 = (x1[..., 0] - x0[..., 0]) * (py - x0[..., 1]) - (x1[..., 1] - x0[..., 1]) * (px - x0[..., 0])
+            c1 = (x2[..., 0] - x1[..., 0]) * (py - x1[..., 1]) - (x2[..., 1] - x1[..., 1]) * (px - x1[..., 0])
+            c2 = (x0[..., 0] - x2[..., 0]) * (py - x2[..., 1]) - (x0[..., 1] - x2[..., 1]) * (px - x2[..., 0])
             inside = (c0 >= 0) & (c1 >= 0) & (c2 >= 0)
-            holds |= inside & (size > 0.25 * spacing[j])
+            holds |= (inside & (size[:, None] > 0.25 * spacing[None, j0:j0 + step])).any(axis=1)
         trusted = (size <= hcheck) & ~holds
         valid: np.ndarray = np.asarray((code >= 0).all(axis=1))
         uniform = valid & (code == code[:, :1]).all(axis=1) & trusted

@@ -711,6 +711,60 @@ def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sens
     return out, bool(ok)
 
 
+#: at most this many quadrature points per batch of :func:`_fd_sums`
+FD_BATCH_POINTS = 1 << 18
+
+
+def _fd_sums(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sensing: Sensing, h: float
+             ) -> np.ndarray:
+    """Central differences (step h) of the per-agent sums on the frozen partition: (n, 2, N_ROWS, n),
+    [j, b, row, i] = ∂S_i/∂p_jb. Perturbing p_jb moves only agent j's fixed points and the
+    boundary elements with a side of j; the 4n perturbed configurations are evaluated in a few
+    batched :func:`integrate` calls, each configuration as its own set of n virtual agents (the
+    same points in the same order per configuration as one call per configuration: the same
+    sums, bit for bit)."""
+    n = p.shape[0]
+    fixed = [np.flatnonzero(part.qi == j) for j in range(n)]
+    bnd = [np.flatnonzero((part.bA[:, 0] == j) | (part.bB[:, 0] == j)) for j in range(n)]
+    bpts = part.border.astype(np.intp) ** 2 * 2
+    cost = np.array([fixed[j].size + int(bpts[bnd[j]].sum()) for j in range(n)]) * 4
+    dS = np.zeros((n, 2, N_ROWS, n))
+    j0 = 0
+    while j0 < n:
+        j1 = j0 + 1
+        while j1 < n and cost[j0:j1 + 1].sum() <= FD_BATCH_POINTS:
+            j1 += 1
+        js = list(range(j0, j1))
+        ncfg = 4 * len(js)
+        # configuration c = 4 (j − j0) + 2 b + (0: +h, 1: −h)
+        P = np.tile(p, (ncfg, 1)).reshape(ncfg, n, 2)
+        fQ, fW, fi, fa, bt, bA, bB, bs, bo = [], [], [], [], [], [], [], [], []
+        for jj, j in enumerate(js):
+            for b in range(2):
+                for sgn in range(2):
+                    c = 4 * jj + 2 * b + sgn
+                    P[c, j, b] += h if sgn == 0 else -h
+                    f, e = fixed[j], bnd[j]
+                    fQ.append(part.Q[f])
+                    fW.append(part.W[f])
+                    fi.append(part.qi[f] + c * n)
+                    fa.append(part.qa[f])
+                    bt.append(part.btri[e])
+                    bA.append(part.bA[e] + np.array([c * n, 0]))
+                    bB.append(part.bB[e] + np.array([c * n, 0]))
+                    bs.append(part.bshadow[e])
+                    bo.append(part.border[e])
+        virt = GeodesicPartition(part.water, np.tile(part.first, (ncfg, 1)), np.tile(part.pred, (ncfg, 1)),
+                                 np.concatenate(fQ), np.concatenate(fW), np.concatenate(fi), np.concatenate(fa),
+                                 np.concatenate(bt), np.concatenate(bA).astype(np.intp),
+                                 np.concatenate(bB).astype(np.intp), np.concatenate(bs), np.concatenate(bo), 0, 0)
+        Sv, _ = integrate(virt, P.reshape(-1, 2), density, sensing)
+        Sv = Sv.reshape(N_ROWS, len(js), 2, 2, n)
+        dS[j0:j1] = ((Sv[:, :, :, 0] - Sv[:, :, :, 1]) / (2.0 * h)).transpose(1, 2, 0, 3)
+        j0 = j1
+    return dS
+
+
 class _Sums(NamedTuple):
     areas: np.ndarray
     masses: np.ndarray
@@ -801,20 +855,9 @@ class GeodesicCoverageState:
     @cached_property
     def _jac(self) -> tuple[np.ndarray, np.ndarray]:
         part, p = self.partition, np.array(self.positions)
-        n = self.n
         h = FD_STEP * min(1.0 / math.sqrt(2.0 * self.lam), part.water.diameter)
         pairs = self._pairs
-        dS = np.zeros((n, 2, N_ROWS, n))            # [j, b, row, i] ∂S_i/∂p_jb
-        for j in range(n):
-            fixed = np.flatnonzero(part.qi == j)
-            bnd = np.flatnonzero((part.bA[:, 0] == j) | (part.bB[:, 0] == j))
-            for b in range(2):
-                pp, pm = p.copy(), p.copy()
-                pp[j, b] += h
-                pm[j, b] -= h
-                Sp, _ = integrate(part, pp, self.density, self.sensing, fixed, bnd)
-                Sm, _ = integrate(part, pm, self.density, self.sensing, fixed, bnd)
-                dS[j, b] = (Sp - Sm) / (2.0 * h)
+        dS = _fd_sums(part, p, self.density, self.sensing, h)     # [j, b, row, i] ∂S_i/∂p_jb
         out = []
         for mrow, Mrow, mass, cen in ((1, 2, self.masses, self.centroids), (7, 8, self.gen_masses, self.gen_centroids)):
             off = np.asarray(cen) - p                    # M/m

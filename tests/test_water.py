@@ -119,3 +119,33 @@ def test_geodesic_distance_matches_brute_force(holes):
     d2, _ = w.geodesic_distance(Q[:3], src)
     assert np.allclose(d2, d[:, :3].T, atol=1e-12)
     assert np.all(d >= np.hypot(Q[None, :, 0] - src[:, None, 0], Q[None, :, 1] - src[:, None, 1]) - 1e-12)
+
+
+@pytest.mark.parametrize("n_sources", [1, 4, 20])
+def test_nearest_labels_and_star_set_equal_the_per_source_computation(n_sources):
+    """The partition's labelling (k-d tree candidates, corner visibility only where a source is
+    not seen directly, all (point, star) pairs in one call) against label_points (every source,
+    every corner, star by star): the same nearest distance, agent and anchor; and the
+    concatenated star set against Water.star_contains, pair by pair, for agents' and corners'
+    stars (n_sources = 20 > the 8 k-d tree candidates: the ball query is used)."""
+    from maacc_mj.water import StarSet, label_points, nearest_labels, stars_contain
+
+    w = Water.from_polygons(PIER_OUTER, [HULL, ISLAND])
+    rng = np.random.default_rng(5)
+    pts = rng.uniform([0.05, 0.05], [3.0, 3.0], (6000, 2))
+    pts = pts[w.contains(pts)]
+    src, Q = pts[:n_sources], pts[n_sources:]
+    S = w.sources(src)
+    stars = [w.star(p) for p in src]
+    agent, anchor, d = nearest_labels(w, S, Q, stars, chunk=1000)
+    ref = label_points(w, S, Q, all_sources=True, stars=stars)
+    m = np.arange(Q.shape[0])
+    assert np.array_equal(d, ref.dist.min(axis=0))
+    assert np.array_equal(agent, ref.agent)
+    assert np.array_equal(anchor, ref.anchor[agent, m])
+    for group in (stars, list(w.corner_stars)):
+        ss = StarSet.of(group)
+        sid = rng.integers(0, len(group), Q.shape[0])
+        got = stars_contain(ss, sid, Q, w.tol)
+        want = np.array([w.star_contains(group[s], Q[t:t + 1])[0] for t, s in enumerate(sid.tolist())])
+        assert np.array_equal(got, want)

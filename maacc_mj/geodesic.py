@@ -19,7 +19,8 @@ the shortest path from p_i to q leaves p_i, w_i = 2λ f(d_g(q, p_i)) φ = 2λμ 
 * Jacobian blocks ∂c_i/∂p_j by central differences of the integrals on the *frozen
   partition* (:data:`FD_STEP`): the quadrature's triangles, labels and first hops are kept,
   the cell boundaries inside the boundary elements are re-solved, so the integrals are
-  smooth in p and the difference quotient is accurate to ≈ 1e-9 relative (tests).
+  smooth in p and the difference quotient is accurate to ≈ 1e-9 relative (tests). The 4n
+  perturbed configurations are integrated in a few batched calls (:func:`_fd_sums`).
 
 Quadrature. The water is triangulated (constrained Delaunay, shapely); the triangles are
 split in four until on each the *label* — the owning agent and the anchor (the last corner

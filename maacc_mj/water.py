@@ -22,7 +22,14 @@ found by casting rays at every vertex direction ± :data:`RAY_EPS` (between cons
 the nearest edge is one edge): a point is visible iff it is on the source's side of the
 chord of its angular sector. Points within :data:`RAY_EPS` radians of a vertex direction
 may be misclassified (a sliver of angular width 2·RAY_EPS); :meth:`Water.visible` (a segment
-test against every edge) has no such sliver.
+test against every edge) has no such sliver. For many (point, star) pairs at once the stars
+are concatenated (:class:`StarSet`, :func:`stars_contain`: one search in the concatenated
+angles, corrected to the exact per-star position, so the result is the per-star one).
+
+Labelling many points (:func:`nearest_labels`, the partition's hot loop): the candidate
+sources come from a k-d tree (the Euclidean distance bounds d_g from below), a point that sees
+a source directly gets |q − p| for it (a path via a corner is never shorter), and the
+corners' visibility of a point is computed only when some evaluated source is hidden from it.
 
 Validation (:meth:`Water.from_polygons`): self-intersecting rings, holes outside the water,
 holes touching or overlapping the boundary or each other, and water split into several parts

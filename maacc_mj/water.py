@@ -816,7 +816,7 @@ def _pair_distance(water: Water, S: Sources, ss: StarSet, qi: np.ndarray, ai: np
     return best, anc
 
 
-def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star] | StarSet, K: int = 3,
+def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star] | StarSet, K: int = 1,
                    chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, d_g) of the geodesically nearest source of each point, pruned: the K
     Euclidean-nearest sources give an upper bound U(q); a source i is evaluated at q only if

@@ -661,7 +661,7 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
         A = part.bA[rep]
         dA = _g(q, ag, C, A[:, 0], A[:, 1])
         good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
-    out[np.unique(rep[~good])] = False
+    out[rep[~good]] = False
     return out
 
 

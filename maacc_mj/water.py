@@ -846,8 +846,10 @@ def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star
         filled = [0]
 
         def eq(rows: np.ndarray, Qc: np.ndarray = Qc, slot: np.ndarray = slot, store: list[np.ndarray] = store,
-               filled: list[int] = filled) -> np.ndarray:
-            new = np.unique(rows[slot[rows] < 0])
+               filled: list[int] = filled, mc: int = mc) -> np.ndarray:
+            mark = np.zeros(mc, dtype=bool)
+            mark[rows[slot[rows] < 0]] = True
+            new = np.flatnonzero(mark)
             if new.size:
                 qn = Qc[new]
                 vis = point_visibility(water, qn)

@@ -19,7 +19,8 @@ the shortest path from p_i to q leaves p_i, w_i = 2λ f(d_g(q, p_i)) φ = 2λμ 
 * Jacobian blocks ∂c_i/∂p_j by central differences of the integrals on the *frozen
   partition* (:data:`FD_STEP`): the quadrature's triangles, labels and first hops are kept,
   the cell boundaries inside the boundary elements are re-solved, so the integrals are
-  smooth in p and the difference quotient is accurate to ≈ 1e-9 relative (tests).
+  smooth in p and the difference quotient is accurate to ≈ 1e-9 relative (tests). The 4n
+  perturbed configurations are integrated in a few batched calls (:func:`_fd_sums`).
 
 Quadrature. The water is triangulated (constrained Delaunay, shapely); the triangles are
 split in four until on each the *label* — the owning agent and the anchor (the last corner
@@ -46,7 +47,7 @@ import numpy as np
 from .density import RiskDensity, Sensing
 from .partition import CentroidSet, CoverageState, compute_coverage, local_rule, local_scale, triangle_discs
 from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
-from .water import Sources, Star, Water, nearest_labels
+from .water import Sources, StarSet, Water, nearest_labels
 
 __all__ = ["compute_geodesic_coverage", "GeodesicCoverageState", "GeodesicPartition", "build_partition",
            "DEFAULT_RTOL", "TIGHT_RTOL", "FD_STEP", "min_size", "grid_reference",
@@ -181,7 +182,7 @@ class GeodesicPartition:
     leaf_agent: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
 
-def _label_codes(water: Water, S: Sources, stars: list[Star], Q: np.ndarray
+def _label_codes(water: Water, S: Sources, stars: StarSet, Q: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, code) of the nearest source at each point; code −1 where no source
     reaches the point."""
@@ -241,12 +242,13 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
         ob = np.where(ab < 0, 0.0, ag.off[ib, np.maximum(ab, 0)] if C.shape[0] else 0.0)
 
         def h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            q = Xr + t[:, None] * Dr
-            va, vb = q - xa, q - xb
-            la, lb = np.hypot(va[:, 0], va[:, 1]), np.hypot(vb[:, 0], vb[:, 1])
-            val = la + oa - lb - ob
-            da = (va * Dr).sum(1) / np.maximum(la, 1e-300)
-            db = (vb * Dr).sum(1) / np.maximum(lb, 1e-300)
+            # t (R, c): c parameters per ray at once
+            q = Xr[:, None, :] + t[..., None] * Dr[:, None, :]
+            va, vb = q - xa[:, None, :], q - xb[:, None, :]
+            la, lb = np.hypot(va[..., 0], va[..., 1]), np.hypot(vb[..., 0], vb[..., 1])
+            val = la + oa[:, None] - lb - ob[:, None]
+            da = (va[..., 0] * Dr[:, None, 0] + va[..., 1] * Dr[:, None, 1]) / np.maximum(la, 1e-300)
+            db = (vb[..., 0] * Dr[:, None, 0] + vb[..., 1] * Dr[:, None, 1]) / np.maximum(lb, 1e-300)
             return val, da - db
 
         # |q − x_a| − |q − x_b| = c on q = X + r D: squaring once leaves
@@ -268,26 +270,26 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
             lin = -al / be
         cands = np.stack([r1, r2, lin], 1)
         cands = np.where(np.isfinite(cands), cands, np.nan)
+        inb = (cands >= -1e-9) & (cands <= 1 + 1e-9)
+        tk = np.clip(np.nan_to_num(cands, nan=0.5), 0.0, 1.0)
+        # the three candidates and the ends r = 0, 1 in one evaluation
+        v5, _ = h(np.concatenate([tk, np.zeros((rt.size, 1)), np.ones((rt.size, 1))], axis=1))
+        v3 = np.where(inb, np.abs(v5[:, :3]), np.inf)
+        h0, h1 = v5[:, 3], v5[:, 4]
         best = np.full(rt.size, np.nan)
         bestv = np.full(rt.size, np.inf)
-        for kk in range(3):
-            tk = cands[:, kk]
-            inb = (tk >= -1e-9) & (tk <= 1 + 1e-9)
-            tk = np.clip(np.nan_to_num(tk, nan=0.5), 0.0, 1.0)
-            v, _ = h(tk)
-            v = np.where(inb, np.abs(v), np.inf)
-            take = v < bestv
-            best = np.where(take, tk, best)
-            bestv = np.where(take, v, bestv)
+        for kk in range(3):                      # the first smallest |h| (as a strict running min)
+            take = v3[:, kk] < bestv
+            best = np.where(take, tk[:, kk], best)
+            bestv = np.where(take, v3[:, kk], bestv)
         t = np.nan_to_num(best, nan=0.5)
         for _ in range(2):
-            v, dv = h(t)
+            v, dv = h(t[:, None])
+            v, dv = v[:, 0], dv[:, 0]
             with np.errstate(divide="ignore", invalid="ignore"):
                 tn = t - v / dv
             t = np.where(np.isfinite(tn) & (np.abs(tn - t) < 1e-3), tn, t)
-        v, _ = h(t)
-        h0, _ = h(np.zeros(rt.size))
-        h1, _ = h(np.ones(rt.size))
+        v = h(t[:, None])[0][:, 0]
         scl = np.hypot(Dr[:, 0], Dr[:, 1])
         good = (h0 <= 0) & (h1 >= 0) & (np.abs(v) <= 1e-9 * np.maximum(scl, 1e-300)) & (t >= 0) & (t <= 1)
         r[rt] = np.where(good, t, np.nan)
@@ -318,6 +320,8 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
     outs_Q, outs_W, outs_i, outs_a = [], [], [], []
     ok = True
     orders = part.border[sel]
+    groups = []
+    Xs, Ds, reps = [], [], []
     for o in np.unique(orders).tolist():
         e = sel[orders == o]
         tri = part.btri[e]
@@ -325,10 +329,20 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
         X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
         P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]       # (T, o, 2) ray ends
         Dv = P - X[:, None, :]
+        Xs.append(np.repeat(X, o, axis=0))
+        Ds.append(Dv.reshape(-1, 2))
+        reps.append(np.repeat(e, o))
+        groups.append((o, e, tri, x, w, X, Y, Z, Dv))
+    rs_all = np.zeros(0)
+    if groups:
+        rep = np.concatenate(reps)
+        rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, part.bA[rep], part.bB[rep],
+                        part.bshadow[rep], part.pred)
+    at = 0
+    for o, e, tri, x, w, X, Y, Z, Dv in groups:
         T = tri.shape[0]
-        rep = np.repeat(np.arange(T), o)
-        rs = _roots(np.repeat(X, o, axis=0), Dv.reshape(-1, 2), ag, C, part.bA[e][rep], part.bB[e][rep],
-                    part.bshadow[e][rep], part.pred).reshape(T, o)
+        rs = rs_all[at:at + T * o].reshape(T, o)
+        at += T * o
         if not np.all(np.isfinite(rs)):
             ok = False
             rs = np.nan_to_num(rs, nan=0.5)
@@ -360,7 +374,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
     C = water.reflex_vertices
     G, _ = water.corner_graph
     S = water.sources(p)
-    stars = [water.star(q) for q in p]
+    stars = StarSet.of([water.star(q) for q in p])
     ag = _agents(p, S.first, C, G)
     n = p.shape[0]
     scale = min(1.0 / math.sqrt(2.0 * sensing.lam), water.diameter)
@@ -414,14 +428,15 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
         # a triangle holding an agent must be small against that agent's spacing
         holds = np.zeros(T, dtype=bool)
-        for j in range(n):
-            x0, x1, x2 = tri[:, 0], tri[:, 1], tri[:, 2]
-            pj = p[j]
-            c0 = (x1[:, 0] - x0[:, 0]) * (pj[1] - x0[:, 1]) - (x1[:, 1] - x0[:, 1]) * (pj[0] - x0[:, 0])
-            c1 = (x2[:, 0] - x1[:, 0]) * (pj[1] - x1[:, 1]) - (x2[:, 1] - x1[:, 1]) * (pj[0] - x1[:, 0])
-            c2 = (x0[:, 0] - x2[:, 0]) * (pj[1] - x2[:, 1]) - (x0[:, 1] - x2[:, 1]) * (pj[0] - x2[:, 0])
+        step = max(1, (1 << 20) // max(T, 1))
+        for j0 in range(0, n, step):                 # agents in blocks: (T, block) at once
+            x0, x1, x2 = tri[:, None, 0], tri[:, None, 1], tri[:, None, 2]
+            px, py = p[None, j0:j0 + step, 0], p[None, j0:j0 + step, 1]
+            c0 = (x1[..., 0] - x0[..., 0]) * (py - x0[..., 1]) - (x1[..., 1] - x0[..., 1]) * (px - x0[..., 0])
+            c1 = (x2[..., 0] - x1[..., 0]) * (py - x1[..., 1]) - (x2[..., 1] - x1[..., 1]) * (px - x1[..., 0])
+            c2 = (x0[..., 0] - x2[..., 0]) * (py - x2[..., 1]) - (x0[..., 1] - x2[..., 1]) * (px - x2[..., 0])
             inside = (c0 >= 0) & (c1 >= 0) & (c2 >= 0)
-            holds |= inside & (size > 0.25 * spacing[j])
+            holds |= (inside & (size[:, None] > 0.25 * spacing[None, j0:j0 + step])).any(axis=1)
         trusted = (size <= hcheck) & ~holds
         valid: np.ndarray = np.asarray((code >= 0).all(axis=1))
         uniform = valid & (code == code[:, :1]).all(axis=1) & trusted
@@ -571,19 +586,28 @@ def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: 
         if tri.shape[0] == 0:
             break
         err = np.zeros(tri.shape[0])
+        groups = []
+        Xs, Ds, reps = [], [], []
         for o in np.unique(order).tolist():
             e = np.flatnonzero(order == o)
             X, Y, Z = tri[e, 0], tri[e, 1], tri[e, 2]
-            vals = []
             for oo in (o, 2 * o):
                 x, w = gauss_legendre_01(oo)
                 P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]
-                Dv = (P - X[:, None, :]).reshape(-1, 2)
-                rep = np.repeat(np.arange(e.size), oo)
-                rs = _roots(np.repeat(X, oo, axis=0), Dv, ag, C, A[e][rep], B[e][rep], shadow[e][rep],
-                            pred).reshape(e.size, oo)
+                Ds.append((P - X[:, None, :]).reshape(-1, 2))
+                Xs.append(np.repeat(X, oo, axis=0))
+                reps.append(np.repeat(e, oo))
+                groups.append((e, oo, w))
+        rep = np.concatenate(reps)
+        rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, A[rep], B[rep], shadow[rep], pred)
+        at = 0
+        for g_ in range(0, len(groups), 2):
+            vals = []
+            for e, oo, w in groups[g_:g_ + 2]:
+                rs = rs_all[at:at + e.size * oo].reshape(e.size, oo)
+                at += e.size * oo
                 vals.append((np.nan_to_num(rs) ** 2) @ w)
-            err[e] = np.abs(vals[0] - vals[1])
+            err[groups[g_][0]] = np.abs(vals[0] - vals[1])
         ok = err <= FAN_SAFETY * rtol
         done.append((tri[ok], A[ok], B[ok], shadow[ok], order[ok]))
         bad = ~ok
@@ -605,7 +629,7 @@ def _roll_rows(a: np.ndarray, shift: np.ndarray) -> np.ndarray:
 
 
 def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
-             stars: list[Star] | None = None) -> np.ndarray:
+             stars: StarSet | None = None) -> np.ndarray:
     """Per boundary element: every Gauss ray, the two edges and the rays half-way between
     cross the boundary once in (0, 1), as the element's labels require, and (given the
     sources) no third label is nearer than the two at those crossing points."""
@@ -613,6 +637,10 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
     C = water.reflex_vertices
     B = part.btri.shape[0]
     out = np.ones(B, dtype=bool)
+    if B == 0:
+        return out
+    # every element's rays (its order's s), all orders in one evaluation
+    Xs, Ds, es = [], [], []
     for o in np.unique(part.border).tolist():
         e = np.flatnonzero(part.border == o)
         x, _ = gauss_legendre_01(o)
@@ -621,18 +649,19 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
         tri = part.btri[e]
         X, Y, Z = tri[:, 0], tri[:, 1], tri[:, 2]
         P = Y[:, None, :] + s[None, :, None] * (Z - Y)[:, None, :]
-        Dv = (P - X[:, None, :]).reshape(-1, 2)
-        rep = np.repeat(np.arange(e.size), s.size)
-        Xr = np.repeat(X, s.size, axis=0)
-        rs = _roots(Xr, Dv, ag, C, part.bA[e][rep], part.bB[e][rep], part.bshadow[e][rep], part.pred)
-        good = np.isfinite(rs) & (rs > 0) & (rs < 1)
-        if S is not None and stars is not None:
-            q = Xr + np.nan_to_num(rs)[:, None] * Dv
-            _, _, dmin = nearest_labels(water, S, q, stars)
-            A = part.bA[e][rep]
-            dA = _g(q, ag, C, A[:, 0], A[:, 1])
-            good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
-        out[e] = np.all(good.reshape(e.size, s.size), axis=1)
+        Ds.append((P - X[:, None, :]).reshape(-1, 2))
+        Xs.append(np.repeat(X, s.size, axis=0))
+        es.append(np.repeat(e, s.size))
+    Xr, Dv, rep = np.concatenate(Xs), np.concatenate(Ds), np.concatenate(es)
+    rs = _roots(Xr, Dv, ag, C, part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred)
+    good = np.isfinite(rs) & (rs > 0) & (rs < 1)
+    if S is not None and stars is not None:
+        q = Xr + np.nan_to_num(rs)[:, None] * Dv
+        _, _, dmin = nearest_labels(water, S, q, stars)
+        A = part.bA[rep]
+        dA = _g(q, ag, C, A[:, 0], A[:, 1])
+        good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
+    out[rep[~good]] = False
     return out
 
 
@@ -681,6 +710,60 @@ def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sens
     for r in range(N_ROWS):
         out[r] = np.bincount(ii, weights=rows[r], minlength=n)
     return out, bool(ok)
+
+
+#: at most this many quadrature points per batch of :func:`_fd_sums`
+FD_BATCH_POINTS = 1 << 18
+
+
+def _fd_sums(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sensing: Sensing, h: float
+             ) -> np.ndarray:
+    """Central differences (step h) of the per-agent sums on the frozen partition: (n, 2, N_ROWS, n),
+    [j, b, row, i] = ∂S_i/∂p_jb. Perturbing p_jb moves only agent j's fixed points and the
+    boundary elements with a side of j; the 4n perturbed configurations are evaluated in a few
+    batched :func:`integrate` calls, each configuration as its own set of n virtual agents (the
+    same points in the same order per configuration as one call per configuration: the same
+    sums, bit for bit)."""
+    n = p.shape[0]
+    fixed = [np.flatnonzero(part.qi == j) for j in range(n)]
+    bnd = [np.flatnonzero((part.bA[:, 0] == j) | (part.bB[:, 0] == j)) for j in range(n)]
+    bpts = part.border.astype(np.intp) ** 2 * 2
+    cost = np.array([fixed[j].size + int(bpts[bnd[j]].sum()) for j in range(n)]) * 4
+    dS = np.zeros((n, 2, N_ROWS, n))
+    j0 = 0
+    while j0 < n:
+        j1 = j0 + 1
+        while j1 < n and cost[j0:j1 + 1].sum() <= FD_BATCH_POINTS:
+            j1 += 1
+        js = list(range(j0, j1))
+        ncfg = 4 * len(js)
+        # configuration c = 4 (j − j0) + 2 b + (0: +h, 1: −h)
+        P = np.tile(p, (ncfg, 1)).reshape(ncfg, n, 2)
+        fQ, fW, fi, fa, bt, bA, bB, bs, bo = [], [], [], [], [], [], [], [], []
+        for jj, j in enumerate(js):
+            for b in range(2):
+                for sgn in range(2):
+                    c = 4 * jj + 2 * b + sgn
+                    P[c, j, b] += h if sgn == 0 else -h
+                    f, e = fixed[j], bnd[j]
+                    fQ.append(part.Q[f])
+                    fW.append(part.W[f])
+                    fi.append(part.qi[f] + c * n)
+                    fa.append(part.qa[f])
+                    bt.append(part.btri[e])
+                    bA.append(part.bA[e] + np.array([c * n, 0]))
+                    bB.append(part.bB[e] + np.array([c * n, 0]))
+                    bs.append(part.bshadow[e])
+                    bo.append(part.border[e])
+        virt = GeodesicPartition(part.water, np.tile(part.first, (ncfg, 1)), np.tile(part.pred, (ncfg, 1)),
+                                 np.concatenate(fQ), np.concatenate(fW), np.concatenate(fi), np.concatenate(fa),
+                                 np.concatenate(bt), np.concatenate(bA).astype(np.intp),
+                                 np.concatenate(bB).astype(np.intp), np.concatenate(bs), np.concatenate(bo), 0, 0)
+        Sv, _ = integrate(virt, P.reshape(-1, 2), density, sensing)
+        Sv = Sv.reshape(N_ROWS, len(js), 2, 2, n)
+        dS[j0:j1] = ((Sv[:, :, :, 0] - Sv[:, :, :, 1]) / (2.0 * h)).transpose(1, 2, 0, 3)
+        j0 = j1
+    return dS
 
 
 class _Sums(NamedTuple):
@@ -773,20 +856,9 @@ class GeodesicCoverageState:
     @cached_property
     def _jac(self) -> tuple[np.ndarray, np.ndarray]:
         part, p = self.partition, np.array(self.positions)
-        n = self.n
         h = FD_STEP * min(1.0 / math.sqrt(2.0 * self.lam), part.water.diameter)
         pairs = self._pairs
-        dS = np.zeros((n, 2, N_ROWS, n))            # [j, b, row, i] ∂S_i/∂p_jb
-        for j in range(n):
-            fixed = np.flatnonzero(part.qi == j)
-            bnd = np.flatnonzero((part.bA[:, 0] == j) | (part.bB[:, 0] == j))
-            for b in range(2):
-                pp, pm = p.copy(), p.copy()
-                pp[j, b] += h
-                pm[j, b] -= h
-                Sp, _ = integrate(part, pp, self.density, self.sensing, fixed, bnd)
-                Sm, _ = integrate(part, pm, self.density, self.sensing, fixed, bnd)
-                dS[j, b] = (Sp - Sm) / (2.0 * h)
+        dS = _fd_sums(part, p, self.density, self.sensing, h)     # [j, b, row, i] ∂S_i/∂p_jb
         out = []
         for mrow, Mrow, mass, cen in ((1, 2, self.masses, self.centroids), (7, 8, self.gen_masses, self.gen_centroids)):
             off = np.asarray(cen) - p                    # M/m

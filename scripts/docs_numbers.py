@@ -1014,6 +1014,7 @@ def _bench(name: str) -> Any:
 PA_CONFIGS = 3
 
 
+@functools.cache
 def _partition_accuracy(seeds: range) -> Values:
     """benchmarks/partition_accuracy.py's errors of compute_coverage at each rtol against its
     converged reference, per (workspace, configuration, n): ≈ 5 s a configuration."""
@@ -1130,6 +1131,27 @@ FIGURES["fuzz-cases"] = Figure("fuzz-cases", fuzz_cases, lambda v: f"{v['total']
 FIGURES["fuzz-damages"] = Figure("fuzz-damages", fuzz_cases,
                                  lambda v: f"{v['per_test']['test_load_run_damage']} kinds of damage",
                                  rtol=0.0, why=COUNT_WHY)
+
+
+QUANTITY = {"masses": "masses", "centroids": "centroids", "jacobian": "Jacobian blocks", "dcdt": "∂t c"}
+
+
+def partition_margin() -> Values:
+    """The smallest rtol / error over the partition-accuracy table, and where."""
+    worst: Values = {"margin": math.inf}
+    for key, e in _partition_accuracy(range(PA_CONFIGS))["cases"].items():
+        name, _, _, rt = key.split("|")
+        for q, x in e.items():
+            if x > 0 and float(rt) / x < worst["margin"]:
+                worst = {"margin": float(rt) / x, "workspace": name, "rtol": rt, "quantity": q}
+    return worst
+
+
+FIGURES["partition-margin"] = Figure(
+    "partition-margin", partition_margin,
+    lambda v: (f"Every setting is within its rtol by a factor ≥ {v['margin']:.1f} (the worst: "
+               f"{QUANTITY[v['quantity']]} in the {v['workspace']} at {sci(float(v['rtol']), 0)})"),
+    rtol=0.05, cheap=False, why="as partition-accuracy (derived from its cases; recomputed with it by make docs)")
 
 
 # ------------------------------------------------------------- docs/sweeps.md: the gains study

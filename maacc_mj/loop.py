@@ -248,8 +248,8 @@ class ClosedLoop:
 
     @property
     def speed_clamped(self) -> bool:
-        """Whether a command of this episode was clamped to :attr:`speed_bound`."""
-        return bool(self._speed_warned)
+        """Whether an applied command of this episode was clamped to :attr:`speed_bound`."""
+        return self.clamped_commands > 0
 
     def _bounded(self, u: np.ndarray, count: bool = False) -> np.ndarray:
         """``u`` with every agent's speed at most :attr:`speed_bound` (the first clamp of an

@@ -28,6 +28,8 @@ from tests.pinned import TOLERANCES, comparable, deviation  # noqa: E402
 #: NumPy dispatch targets above AVX2 / above the x86-64-v2 baseline (names of NumPy ≥ 2.3)
 NO_AVX512 = "X86_V4 AVX512_ICL AVX512_SPR"
 NO_AVX2 = "X86_V3 " + NO_AVX512
+#: the configuration every other interpreter (``--python``) is also run in
+HASWELL_AVX2 = {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": NO_AVX512}
 
 CONFIGS: list[tuple[str, dict[str, str]]] = [
     ("native", {}),
@@ -40,7 +42,7 @@ CONFIGS: list[tuple[str, dict[str, str]]] = [
     ("Zen", {"OPENBLAS_CORETYPE": "Zen"}),
     ("SkylakeX, 1 thread", {"OPENBLAS_CORETYPE": "SkylakeX", "OPENBLAS_NUM_THREADS": "1"}),
     ("SkylakeX", {"OPENBLAS_CORETYPE": "SkylakeX"}),
-    ("Haswell + NumPy AVX2", {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": NO_AVX512}),
+    ("Haswell + NumPy AVX2", HASWELL_AVX2),
     ("Prescott + NumPy SSE4", {"OPENBLAS_CORETYPE": "Prescott", "NPY_DISABLE_CPU_FEATURES": NO_AVX2}),
 ]
 
@@ -68,7 +70,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     runs = [(name, sys.executable, env) for name, env in CONFIGS]
     for py in a.python:
-        runs += [(f"{py}: native", py, {}), (f"{py}: Haswell + NumPy AVX2", py, CONFIGS[10][1])]
+        runs += [(f"{py}: native", py, {}), (f"{py}: Haswell + NumPy AVX2", py, HASWELL_AVX2)]
     files = []
     for i, (name, py, env) in enumerate(runs):
         f = out / f"run{i:02d}.npz"

@@ -49,6 +49,11 @@ from .partition import CentroidSet, CoverageState, compute_coverage, local_rule,
 from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
 from .water import Sources, StarSet, Water, nearest_labels
 
+#: what :class:`GeodesicCoverageState` provides of a controller's ``requires``
+#: (:data:`maacc_mj.runner.REQUIREMENTS`): the centroid term, its ∂t terms (analytic) and the
+#: Jacobian blocks (central differences, computed when read)
+PROVIDES = frozenset({"centroids", "dcdt", "dmdt", "jacobian"})
+
 __all__ = ["compute_geodesic_coverage", "GeodesicCoverageState", "GeodesicPartition", "build_partition",
            "DEFAULT_RTOL", "TIGHT_RTOL", "FD_STEP", "min_size", "grid_reference",
            "brute_force_distance", "integrate"]

@@ -127,37 +127,16 @@ REQUIREMENTS = {"centroids": "the centroid error (c_i − p_i, geodesically p_i 
                 "jacobian": "the Jacobian blocks ∂c_i/∂p_j of the centroid term"}
 
 
-def geodesic_provides() -> frozenset[str]:
-    """What the geodesic partition (:mod:`maacc_mj.geodesic`) provides of :data:`REQUIREMENTS`:
-    its ``PROVIDES`` if it says, else what its state's fields carry."""
-    import dataclasses
-
-    from . import geodesic
-
-    declared = getattr(geodesic, "PROVIDES", None)
-    if declared is not None:
-        return frozenset(declared)
-    cls = geodesic.GeodesicCoverageState
-    names = set(dir(cls)) | ({f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set())
-    have = {"centroids"}
-    if {"dcdt", "plain_dcdt"} & names:
-        have.add("dcdt")
-    if {"dmdt", "plain_dmdt"} & names:
-        have.add("dmdt")
-    if {"jac_blocks", "plain_jac_blocks"} & names:
-        have.add("jacobian")
-    return frozenset(have)
-
-
 def check_supported(ctrl: Any, cname: str, scenario: Scenario) -> None:
     """Refuse, before the run, a controller whose law cannot be posed on the geodesic
     partition of non-convex water (naming it and what is missing); convex water: nothing."""
+    from .geodesic import PROVIDES
     from .harbour import is_harbour
 
     if not is_harbour(scenario.workspace):
         return
     need = tuple(getattr(ctrl, "requires", ("centroids",)))
-    missing = [r for r in need if r not in geodesic_provides()]
+    missing = [r for r in need if r not in PROVIDES]
     if missing:
         what = "; ".join(REQUIREMENTS.get(m, m) for m in missing)
         raise ScenarioError(scenario.source, "controller.name",

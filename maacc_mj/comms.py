@@ -162,7 +162,7 @@ class Network:
             d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
             ok &= d <= self.spec.range
         if self.spec.line_of_sight:
-            ok &= _line_of_sight(p, self.workspace)
+            ok &= _line_of_sight(p, self.workspace, ok)
         return ok
 
     def _delays(self) -> np.ndarray:
@@ -225,14 +225,25 @@ class Network:
         return p
 
 
-def _line_of_sight(p: np.ndarray, workspace: Any) -> np.ndarray:
+def _line_of_sight(p: np.ndarray, workspace: Any, ask: np.ndarray | None = None) -> np.ndarray:
     """(n, n) bool: the segment p_i–p_j stays inside Ω (checked at its end points and 16
     interior points; exact for the convex workspaces of today, where it is always true for
     agents inside Ω). In non-convex water the segment must not cross land or an obstacle
-    (exactly, with shapely; a segment along the shore is clear)."""
-    if hasattr(workspace, "segments_clear"):  # non-convex water: land and obstacles block (exact, shapely)
-        return workspace.segments_clear(p[:, None, :], p[None, :, :])
-    s = np.linspace(0.0, 1.0, 18)
-    seg = p[:, None, None, :] + s[None, None, :, None] * (p[None, :, None, :] - p[:, None, None, :])
-    inside = workspace.contains(seg.reshape(-1, 2), tol=1e-9).reshape(len(p), len(p), len(s))
-    return inside.all(axis=-1)
+    (exactly, with shapely; a segment along the shore is clear). Only the pairs ``ask`` marks
+    (default: all) are tested, each unordered pair once (the relation is symmetric); the others
+    are False."""
+    n = len(p)
+    ask = np.ones((n, n), bool) if ask is None else np.asarray(ask, bool)
+    i, j = np.nonzero(np.triu(ask | ask.T, k=1))
+    clear = np.zeros((n, n), bool)
+    if len(i):
+        if hasattr(workspace, "segments_clear"):  # non-convex water: land and obstacles block (exact)
+            vis = np.asarray(workspace.segments_clear(p[i], p[j]), bool)
+        else:
+            s = np.linspace(0.0, 1.0, 18)
+            seg = p[i, None, :] + s[None, :, None] * (p[j, None, :] - p[i, None, :])
+            vis = workspace.contains(seg.reshape(-1, 2), tol=1e-9).reshape(len(i), len(s)).all(axis=-1)
+        clear[i, j] = clear[j, i] = vis
+    d = np.arange(n)
+    clear[d, d] = ask[d, d] & np.asarray(workspace.contains(p, tol=1e-9), bool)
+    return clear

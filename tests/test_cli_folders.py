@@ -49,6 +49,18 @@ def test_run_refuses_to_replace_another_runs_folder_without_force(tmp_path, caps
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["parameters"]["kp"] == 0.5
 
 
+def test_the_same_plug_in_run_again_replaces_its_folder(tmp_path, capsys):
+    """A module:Class run records its class's name; rerunning it is the same run, another
+    controller is not."""
+    out = str(tmp_path / "p")
+    plug = ["--controller", "tests.sweep_plugins:Fast"]
+    assert cli(["run", "static_density", *plug, *SHORT, "--out", out]) == 0
+    assert cli(["run", "static_density", *plug, *SHORT, "--out", out]) == 0
+    capsys.readouterr()
+    assert cli(["run", "static_density", "--controller", "lloyd", *SHORT, "--out", out]) == 2
+    assert "holds a run of controller" in capsys.readouterr().err
+
+
 def _ns(**kw):
     base = dict(width=None, height=None, camera=None, fps=None, frames_per_sim_second=None,
                 trail_seconds=None, believed_cells=None, overwrite=False)

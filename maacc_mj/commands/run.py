@@ -69,6 +69,19 @@ def _differing_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
     return [] if a == b else [prefix.rstrip(".")]
 
 
+def _recorded_name(scenario, controller: str) -> str | None:
+    """The name a run of ``controller`` records (a ``module:Class`` plug-in records its class's
+    ``name``), or None when it cannot be resolved here (the run itself will say why)."""
+    if ":" not in controller:
+        return controller
+    from ..runner import resolve_controller
+
+    try:
+        return resolve_controller(scenario, controller, None, trust_code=True)[1]
+    except Exception:
+        return None
+
+
 def check_same_run(out: Path, scenario, controller: str) -> None:
     """Refuse (:class:`~maacc_mj.errors.OutputError`) to replace a results folder whose run was
     of another scenario definition (after overrides) or controller: that is a different
@@ -84,7 +97,7 @@ def check_same_run(out: Path, scenario, controller: str) -> None:
         return  # no finished run there (check_out_dir has judged the folder)
     new_def = json.loads(json.dumps(scenario.to_dict(), default=str))
     what = []
-    if old.get("controller") != controller:
+    if old.get("controller") not in (controller, _recorded_name(scenario, controller)):
         what.append(f"controller {old.get('controller')!r}, not {controller!r}")
     old_def = dict(old.get("scenario_definition") or {})
     if old_def and old_def != new_def:  # (a summary without one, from an old version: not judged)

@@ -188,3 +188,17 @@ def test_partly_failed_points_say_so_in_the_figures():
     recs = [rec("ok", 1, 0), rec("failed", 1, 1), rec("ok", 2, 0), rec("ok", 2, 1)]
     assert failure_notes(recs, "controller.kp") == {("s", "lloyd", 1): "n=1, 1 failed"}
     assert failure_notes(recs, None) == {("s", "lloyd", "lloyd"): "n=3, 1 failed"}
+
+
+@physics
+def test_sweep_act_timeout_takes_the_runs_range(tmp_path, capsys):
+    """--act-timeout 0 is "no limit" as for a run; above the runs' maximum it is refused before
+    any run starts (not a failure in every worker)."""
+    from maacc_mj.cli import main as cli
+
+    base = ["sweep", "static_density", "--controllers", "lloyd", "--seeds", "0", "--backend", "serial",
+            "--set", "sim.duration=1", "--no-figures"]
+    assert cli([*base, "--act-timeout", "0", "--out", str(tmp_path / "a")]) == 0
+    capsys.readouterr()
+    assert cli([*base, "--act-timeout", "1e7", "--out", str(tmp_path / "b")]) == 2
+    assert "--act-timeout" in capsys.readouterr().err and not (tmp_path / "b" / "sweep.csv").exists()

@@ -113,8 +113,13 @@ def _plan(args: argparse.Namespace) -> dict[str, Any]:
     if ex.get("address") and backend != "ray":
         raise ScenarioError("<command line>", "--address",
                             f"joins a Ray cluster; it needs --backend ray, not {backend}")
-    if ex.get("act_timeout") is not None and not ex["act_timeout"] > 0:
-        raise ScenarioError("<command line>", "--act-timeout", f"must be a positive number, got {ex['act_timeout']}")
+    if ex.get("act_timeout") is not None:
+        from ..guards import MAX_ACT_TIMEOUT
+
+        if not 0 <= ex["act_timeout"] <= MAX_ACT_TIMEOUT:  # the runs' own range (runner.act_time_limit)
+            raise ScenarioError("<command line>", "--act-timeout",
+                                f"must be a number of seconds in [0, {MAX_ACT_TIMEOUT:g}] (0: no limit), "
+                                f"got {ex['act_timeout']}")
     if getattr(args, "runtime_env", None):
         from ..sweep.ray_backend import load_runtime_env
 

@@ -106,9 +106,15 @@ def parse_sweep(raw: Mapping[str, Any], source: str = "<sweep>", *, base: Path |
         sf.execution["cpus_per_run"] = r.number("cpus_per_run", positive=True)
     if r.has("max_retries"):
         sf.execution["max_retries"] = r.integer("max_retries", nonneg=True)
-    for k in ("act_timeout", "run_timeout"):
-        if r.has(k):
-            sf.execution[k] = r.number(k, positive=True)
+    if r.has("act_timeout"):  # 0: no limit, as for a run (runner.act_time_limit)
+        from ..guards import MAX_ACT_TIMEOUT
+
+        v = r.number("act_timeout", nonneg=True)
+        if v is not None and v > MAX_ACT_TIMEOUT:
+            raise r.err("act_timeout", f"must be at most {MAX_ACT_TIMEOUT:g} s (0: no limit), got {v:g}")
+        sf.execution["act_timeout"] = v
+    if r.has("run_timeout"):
+        sf.execution["run_timeout"] = r.number("run_timeout", positive=True)
     if r.has("runtime_env"):
         env = r.table["runtime_env"]
         if not isinstance(env, Mapping) or not env:

@@ -203,9 +203,10 @@ def act_time_limit(scenario: Scenario, act_timeout: Any = None, *, armed: bool =
 
 
 def _reference_runner(controller: Any, ctrl: Any, params: Mapping[str, Any] | None, seed: int,
-                      trust_code: bool):
+                      trust_code: bool, act_timeout: Any = None, deadline: float | None = None):
     """How to run a reference (the same controller and seed on another scenario) for the
-    effects' coverage loss: by name, or on a copy of the instance taken before its reset."""
+    effects' coverage loss: by name, or on a copy of the instance taken before its reset; under
+    the run's own act time limit and within what is left of its wall-time budget."""
     if controller is None or isinstance(controller, str):
         same: Any = controller
     else:
@@ -217,7 +218,9 @@ def _reference_runner(controller: Any, ctrl: Any, params: Mapping[str, Any] | No
             return None
 
     def rerun(sc: Scenario) -> dict[str, np.ndarray]:
-        return run(sc, same, params=params, seed=seed, progress=False, trust_code=trust_code).metrics
+        left = None if deadline is None else max(deadline - time.monotonic(), 1e-3)
+        return run(sc, same, params=params, seed=seed, progress=False, trust_code=trust_code,
+                   act_timeout=act_timeout, run_timeout=left).metrics
 
     return rerun
 
@@ -279,7 +282,8 @@ def run(
     loop = ClosedLoop(scenario)
     loop.seed = seed  # the effects' random streams (maacc_mj.effects) are drawn from it at reset
     finishers = [h for h in loop.hooks if callable(getattr(h, "finish", None))]
-    rerun = _reference_runner(controller, ctrl, params, seed, trust_code) if finishers else None
+    rerun = (_reference_runner(controller, ctrl, params, seed, trust_code, act_timeout, deadline)
+             if finishers else None)
     world = loop.world
     try:  # what the controller's output means: velocities (default) or e.g. thrusts
         world.set_command_kind(getattr(ctrl, "command_kind", "velocity"))

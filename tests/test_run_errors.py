@@ -155,3 +155,21 @@ def test_a_negative_seed_from_python_is_refused(no_world):
 
     with pytest.raises(ScenarioError, match="non-negative"):
         run(load_scenario("thesis_one_target_linear"), seed=-4, progress=False)
+
+
+def test_the_run_time_limit_covers_the_effects_reference_run(monkeypatch):
+    """The reference run (the same law with effects off, for the coverage loss) is part of the
+    run: it shares the run's wall-time budget, so a run whose reference would overrun it stops
+    with RunTimeout instead of finishing late."""
+    import time
+
+    from maacc_mj.guards import RunTimeout
+    from maacc_mj.runner import run
+    from maacc_mj.scenario import load_scenario
+
+    monkeypatch.setenv("MAACC_TEST_SLOW", "0.2")
+    sc = load_scenario("static_density", {"sim.duration": 5.0, "execution.mode": "distributed"})
+    t0 = time.monotonic()
+    with pytest.raises(RunTimeout):  # 6 acts of 0.2 s each, twice (run and reference) > 1.8 s
+        run(sc, "tests.sweep_plugins:Slow", progress=False, run_timeout=1.8)
+    assert time.monotonic() - t0 < 2.3

@@ -226,9 +226,9 @@ class CurrentField:
             rho = np.hypot(q[..., 0], q[..., 1])
             R = self.radius
             # tangential speed / ρ: speed/R inside, speed R/ρ² outside (Rankine)
-            k = np.where(rho <= R, self.speed / R, self.speed * R / np.maximum(rho, 1e-300) ** 2)
+            k = np.where(rho <= R, self.speed / R, self.speed * R / np.maximum(rho, R) ** 2)
             return np.stack([-k * q[..., 1], k * q[..., 0]], axis=-1)
-        raise FieldError(f"unknown current kind {self.kind!r}")
+        raise FieldError(f"unknown current kind {self.kind!r} (uniform, shear, vortex, channel)")
 
     def at(self, p: np.ndarray, t: float) -> np.ndarray:
         """V_c at points ``p`` (…, 2) and time ``t`` (a float), m/s."""
@@ -246,9 +246,7 @@ class CurrentField:
         s = abs(self.tide[0]) + abs(self.tide[1])
         if self.grid is not None:
             return u + s * self.grid.max_speed()
-        if self.kind == "vortex":
-            return u + s * abs(self.speed)
-        if self.kind == "channel":
+        if self.kind in ("vortex", "channel"):  # the speed at the radius / on the centre line
             return u + s * abs(self.speed)
         if points is None:
             return math.inf

@@ -458,12 +458,10 @@ class SafetyLayer:
         pairs = _pairs_of(own, todo, r2) if bel is None else _belief_pairs(own, bel, r2, todo)
         cons = self._constraints(*args, pairs, max(vbound, vtop), headings, bvel)
         sel = np.isin(cons.agent, todo)
-        cons = Constraints(cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel])
-        if len(cons.b) == 0:
+        ag, A, b, other = cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel]
+        if len(b) == 0:
             return out, modified, infeasible
         # every agent to change, its rows padded to one (k, M) block
-        sel = np.isin(cons.agent, todo)
-        ag, A, b, other = cons.agent[sel], cons.A[sel], cons.b[sel], cons.other[sel]
         row = np.searchsorted(todo, ag)
         slot = np.arange(len(ag)) - np.searchsorted(ag, ag)   # position within its agent's rows
         k, M = len(todo), int(slot.max()) + 1

@@ -270,7 +270,9 @@ def scene_capacity(model, n_agents: int, opts: RenderOptions, safety: bool = Fal
     edges and 2 centroid discs per agent, the trails' segments, and with the safety layer
     two rings of :data:`~maacc_mj.render.effects.RING_SEGMENTS` per agent (at least 4000)."""
     trail = int(np.ceil(opts.trail_seconds / opts.trail_step)) + 1 if opts.trail_seconds else 0
-    ring = 2 * 40 if safety else 0
+    from .effects import RING_SEGMENTS
+
+    ring = 2 * RING_SEGMENTS if safety else 0
     return max(4000, int(model.ngeom) + 200 + 33 * int(model.nmocap) + n_agents * (6 + trail + ring))
 
 
@@ -340,9 +342,11 @@ class FrameRenderer:
         from ..world import agent_index
 
         self.index = agent_index(m, sc)
-        from ..harbour import is_harbour as _nonconvex
+        from ..harbour import is_harbour
 
-        extra = HARBOUR_EXTRA_GEOMS if _nonconvex(sc.workspace) else 0  # curved cell boundaries, paths
+        #: non-convex water (docs/harbours.md): its rings (outline, obstacles) and geodesic cells
+        self._harbour = is_harbour(sc.workspace)
+        extra = HARBOUR_EXTRA_GEOMS if self._harbour else 0  # curved cell boundaries, paths
         self.renderer = mujoco.Renderer(m, opts.height, opts.width,
                                         max_geom=scene_capacity(m, n, opts, bool(recording.safety)) + extra)
         self._closed = False
@@ -356,10 +360,6 @@ class FrameRenderer:
         self.vopt = mujoco.MjvOption()
         verts = np.asarray(sc.workspace.vertices, float)
         self._outline = np.vstack([verts, verts[:1]])
-        from ..harbour import is_harbour
-
-        #: non-convex water (docs/harbours.md): its rings (outline, obstacles) and geodesic cells
-        self._harbour = is_harbour(sc.workspace)
         if self._harbour:
             from .land import rings
 

@@ -473,7 +473,6 @@ class Otter(VehicleModel):
         self._field = world.field   # a CurrentField when the current varies in space, else None
         self._windm = world.wind    # a Wind when there is wind, else None
         self._buf_C = np.zeros((0, n), complex)  # per step: each boat's current (field path)
-        self._zcur = np.zeros(n, complex)
         self._U = self._S = self._Wt = np.zeros(0, complex)
         if self._field is not None:
             self._drift_max = self._field.max_speed(np.asarray(world.scenario.workspace.vertices, float))
@@ -611,7 +610,6 @@ class Otter(VehicleModel):
         assert f is not None
         F = f.spatial(self._qpos[:, :2], float(world.data.time))
         cur = self._U[s] + self._S[s] * (F[:, 0] + 1j * F[:, 1])
-        self._zcur[:] = cur
         self._buf_C[s] = cur
         return cur
 

@@ -183,9 +183,9 @@ def time_parts(scenario, quadrature_points: int) -> tuple[tuple[str, float, str]
     sim, n, L = scenario.sim, scenario.agents.n, len(scenario.targets)
     N = sim.n_control_steps
     ex = getattr(scenario, "execution", None)
-    effects = bool((ex is not None and ex.mode != "centralized") or getattr(scenario, "comms", None) is not None
-                   or getattr(scenario, "faults", ()) or getattr(scenario, "localization", None) is not None
-                   or getattr(scenario, "tracking", None) is not None)   # effects.has_effects
+    from .effects import has_effects
+
+    effects = has_effects(scenario)
     comms = getattr(scenario, "comms", None)
     lossy = comms is not None and (comms.drop > 0 or comms.latency > 0 or comms.range is not None
                                    or comms.period is not None or comms.timeout is not None)

@@ -230,7 +230,7 @@ class Effects:
         if self.network is not None:
             r["msgs_sent"][k], r["msgs_delivered"][k] = cnt.sent, cnt.delivered
             r["msgs_dropped"][k], r["msgs_out_of_range"][k] = cnt.dropped, cnt.out_of_range
-            age = self.network.ages(t)
+            age = ages_now.copy()  # the network has not changed since the beliefs were built
             age[~alive] = np.nan
             off = age.copy()
             np.fill_diagonal(off, np.nan)

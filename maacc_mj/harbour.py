@@ -196,9 +196,15 @@ def _simple_polygon(pts: Any, where: str) -> Any:
     import shapely
     from shapely.validation import explain_validity
 
-    a = np.asarray(pts, float)
-    if a.ndim != 2 or a.shape[1] != 2 or len(a) < 3:
-        raise LandError(where, f"a polygon needs at least 3 [x, y] vertices, got {a.shape[0] if a.ndim == 2 else a}")
+    try:
+        a = np.asarray(pts, float)
+    except (TypeError, ValueError):
+        raise LandError(where, "vertices must be a list of [x, y] pairs of numbers") from None
+    if a.ndim != 2 or a.shape[1] != 2:
+        shape = f"{a.shape[0]} vertices of {a.shape[1]} coordinates" if a.ndim == 2 else f"an array of shape {a.shape}"
+        raise LandError(where, f"vertices must be [x, y] pairs, got {shape}")
+    if len(a) < 3:
+        raise LandError(where, f"a polygon needs at least 3 [x, y] vertices, got {len(a)}")
     if not np.isfinite(a).all():
         raise LandError(where, "has non-finite coordinates")
     poly = shapely.Polygon(a)
@@ -425,17 +431,6 @@ class Harbour:
             bad = np.flatnonzero(~ok)
             ok[bad] = shapely.distance(self._outline, shapely.points(flat[bad])) <= self._boundary_tol
         return ok.reshape(q.shape[:-1])
-
-    def obstacle_at(self, points: Any) -> np.ndarray:
-        """(...,) index of the obstacle (hole) each point lies strictly inside, −1 elsewhere."""
-        import shapely
-
-        q = np.asarray(points, float)
-        flat = q.reshape(-1, 2)
-        out = np.full(len(flat), -1)
-        for k, (_, p) in enumerate(self._land):
-            out[shapely.contains_xy(p, flat[:, 0], flat[:, 1])] = k
-        return out.reshape(q.shape[:-1])
 
     def segments_clear(self, a: Any, b: Any) -> np.ndarray:
         """(...,) True where the straight segment a–b lies in the (closed) water: line of

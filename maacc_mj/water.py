@@ -778,24 +778,6 @@ def label_points(water: Water, S: Sources, Q: np.ndarray, *, all_sources: bool =
     return PointLabels(dist, anchor, u, agent)
 
 
-def _agent_distance(water: Water, S: Sources, star: Star, i: int, Q: np.ndarray, Eq: np.ndarray | None
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """(d_g, anchor) of points Q from source i; ``Eq`` the (m, k) masked distances from the
-    points to the corners (inf where not visible)."""
-    vis = water.star_contains(star, Q)
-    dd = np.hypot(Q[:, 0] - S.P[i, 0], Q[:, 1] - S.P[i, 1])
-    best = np.where(vis, dd, np.inf)
-    anc = np.full(Q.shape[0], -1, dtype=np.intp)
-    if Eq is not None and Eq.shape[1]:
-        via = Eq + S.D[i][None, :]
-        a = np.argmin(via, axis=1)
-        dv = via[np.arange(Q.shape[0]), a]
-        better = dv < best
-        best = np.where(better, dv, best)
-        anc = np.where(better, a, anc)
-    return best, anc
-
-
 def _pair_distance(water: Water, S: Sources, ss: StarSet, qi: np.ndarray, ai: np.ndarray, Q: np.ndarray,
                    eq: Any) -> tuple[np.ndarray, np.ndarray]:
     """(d_g, anchor) of point Q[qi[t]] from source ai[t]. Seen directly: |q − p| (a path via a

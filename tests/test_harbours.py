@@ -77,6 +77,20 @@ def test_obstacle_outside_or_overlapping_is_named(pier_raw):
     assert e.key == "workspace.obstacles[1].vertices" and "not a simple polygon" in e.reason
 
 
+@pytest.mark.parametrize("vertices, says", [
+    ([[0.5, 0.5, 1.0], [0.6, 0.5, 1.0], [0.6, 0.6, 1.0]], "must be [x, y] pairs, got 3 vertices of 3 coordinates"),
+    ([[0.5, 0.5], [0.6, 0.5, 1.0], [0.6, 0.6]], "must be a list of [x, y] pairs of numbers"),
+    ([[0.5, 0.5], [0.6, 0.5]], "at least 3 [x, y] vertices, got 2"),
+])
+def test_malformed_rings_are_named(vertices, says):
+    """A chart's rings (GeoJSON may carry an altitude, or be ragged) get a message, not NumPy's."""
+    from maacc_mj.harbour import LandError, _simple_polygon
+
+    with pytest.raises(LandError, match="^chart feature 3: ") as ei:
+        _simple_polygon(vertices, "chart feature 3")
+    assert says in ei.value.reason
+
+
 def test_obstacle_crossing_the_outline_is_cut_into_it_with_a_warning(pier_raw):
     raw = copy.deepcopy(pier_raw)
     raw["workspace"]["obstacles"].append({"name": "jetty", "vertices": [[0.0, 1.0], [0.6, 1.0], [0.6, 1.1],

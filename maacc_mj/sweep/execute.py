@@ -1,11 +1,13 @@
 """Running a sweep on any :class:`concurrent.futures.Executor`: streaming, resume, retries.
 
-:func:`sweep` keeps a bounded number of runs in flight (twice the executor's capacity), takes
+:func:`sweep` keeps a bounded number of runs in flight (twice the executor's capacity, re-read
+every few seconds, and at least the executor's ``max_pending``: Ray keeps 1000), takes
 results as they finish, writes each run's folder at once (:mod:`.worker`) and counts
 done / failed / running for the progress bar. Runs whose folder already holds a complete
 ``summary.json`` with their identity are skipped with ``resume=True``.
 
-Lost workers: Ray retries a task whose worker died (``max_retries``). A process pool that
+Lost workers are retried by this driver on either back-end (Ray's own retries are off, so each
+retry is traced: one line naming node, host and pid). A process pool that
 loses a worker is broken as a whole (every pending future fails with ``BrokenProcessPool``);
 when the sweep owns the pool it starts a new one and runs the runs that were in flight again,
 each *alone*, so a run that kills its worker every time is identified and fails after
@@ -317,8 +319,9 @@ class _Driver:
         self.suspects_mode = False  # while recovering a broken pool: retries wait for the new pool
 
     def window(self) -> int:
-        """How many runs to keep submitted: the executor's own figure (Ray: enough to fill the
-        cluster as it is now and to show an autoscaler the demand), else twice its capacity."""
+        """How many runs to keep submitted: twice the executor's capacity as last read (every
+        :data:`REFRESH` s), and at least its ``max_pending`` (Ray: enough to show an autoscaler
+        the demand)."""
         now = time.monotonic()
         if now - self._seen >= self.REFRESH:
             self._seen = now
@@ -326,8 +329,7 @@ class _Driver:
                 self.cap = capacity_of(self.ex)
             except Exception:  # pragma: no cover - a cluster briefly unreachable: keep the last figure
                 pass
-        w = getattr(self.ex, "window", None)
-        return int(w) if w else 2 * self.cap
+        return max(int(getattr(self.ex, "max_pending", 0) or 0), 2 * self.cap)
 
     def submit(self, i: int) -> None:
         self.attempts[i] = self.attempts.get(i, 0) + 1

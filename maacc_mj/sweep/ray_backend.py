@@ -7,8 +7,8 @@ object store as each task finishes (``ObjectRef.future()``), so the driver strea
   bounded TCP connect first, so a wrong address is "cannot reach the Ray cluster at …" within
   seconds instead of Ray's minutes of reconnect attempts. Without an address a local Ray
   instance is started with the machine's cores (or ``workers`` CPUs) and stopped at shutdown.
-* **Filling the cluster:** :attr:`RayExecutor.window` (how many runs the sweep keeps submitted)
-  is at least ``max_pending`` (default 1000) and twice what the cluster holds *now*
+* **Filling the cluster:** the runs the sweep keeps submitted are at least
+  :attr:`RayExecutor.max_pending` (default 1000) and twice what the cluster holds *now*
   (``ray.cluster_resources()``, looked at again as the sweep goes), so nodes that join mid-sweep
   get work at once and an autoscaler sees the whole demand. The footprint stays small: a
   pending task is its resolved scenario (a few kB), and each result is fetched as it finishes.
@@ -259,11 +259,6 @@ class RayExecutor(Executor):
         """Runs the cluster can hold at once now: its CPUs over the CPUs each run requests."""
         cpus = float(self._ray.cluster_resources().get("CPU", 0.0))
         return max(1, int(cpus // self.cpus_per_run))
-
-    @property
-    def window(self) -> int:
-        """Runs to keep submitted: at least ``max_pending``, and twice the current capacity."""
-        return max(self.max_pending, 2 * self.capacity)
 
     # ------------------------------------------------------------------ pre-flight
 

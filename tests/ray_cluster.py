@@ -43,14 +43,20 @@ class LocalCluster:
         self.address = ""
         self.nodes: list[subprocess.CompletedProcess] = []
 
-    def _ports(self, head: bool) -> list[str]:
+    def _ports(self, head: bool, taken: tuple[int, ...] = ()) -> list[str]:
         p = free_ports(9)
+        # a block of 201 worker ports holding none of the components' own ports (Ray refuses
+        # a block that overlaps one: "worker_ports is trying to use a port ... used by other
+        # components"), the head's GCS port included
+        used = {*p[:7], p[8], *taken}
+        base = p[7] % 20000 + 30000
+        while any(base <= q <= base + 200 for q in used):
+            base = (base + 211 - 30000) % 20000 + 30000
+        self._taken = (*getattr(self, "_taken", ()), *used, *range(base, base + 201))  # later nodes avoid them
         args = [f"--node-manager-port={p[0]}", f"--object-manager-port={p[1]}",
-                f"--min-worker-port={p[2]}", f"--max-worker-port={p[2]}",  # replaced below by a range
+                f"--min-worker-port={base}", f"--max-worker-port={base + 200}",
                 f"--dashboard-agent-listen-port={p[3]}", f"--dashboard-agent-grpc-port={p[4]}",
                 f"--metrics-export-port={p[5]}", f"--runtime-env-agent-port={p[6]}"]
-        base = p[7] % 20000 + 30000  # a block of worker ports unlikely to clash
-        args[2], args[3] = f"--min-worker-port={base}", f"--max-worker-port={base + 200}"
         if head:
             args += [f"--dashboard-port={p[8]}"]
         return args
@@ -65,12 +71,12 @@ class LocalCluster:
     def start(self) -> "LocalCluster":
         port = free_ports(1)[0]
         self._start(["--head", f"--port={port}", f"--temp-dir={self.temp}", f"--num-cpus={self.head_cpus}",
-                     "--include-dashboard=false", *self._ports(True)])
+                     "--include-dashboard=false", *self._ports(True, (port,))])
         self.address = f"{_node_ip(self.nodes[-1].stdout + self.nodes[-1].stderr)}:{port}"
         return self
 
     def add_node(self, cpus: int) -> None:
-        self._start([f"--address={self.address}", f"--num-cpus={cpus}", *self._ports(False)])
+        self._start([f"--address={self.address}", f"--num-cpus={cpus}", *self._ports(False, self._taken)])
 
     def stop(self) -> None:
         """Stop this cluster's processes (found by its temp dir, and their children) by pid."""

@@ -5,21 +5,25 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test test-fast test-portable lint bench docs install sysdeps clean
+.PHONY: demo test test-fast test-portable lint bench docs install kernels sysdeps clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py $(wildcard maacc_mj/_kernels/*.pyx)
 	@echo "==> [1/4] system libraries for off-screen rendering (scripts/sysdeps.sh)"
 	@bash scripts/sysdeps.sh
 	@echo "==> [2/4] creating $(VENV)/ with $(PY)"
 	@$(PY) -m venv $(VENV)
-	@echo "==> [3/4] upgrading pip"
-	@$(VPY) -m pip install -q --upgrade pip
+	@echo "==> [3/4] upgrading pip and the build tools (setuptools, Cython: the compiled kernels)"
+	@$(VPY) -m pip install -q --upgrade pip "setuptools>=77" "Cython>=3.0"
 	@echo "==> [4/4] installing maacc-mj and its dependencies into $(VENV)/ (MuJoCo, NumPy, SciPy, Ray, ..., about a minute)"
 	@$(VPY) -m pip install -q -e '.[dev,ray]'
 	@touch $(STAMP)
 	@echo "==> installed; $(VENV)/bin/maacc-mj is ready"
 
 install: $(STAMP)
+
+## Rebuild the compiled kernels (maacc_mj/_kernels/*.pyx) in place after editing them.
+kernels: $(STAMP)
+	$(VPY) setup.py -q build_ext --inplace
 
 ## Run the main job: the thesis's one-target scenario end to end, with video and figures.
 demo: $(STAMP)

@@ -23,7 +23,8 @@ say "copying the source tree"
 mkdir -p "$WORK/src"
 tar -C "$ROOT" -cf - --exclude=./.git --exclude=./.venv --exclude=./runs --exclude=./out \
     --exclude=./build --exclude=./dist --exclude='*.egg-info' --exclude=__pycache__ \
-    --exclude=.pytest_cache --exclude=.mypy_cache --exclude=.ruff_cache . | tar -C "$WORK/src" -xf -
+    --exclude=.pytest_cache --exclude=.mypy_cache --exclude=.ruff_cache \
+    --exclude='maacc_mj/_kernels/*.so' --exclude='maacc_mj/_kernels/*.c' . | tar -C "$WORK/src" -xf -
 
 # 2. Build: sdist, then the wheel from the sdist (what `python -m build` does), so the sdist is
 #    proven complete too. Falls back to `pip wheel` when the `build` front-end cannot be installed.

@@ -280,6 +280,18 @@ def _ring(poly_ring: Any) -> np.ndarray:
     return a[:-1] if len(a) > 1 and np.array_equal(a[0], a[-1]) else a
 
 
+def _land_tan(u: np.ndarray, w: np.ndarray, side: float) -> float:
+    """tan θ of the land angle θ between an edge leaving a vertex along ``u`` and the
+    neighbouring edge leaving it along ``w``, the land on the right of ``u`` (``side`` = 1)
+    or on its left (``side`` = −1); inf when θ ≥ 90° (a rectangle on the edge then stays on
+    the land side of the neighbour)."""
+    w = w / np.linalg.norm(w)
+    cos, sin = float(u @ w), side * float(u[1] * w[0] - u[0] * w[1])  # sin > 0: w on the land side
+    if cos <= 0.0 or sin <= 0.0:
+        return float("inf")
+    return sin / cos
+
+
 # --------------------------------------------------------------------------- the workspace
 
 class Harbour:
@@ -351,20 +363,54 @@ class Harbour:
         d /= np.linalg.norm(d, axis=1)[:, None]
         return e, np.stack([d[:, 1], -d[:, 0]], axis=1)
 
-    def land_depth(self, a: np.ndarray, b: np.ndarray, normal: np.ndarray, want: float) -> float:
-        """The largest thickness ≤ ``want`` (halving) of the rectangle on a–b extending along
-        ``normal`` that stays in the land (meets the water in no area): a wall box there
-        cannot stick out into the water on the other side of a thin pier."""
+    def wall_boxes(self, want: float, max_trim: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """The wall boxes of the land, as ``(start, end, thickness)``: each a rectangle on the
+        part start–end of a :meth:`wall_edges` edge, extending ``thickness`` along the edge's
+        normal into the land, that stays in the land (meets the water in no area).
+
+        Every edge gets a box spanning it whole, at most ``want`` thick, halved until it fits
+        (a pier narrower than ``want``: the box never sticks out into the water on its other
+        side). At a vertex whose land angle θ is under 90° (a ship's bow, a pointed pier end)
+        a rectangle on the whole edge sticks out across the neighbouring edge however thick it
+        is, so that box comes out thin (≈ 1e-9 want); it keeps the tip covered, and a second,
+        thick box is added behind it, its end moved back from the tip by ``thickness / tan θ``
+        (at most ``max_trim``), so that the land there is solid too."""
         import shapely
 
-        th = float(want)
-        L = float(np.linalg.norm(b - a))
-        for _ in range(40):
-            rect = shapely.Polygon([a, b, b + normal * th, a + normal * th])
-            if shapely.intersection(self.polygon, rect).area <= 1e-9 * L * th:
-                return th
-            th *= 0.5
-        return th
+        def fits(a: np.ndarray, b: np.ndarray, n: np.ndarray, th: float) -> bool:
+            rect = shapely.Polygon([a, b, b + n * th, a + n * th])
+            return bool(shapely.intersection(self.polygon, rect).area <= 1e-9 * float(np.linalg.norm(b - a)) * th)
+
+        out: list[tuple[np.ndarray, np.ndarray, float]] = []
+        for ring in self.water.rings:
+            ring = np.asarray(ring, float)
+            k = len(ring)
+            for i in range(k):
+                a, b = ring[i], ring[(i + 1) % k]
+                d = b - a
+                L = float(np.linalg.norm(d))
+                u = d / L
+                n = np.array([u[1], -u[0]])  # water on the left: the land's side
+                th = float(want)
+                for _ in range(40):
+                    if fits(a, b, n, th):
+                        break
+                    th *= 0.5
+                out.append((a, b, th))
+                # tan θ at each end (inf where θ ≥ 90°: the whole-edge box is not cut short there)
+                tans = [_land_tan(u, ring[i - 1] - a, 1.0), _land_tan(-u, ring[(i + 2) % k] - b, -1.0)]
+                if all(np.isinf(tans)):
+                    continue
+                th2 = min(float(want), *(max_trim * t for t in tans))
+                for _ in range(40):
+                    s0, s1 = (th2 / t for t in tans)
+                    a2, b2 = a + u * s0, b - u * s1
+                    if s0 + s1 < 0.5 * L and fits(a2, b2, n, th2):
+                        if th2 > 2.0 * th:
+                            out.append((a2, b2, th2))
+                        break
+                    th2 *= 0.5
+        return out
 
     def contains(self, points: Any, tol: float = 0.0) -> np.ndarray:
         """(...,) in the water (closed) or within ``tol`` metres of it (the kernel's)."""

@@ -183,8 +183,10 @@ def add_containment_walls(spec: mujoco.MjSpec, verts: np.ndarray, physics_step: 
 
 
 #: land walls (non-convex water): wanted thickness in hull radii (thinner where the land is,
-#: :meth:`~maacc_mj.harbour.Harbour.land_depth`) and half-height in hull radii (at least WALL_HEIGHT)
+#: :meth:`~maacc_mj.harbour.Harbour.wall_boxes`), the largest setback of the second, thick box
+#: behind an acute land corner's edge in hull radii, and the half-height in hull radii (at least WALL_HEIGHT)
 LAND_WALL_RADII = 4.0
+LAND_WALL_TIP_TRIM = 0.5
 LAND_WALL_HEIGHT_RADII = 1.0
 #: land walls' colour (also the renderer's land)
 LAND_RGBA = [0.55, 0.50, 0.42, 1.0]
@@ -194,8 +196,10 @@ def add_land_walls(spec: mujoco.MjSpec, harbour: Any, physics_step: float, radiu
     """The walls of non-convex water: one box per edge of the outline and of every obstacle,
     its water face exactly on the edge, spanning the edge, extending into the land by
     :data:`LAND_WALL_RADII` hull radii or less where the land is thinner (a pier narrower
-    than that: the box never sticks out into the water beyond). Half-spaces cannot be used
-    (they would cut the water on the other side of a pier).
+    than that: the box never sticks out into the water beyond), and a second, thick box set
+    back from an acute land corner, where the first comes out thin
+    (:meth:`~maacc_mj.harbour.Harbour.wall_boxes`). Half-spaces cannot be used (they would
+    cut the water on the other side of a pier).
 
     Nothing tunnels at the containment speed: a box's contact pushes a hull back to the
     water side until the hull's centre passes the box's mid-plane, i.e. for a penetration
@@ -206,11 +210,11 @@ def add_land_walls(spec: mujoco.MjSpec, harbour: Any, physics_step: float, radiu
     solref = [WALL_TIMECONST_STEPS * physics_step, 1.0]
     want = max(WALL_THICKNESS, LAND_WALL_RADII * radius)
     half_h = max(WALL_HEIGHT, LAND_WALL_HEIGHT_RADII * radius)
-    edges, normals = harbour.wall_edges()
-    for k, ((a, b), n) in enumerate(zip(edges, normals)):
-        th = harbour.land_depth(a, b, n, want)
+    boxes = harbour.wall_boxes(want, LAND_WALL_TIP_TRIM * radius)
+    for k, (a, b, th) in enumerate(boxes):
         d = b - a
         length = float(np.linalg.norm(d))
+        n = np.array([d[1], -d[0]]) / length
         mid = 0.5 * (a + b) + n * (th / 2)
         ang = float(np.arctan2(d[1], d[0]))
         spec.worldbody.add_geom(
@@ -218,7 +222,7 @@ def add_land_walls(spec: mujoco.MjSpec, harbour: Any, physics_step: float, radiu
             pos=[mid[0], mid[1], half_h], quat=[np.cos(ang / 2), 0, 0, np.sin(ang / 2)],
             rgba=LAND_RGBA, contype=WALL_BIT, conaffinity=0, priority=1, solref=solref, solimp=WALL_SOLIMP,
         )
-    return len(edges)
+    return len(boxes)
 
 
 def agent_index(model: mujoco.MjModel, scenario, vehicle: VehicleModel | None = None) -> AgentIndex:

@@ -233,6 +233,53 @@ def test_walls_stop_an_agent_driven_into_the_pier_at_the_containment_speed():
     assert q[:, 0, 0].max() < 1.60 - 0.5 * sc.agents.radius
 
 
+def test_wall_boxes_cover_every_edge_and_a_sharp_bow_is_solid_behind(pier_raw):
+    """Every edge has a box spanning it; the moored hull's bow is a 70° land corner, where
+    that box comes out thin, so each of its two edges gets a second box, set back from the
+    tip and thicker than a hull radius; no box meets the water in any area."""
+    import shapely
+
+    sc = load_scenario("thesis_pier_harbour")
+    h, r = sc.workspace, sc.agents.radius
+    edges, _ = h.wall_edges()
+    boxes = h.wall_boxes(4 * r, 0.5 * r)
+    bow = np.array([2.05, 1.95])
+    spans = {(tuple(a), tuple(b)) for a, b, _ in boxes}
+    assert all((tuple(e[0]), tuple(e[1])) in spans for e in edges)
+    behind = []
+    for a, b, th in boxes:
+        d = (b - a) / np.linalg.norm(b - a)
+        n = np.array([d[1], -d[0]])
+        rect = shapely.Polygon([a, b, b + n * th, a + n * th])
+        assert shapely.intersection(h.polygon, rect).area <= 1e-9 * rect.area
+        if not any(np.allclose([a, b], e) for e in edges):
+            behind.append((a, b, th))
+    assert len(behind) == 2
+    for a, b, th in behind:
+        assert th > r
+        assert 0 < min(np.linalg.norm(a - bow), np.linalg.norm(b - bow)) <= 0.5 * r + 1e-12
+
+
+@pytest.mark.physics
+def test_walls_hold_an_agent_driven_into_the_hulls_bow_at_the_containment_speed():
+    from maacc_mj.guards import check_containment, containment_speed
+
+    start = [[1.85, 1.95], [0.8, 1.78], [0.7, 1.35], [0.5, 0.93], [0.3, 0.5]]
+    w = _pier_world(start)
+    sc = w.scenario
+    v = containment_speed(sc.agents.radius, sc.sim.physics_step)
+    for direction in ([1.0, 0.0], [1.0, 0.3], [1.0, -0.3]):  # at the tip; glancing off either side
+        w.reset()
+        u = np.zeros((5, 2))
+        u[0] = v * np.asarray(direction) / np.linalg.norm(direction)
+        w.command(u)
+        q = w.advance(0.5).qpos[:, w.index.qpos_xy]
+        check_containment(sc.workspace, q, np.arange(len(q)) * sc.sim.physics_step, "test")
+        assert (sc.workspace.clearance(q[:, 0]) > 0.4 * sc.agents.radius).all()
+        if direction[1] == 0.0:
+            assert q[-1, 0, 0] < 2.05  # head-on: held west of the bow
+
+
 @pytest.mark.physics
 def test_otters_are_held_by_piers_and_ships():
     from maacc_mj.guards import check_containment

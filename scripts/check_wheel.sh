@@ -47,7 +47,7 @@ WHEEL="$(ls "$WORK"/dist/maacc_mj-*.whl 2>/dev/null | head -n1)"
 say "built $(basename "$WHEEL")"
 
 # 3. The archives hold the package data and the licence, and no symbolic links.
-"$BPY" - "$WORK/dist" <<'PYEOF' || fail "archive contents"
+"$BPY" - "$WORK/dist" "$ROOT" <<'PYEOF' || fail "archive contents"
 import sys, tarfile, zipfile
 from pathlib import Path
 
@@ -62,6 +62,13 @@ meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
 text = zipfile.ZipFile(whl).read(meta).decode()
 lic = [n for n in names if n.endswith("/licenses/LICENSE") or n.endswith(".dist-info/LICENSE")]
 errors = [f"wheel lacks {m}" for m in missing]
+# every compiled kernel of the source tree is in the wheel, compiled (and its .pyi stub)
+src = Path(sys.argv[2]) / "maacc_mj" / "_kernels"
+for pyx in sorted(src.glob("*.pyx")):
+    if not any(n.startswith(f"maacc_mj/_kernels/{pyx.stem}.") and n.endswith(".so") for n in names):
+        errors.append(f"wheel lacks the compiled kernel maacc_mj/_kernels/{pyx.stem} (*.so)")
+    if f"maacc_mj/_kernels/{pyx.stem}.pyi" not in names:
+        errors.append(f"wheel lacks maacc_mj/_kernels/{pyx.stem}.pyi")
 if "License-Expression: MIT" not in text:
     errors.append("wheel METADATA has no 'License-Expression: MIT'")
 if not lic:
@@ -99,6 +106,14 @@ for want in thesis_one_target_linear static_density cortes maacc_pi; do
 done
 grep -q "invalid" "$WORK/list.txt" && { cat "$WORK/list.txt" >&2; fail "a bundled scenario is invalid"; }
 say "maacc-mj list shows the bundled scenarios and controllers"
+"$VPY" - "$ROOT" <<'PYEOF' || fail "the compiled kernels"
+import importlib, sys
+from pathlib import Path
+for pyx in sorted((Path(sys.argv[1]) / "maacc_mj" / "_kernels").glob("*.pyx")):
+    mod = importlib.import_module(f"maacc_mj._kernels.{pyx.stem}")
+    assert mod.__file__.endswith(".so"), mod.__file__
+    print(f"check_wheel: kernel {pyx.stem} imports from the wheel ({Path(mod.__file__).name})")
+PYEOF
 "$WORK/venv/bin/maacc-mj" run thesis_one_target_linear --set sim.duration=5 --out OUT --no-figures --quiet \
     || fail "maacc-mj run thesis_one_target_linear"
 "$VPY" - <<'PYEOF' || fail "OUT/summary.json"

@@ -252,7 +252,8 @@ def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], con
 
 def warning_counts(data: Any) -> np.ndarray:
     """How often each MuJoCo warning has occurred in ``data`` (by ``mjtWarning``)."""
-    return np.array([w.number for w in data.warning])
+    # the list's column, one array (≈ 1 µs); iterating the seven structs costs ≈ 70 µs
+    return np.array(data.warning.number)
 
 
 def _warning_agent(world: Any, kind: int) -> int | None:

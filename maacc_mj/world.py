@@ -227,6 +227,29 @@ def agent_index(model: mujoco.MjModel, scenario, vehicle: VehicleModel | None = 
     return AgentIndex.from_model(model, scenario.agents.n, len(scenario.targets), vehicle.actuator_names)
 
 
+def _mocap_rows(data: mujoco.MjData, mocap: np.ndarray) -> Any:
+    """Where :meth:`World.advance` writes the targets' x, y each physics step
+    (``rows[...] = xy``, ``xy`` of shape (L, 2) in target order): a view of ``mocap_pos``
+    when the mocap ids are consecutive (the models :func:`build_spec` makes), a
+    :class:`_MocapScatter` otherwise; None without targets."""
+    if len(mocap) == 0:
+        return None
+    ids = np.asarray(mocap, dtype=int)
+    if np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
+        return data.mocap_pos[ids[0]:ids[0] + len(ids), :2]
+    return _MocapScatter(data.mocap_pos, ids)  # type: ignore[return-value]
+
+
+class _MocapScatter:
+    """``rows[...] = xy`` for mocap ids that are not consecutive (fancy-index assignment)."""
+
+    def __init__(self, mocap_pos: np.ndarray, ids: np.ndarray):
+        self._pos, self._ids = mocap_pos, ids
+
+    def __setitem__(self, key: Any, xy: np.ndarray) -> None:
+        self._pos[self._ids, :2] = xy
+
+
 class World:
     """A compiled MuJoCo model of one scenario and its data.
 
@@ -325,32 +348,37 @@ class World:
         mocap = self.index.mocap
         v0 = d.qvel[self.index.dof_xy]
         self.contacts.update(self.positions(), self.vehicle.reach(self, steps * dt))
-        has_targets = len(mocap) > 0
+        # views into MjData's buffers, taken once: an attribute access builds a new array
+        # object (≈ 0.3 µs), a per-step cost as large as the copy it feeds
+        qp, qv = d.qpos, d.qvel
+        mp = _mocap_rows(d, mocap)
+        step = mujoco.mj_step
         hook = self.vehicle.substep
         count = self.scenario.agents.collide
         hulls = np.zeros(steps, np.int64) if count else None
         if hook is None:
             for s in range(steps):
-                if has_targets:
-                    d.mocap_pos[mocap, :2] = tpos[s]
-                mujoco.mj_step(m, d)
-                qpos[s] = d.qpos
-                qvel[s] = d.qvel
+                if mp is not None:
+                    mp[...] = tpos[s]
+                step(m, d)
+                qpos[s] = qp
+                qvel[s] = qv
                 if count and d.ncon:
                     hulls[s] = self._hull_contacts()  # type: ignore[index]
         else:  # the vehicle's per-step hook between the force and the integration stages
             cur = self.current
             winds = None if cur is None or cur.steady else cur.current_at(ts - dt)
+            wind = m.opt.wind
             for s in range(steps):
-                if has_targets:
-                    d.mocap_pos[mocap, :2] = tpos[s]
+                if mp is not None:
+                    mp[...] = tpos[s]
                 if winds is not None:
-                    m.opt.wind[:2] = winds[s]
+                    wind[:2] = winds[s]
                 mujoco.mj_step1(m, d)
                 hook(self, s, steps)
                 mujoco.mj_step2(m, d)
-                qpos[s] = d.qpos
-                qvel[s] = d.qvel
+                qpos[s] = qp
+                qvel[s] = qv
                 if count and d.ncon:
                     hulls[s] = self._hull_contacts()  # type: ignore[index]
         if hulls is not None:

@@ -296,3 +296,19 @@ def test_mujoco_warning_blocks_in_several_threads_put_the_handler_back():
         t.join(20)
     assert got == {0: ["warning 0"], 1: ["warning 1"]}
     assert mujoco.get_mju_user_warning() is None
+
+
+def test_warning_counts_are_each_warnings_number():
+    import mujoco
+
+    from maacc_mj.guards import warning_counts
+
+    xml = "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    d.warning[2].number = 3
+    d.warning[5].number = 1
+    got = warning_counts(d)
+    np.testing.assert_array_equal(got, [w.number for w in d.warning])
+    d.warning[2].number = 4  # a copy, not a view of MjData
+    assert got[2] == 3

@@ -89,6 +89,22 @@ def test_targets_follow_their_path_every_step():
     np.testing.assert_allclose(w.data.mocap_pos[0, :2], path.state(1.0)[0])
 
 
+def test_mocap_rows_write_each_target_where_fancy_indexing_would():
+    from maacc_mj.world import _mocap_rows
+
+    sc = load_scenario("thesis_three_targets_linear")
+    w = World(sc)
+    xy = np.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]])
+    for ids in (w.index.mocap, w.index.mocap[::-1].copy()):  # consecutive: a view; reversed: scattered
+        want = w.data.mocap_pos.copy()
+        want[ids, :2] = xy
+        rows = _mocap_rows(w.data, ids)
+        rows[...] = xy
+        np.testing.assert_array_equal(w.data.mocap_pos, want)
+        w.data.mocap_pos[:] = 0.0
+    assert _mocap_rows(w.data, np.zeros(0, int)) is None
+
+
 def test_energy_accumulates_physical_work():
     w = make()
     u = np.tile([0.1, 0.0], (5, 1))

@@ -143,6 +143,8 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
         return
     A, b = workspace.halfplanes()
     tol = float(getattr(workspace, "boundary_tol", 0.0))
+    if q.ndim == 3 and len(q) > 1 and q.shape[1] and _boxes_inside(q, A, b + tol):
+        return
     qx, qy = q[..., 0], q[..., 1]
     s = np.empty(qx.shape)
     for (ax, ay), be in zip(A.tolist(), (b + tol).tolist()):  # the common case: every point inside
@@ -161,6 +163,22 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
     outside = float(worst[first])
     raise ContainmentError(source, controller, float(times[s]), int(i), p,
                            outside if np.isfinite(outside) else np.inf, speed_bound)
+
+
+def _boxes_inside(q: np.ndarray, A: np.ndarray, bound: np.ndarray) -> bool:
+    """True when every agent's bounding box over the steps of ``q`` (steps, n, 2) lies inside
+    every half-plane ``a·p ≤ bound``, computed as :func:`check_containment` computes a·p (x·aₓ,
+    plus y·a_y): then so does every point, exactly, since rounded products and sums are
+    monotone, and the per-point test can be skipped (n boxes instead of steps·n points)."""
+    lo, hi = q.min(axis=0), q.max(axis=0)  # (n, 2); NaN stays NaN and fails below
+    for (ax, ay), be in zip(A.tolist(), bound.tolist()):
+        cx = hi[:, 0] if ax >= 0 else lo[:, 0]  # the corner where a·p is largest
+        cy = hi[:, 1] if ay >= 0 else lo[:, 1]
+        s = cx * ax
+        s += cy * ay
+        if not s.max() <= be:
+            return False
+    return True
 
 
 def _check_land(water: Any, q: np.ndarray, times: np.ndarray, controller: str, speed_bound: float | None,

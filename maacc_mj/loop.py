@@ -307,7 +307,7 @@ class ClosedLoop:
         if self.truncated:
             raise RuntimeError(f"episode is over (t = {self.t:.3f} s = sim.duration); call reset()")
         log = self.simulate(self.dt)
-        check_containment(self.scenario.workspace, log.qpos[:, self.world.index.qpos_xy], log.t,
+        check_containment(self.scenario.workspace, self.world.index.positions_of_steps(log.qpos), log.t,
                           self.commander, self.speed_bound, self.scenario.source)
         self.k += 1
         for h in self._advance_hooks:

@@ -594,7 +594,7 @@ class SafetyLayer:
         import time
 
         t0 = time.perf_counter()
-        qp = log.qpos[:, loop.world.index.qpos_xy].reshape(len(log.t), self.n, 2)
+        qp = loop.world.index.positions_of_steps(log.qpos).reshape(len(log.t), self.n, 2)
         self._sep_k(loop, loop.k, qp)
         self.metrics_time += time.perf_counter() - t0
         hc = getattr(log, "hull_contacts", None)

@@ -259,6 +259,49 @@ def test_containment_check_names_the_first_point_beyond_the_tolerance():
     assert (info.value.t, info.value.agent) == (0.0, 3)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_containment_bounding_boxes_decide_as_every_point_does(seed, monkeypatch):
+    """Trajectories that graze the edges of a rotated convex polygon (some within the
+    tolerance, some just beyond it, some NaN): the check, which first tests each agent's
+    bounding box, decides as the per-point test alone (the box test switched off) does."""
+    from maacc_mj import guards
+    from maacc_mj.geometry import Workspace
+    from maacc_mj.guards import check_containment
+
+    def outcome():
+        try:
+            check_containment(ws, q, times, "lloyd")
+        except ContainmentError as e:
+            return (e.t, e.agent, e.outside)
+        return None
+
+    rng = np.random.default_rng(seed)
+    ang = np.linspace(0, 2 * np.pi, 7)[:-1] + 0.3
+    ws = Workspace(np.column_stack([np.cos(ang), np.sin(ang)]).tolist())
+    A, b = ws.halfplanes()
+    steps, n = 40, 30
+    q = rng.uniform(-0.5, 0.5, (steps, n, 2))
+    times = np.arange(steps) * 0.01
+    if seed % 3:  # put some points exactly on, within and beyond the tolerance of an edge
+        k = rng.integers(len(A), size=5)
+        for j, kk in enumerate(k):
+            s, i = rng.integers(steps), rng.integers(n)
+            base = q[s, i] - (A[kk] @ q[s, i] - b[kk]) * A[kk]  # on the edge's line
+            q[s, i] = base + A[kk] * ws.boundary_tol * (0.5, 1.0, 1.5, 3.0, -1.0)[j]
+    if seed == 5:
+        q[7, 3] = np.nan
+    got = outcome()
+    with monkeypatch.context() as mp:
+        mp.setattr(guards, "_boxes_inside", lambda *a: False)
+        want = outcome()
+    assert got == want
+    inside = q.copy()  # the same points pulled well inside: the boxes decide, nothing raises
+    inside *= 0.5
+    inside[np.isnan(inside)] = 0.0
+    assert guards._boxes_inside(inside, A, b + ws.boundary_tol)
+    check_containment(ws, inside, times, "lloyd")
+
+
 def test_mujoco_warning_blocks_in_several_threads_put_the_handler_back():
     """MuJoCo's warning handler is process-wide: blocks overlapping in threads (a sweep on a
     thread pool) must neither mix up their warnings nor leave a block's handler installed.

@@ -105,6 +105,43 @@ def test_mocap_rows_write_each_target_where_fancy_indexing_would():
     assert _mocap_rows(w.data, np.zeros(0, int)) is None
 
 
+def test_positions_of_steps_are_the_gathered_positions():
+    from maacc_mj.vehicles.index import AgentIndex
+
+    w = make()
+    w.command(np.tile([0.05, -0.02], (5, 1)))
+    log = w.advance(0.2)
+    view = w.index.positions_of_steps(log.qpos)
+    np.testing.assert_array_equal(view, log.qpos[:, w.index.qpos_xy])
+    assert not view.flags.writeable and np.shares_memory(view, log.qpos)
+    odd = AgentIndex(**{**w.index.__dict__, "qpos_xy": w.index.qpos_xy[::-1].copy()})  # not strided
+    np.testing.assert_array_equal(odd.positions_of_steps(log.qpos), log.qpos[:, odd.qpos_xy])
+
+
+@pytest.mark.parametrize("overrides", [{}, {"agents.max_force": 0.02}])
+def test_holonomic_energy_account_is_the_reference_formula(overrides):
+    """The accounting on (steps, 2n) rows gives, bit for bit, the (steps, n, 2) formula:
+    F = kv (u − v_{k+1}) clipped to the force range, ∫|F·v_mid| dt and ∫‖F‖² dt."""
+    sc = load_scenario("thesis_one_target_linear").with_overrides(overrides)
+    w = World(sc)
+    w.command(np.random.default_rng(1).normal(0.0, 0.2, (5, 2)))
+    v0 = w.velocities().copy()
+    work0, fsq0 = w.energy.work.copy(), w.energy.force_sq.copy()
+    log = w.advance(0.5)
+    veh = w.vehicle
+    ctrl = w.data.ctrl[w.index.actuators]
+    v = log.qvel[:, w.index.dof_xy]
+    f = veh._kv * (ctrl[None] - v)
+    if veh._flim is not None:
+        f = np.clip(f, -veh._flim, veh._flim)
+    assert (veh._flim is not None) == bool(overrides)
+    v_mid = 0.5 * (v + np.concatenate([v0[None], v[:-1]], axis=0))
+    dt = w.model.opt.timestep
+    np.testing.assert_array_equal(log.agent_forces, f)
+    np.testing.assert_array_equal(w.energy.work, work0 + np.abs((f * v_mid).sum(axis=2)).sum(axis=0) * dt)
+    np.testing.assert_array_equal(w.energy.force_sq, fsq0 + (f * f).sum(axis=2).sum(axis=0) * dt)
+
+
 def test_energy_accumulates_physical_work():
     w = make()
     u = np.tile([0.1, 0.0], (5, 1))

@@ -104,14 +104,25 @@ class Holonomic(VehicleModel):
         # step is kv (u − v_{k+1}) (clamped to forcerange), not the kv (u − v_k) that
         # actuator_force reports. With it and the step's mean velocity, ∫F·v dt equals the
         # kinetic energy gained exactly (tested).
-        ctrl = world.data.ctrl[world.index.actuators]
-        v = log.qvel[:, world.index.dof_xy]
-        f = self._kv * (ctrl[None] - v)
+        # The same arithmetic on (steps, 2n) rows [x0, y0, x1, y1, ...]: NumPy broadcasts
+        # (n, 2) against (steps, n, 2) with an inner loop of length 2 (≈ 10× slower at
+        # n = 1000), and a sum over a length-2 axis is the same a_x + a_y as adding the
+        # even and odd columns.
+        ctrl = world.data.ctrl[world.index.actuators].reshape(-1)
+        steps = len(log.qvel)
+        v = log.qvel[:, world.index.dof_xy].reshape(steps, -1)
+        f = self._kv.reshape(-1) * (ctrl - v)
         if self._flim is not None:
-            f = np.clip(f, -self._flim, self._flim)
-        v_prev = np.concatenate([log.v0[None], v[:-1]], axis=0)
-        v_mid = 0.5 * (v + v_prev)
+            lim = self._flim.reshape(-1)
+            f = np.clip(f, -lim, lim)
+        v_mid = np.empty_like(v)  # ½ (v_k + v_{k−1}), v_{−1} = v0
+        np.add(v[1:], v[:-1], out=v_mid[1:])
+        if steps:
+            np.add(v[0], log.v0.reshape(-1), out=v_mid[0])
+        v_mid *= 0.5
         dt = world.model.opt.timestep
-        world.energy.work += np.abs((f * v_mid).sum(axis=2)).sum(axis=0) * dt
-        world.energy.force_sq += (f * f).sum(axis=2).sum(axis=0) * dt
-        return f
+        p = f * v_mid
+        world.energy.work += np.abs(p[:, 0::2] + p[:, 1::2]).sum(axis=0) * dt
+        f2 = f * f
+        world.energy.force_sq += (f2[:, 0::2] + f2[:, 1::2]).sum(axis=0) * dt
+        return f.reshape(steps, -1, 2)

@@ -81,9 +81,38 @@ class AgentIndex:
         """(n, 2) agent positions from one qpos (nq,), or (S, n, 2) from a trace (S, nq)."""
         return np.asarray(qpos)[..., self.qpos_xy]
 
+    def positions_of_steps(self, qpos: np.ndarray) -> np.ndarray:
+        """(S, n, 2) agent positions of a block of qpos rows (S, nq), read-only: a strided view
+        (no copy) when the slides sit at ``offset + stride·i`` and ``+ 1`` in every row (the
+        models the package builds), else :meth:`positions`'s copy."""
+        q = np.asarray(qpos)
+        lay = _regular_pairs(self.qpos_xy)
+        if lay is None or q.ndim != 2 or q.dtype != np.float64 or not q.flags.c_contiguous or len(q) == 0:
+            return self.positions(q)
+        off, stride = lay
+        n = len(self.qpos_xy)
+        out = np.lib.stride_tricks.as_strided(q[:, off:], shape=(len(q), n, 2),
+                                              strides=(q.strides[0], stride * q.itemsize, q.itemsize),
+                                              writeable=False)
+        return out
+
     def headings(self, qpos: np.ndarray) -> np.ndarray:
         """(n,) yaw angles (rad) from one qpos, or (S, n) from a trace."""
         return np.asarray(qpos)[..., self.qpos_yaw]
 
     def velocities(self, qvel: np.ndarray) -> np.ndarray:
         return np.asarray(qvel)[..., self.dof_xy]
+
+
+def _regular_pairs(addr: np.ndarray) -> tuple[int, int] | None:
+    """(offset, stride) when ``addr`` (n, 2) is ``[offset + stride·i, offset + stride·i + 1]``
+    for every row i, else None."""
+    a = np.asarray(addr)
+    if a.ndim != 2 or a.shape[1] != 2 or len(a) == 0:
+        return None
+    off = int(a[0, 0])
+    stride = int(a[1, 0] - a[0, 0]) if len(a) > 1 else 2
+    if stride < 2:
+        return None
+    want = off + stride * np.arange(len(a))[:, None] + np.arange(2)[None]
+    return (off, stride) if np.array_equal(a, want) else None

@@ -170,10 +170,11 @@ def _boxes_inside(q: np.ndarray, A: np.ndarray, bound: np.ndarray) -> bool:
     every half-plane ``a·p ≤ bound``, computed as :func:`check_containment` computes a·p (x·aₓ,
     plus y·a_y): then so does every point, exactly, since rounded products and sums are
     monotone, and the per-point test can be skipped (n boxes instead of steps·n points)."""
-    lo, hi = q.min(axis=0), q.max(axis=0)  # (n, 2); NaN stays NaN and fails below
+    qx, qy = q[..., 0], q[..., 1]  # per column: a reduction over (steps, n, 2) views is ≈ 30× slower
+    x0, x1, y0, y1 = qx.min(axis=0), qx.max(axis=0), qy.min(axis=0), qy.max(axis=0)  # NaN fails below
     for (ax, ay), be in zip(A.tolist(), bound.tolist()):
-        cx = hi[:, 0] if ax >= 0 else lo[:, 0]  # the corner where a·p is largest
-        cy = hi[:, 1] if ay >= 0 else lo[:, 1]
+        cx = x1 if ax >= 0 else x0  # the corner where a·p is largest
+        cy = y1 if ay >= 0 else y0
         s = cx * ax
         s += cy * ay
         if not s.max() <= be:

@@ -12,14 +12,29 @@ renderer and the test helpers find agents through one
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from .base import VEHICLES, VehicleModel, get_vehicle, register_vehicle, vehicle_names
 from .holonomic import Holonomic, HolonomicParams
 from .index import AgentIndex
-from .otter import OTTER, Otter, OtterHull, OtterParams
+
+if TYPE_CHECKING:
+    from .otter import OTTER, Otter, OtterHull, OtterParams
+
+#: the Otter's names, imported when first used (maacc_mj.vehicles.base.LAZY_VEHICLES)
+_OTTER_NAMES = ("OTTER", "Otter", "OtterHull", "OtterParams")
 
 __all__ = ["VEHICLES", "VehicleModel", "get_vehicle", "register_vehicle", "vehicle_names",
            "Holonomic", "HolonomicParams", "AgentIndex", "Otter", "OtterHull", "OtterParams", "OTTER",
            "open_loop"]
+
+
+def __getattr__(name: str):
+    if name in _OTTER_NAMES:
+        from . import otter
+
+        return getattr(otter, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def open_loop(*args, **kwargs):

@@ -20,8 +20,16 @@ def hull_contacts(collide: bool) -> tuple[int, int]:
     return HULL_BIT, (WALL_BIT | HULL_BIT) if collide else WALL_BIT
 
 
-#: name → vehicle model class, filled by :func:`register_vehicle`
+#: name → vehicle model class, filled by :func:`register_vehicle` (look models up with
+#: :func:`get_vehicle`: the built-in models of :data:`LAZY_VEHICLES` register when first asked for)
 VEHICLES: dict[str, type["VehicleModel"]] = {}
+
+#: built-in models whose module is imported the first time :func:`get_vehicle` is asked for them
+#: (name → module): the Otter's hydrodynamics, autopilot and environment are ≈ 12 ms of import
+#: that a run of any other model does not need
+LAZY_VEHICLES: dict[str, str] = {"otter": "maacc_mj.vehicles.otter"}
+#: the built-in names first, in this order, in :func:`vehicle_names`
+_BUILTIN_ORDER = ("holonomic", "otter")
 
 
 class VehicleModel:
@@ -158,11 +166,17 @@ def register_vehicle(cls: _V) -> _V:
 
 
 def vehicle_names() -> tuple[str, ...]:
-    return tuple(VEHICLES)
+    """Every selectable model: the built-in ones (imported or not yet), then the registered."""
+    builtin = [k for k in _BUILTIN_ORDER if k in VEHICLES or k in LAZY_VEHICLES]
+    return (*builtin, *(k for k in VEHICLES if k not in builtin))
 
 
 def get_vehicle(name: str) -> type[VehicleModel]:
+    if name not in VEHICLES and name in LAZY_VEHICLES:
+        import importlib
+
+        importlib.import_module(LAZY_VEHICLES[name])  # registers it
     try:
         return VEHICLES[name]
     except KeyError:
-        raise KeyError(f"unknown vehicle {name!r}; known: {', '.join(VEHICLES)}") from None
+        raise KeyError(f"unknown vehicle {name!r}; known: {', '.join(vehicle_names())}") from None

@@ -106,23 +106,27 @@ class Holonomic(VehicleModel):
         # kinetic energy gained exactly (tested).
         # The same arithmetic on (steps, 2n) rows [x0, y0, x1, y1, ...]: NumPy broadcasts
         # (n, 2) against (steps, n, 2) with an inner loop of length 2 (≈ 10× slower at
-        # n = 1000), and a sum over a length-2 axis is the same a_x + a_y as adding the
-        # even and odd columns.
+        # n = 1000), and a sum over a length-2 axis is the same a_x + a_y as adding the even
+        # and odd columns. In place where the values allow: at n = 1000 every temporary is
+        # 1.6 MB of fresh pages.
         ctrl = world.data.ctrl[world.index.actuators].reshape(-1)
         steps = len(log.qvel)
         v = log.qvel[:, world.index.dof_xy].reshape(steps, -1)
-        f = self._kv.reshape(-1) * (ctrl - v)
+        f = np.subtract(ctrl, v)
+        f *= self._kv.reshape(-1)  # kv (u − v)
         if self._flim is not None:
             lim = self._flim.reshape(-1)
-            f = np.clip(f, -lim, lim)
+            np.clip(f, -lim, lim, out=f)
         v_mid = np.empty_like(v)  # ½ (v_k + v_{k−1}), v_{−1} = v0
         np.add(v[1:], v[:-1], out=v_mid[1:])
         if steps:
             np.add(v[0], log.v0.reshape(-1), out=v_mid[0])
         v_mid *= 0.5
         dt = world.model.opt.timestep
-        p = f * v_mid
-        world.energy.work += np.abs(p[:, 0::2] + p[:, 1::2]).sum(axis=0) * dt
-        f2 = f * f
-        world.energy.force_sq += (f2[:, 0::2] + f2[:, 1::2]).sum(axis=0) * dt
+        p = np.multiply(f, v_mid, out=v_mid)  # F·v per axis
+        pair = p[:, 0::2] + p[:, 1::2]
+        world.energy.work += np.abs(pair, out=pair).sum(axis=0) * dt
+        f2 = np.multiply(f, f, out=p)
+        np.add(f2[:, 0::2], f2[:, 1::2], out=pair)
+        world.energy.force_sq += pair.sum(axis=0) * dt
         return f.reshape(steps, -1, 2)

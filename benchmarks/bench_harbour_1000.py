@@ -1,7 +1,8 @@
 """``harbour_1000`` end to end: every controller for the scenario's 150 s, no video.
 
-For each controller: wall time of ``maacc_mj.runner.run``, and where it went — the physics
-(``World.advance``: MuJoCo steps plus the per-substep Python), the partition
+For each controller: wall time of ``maacc_mj.runner.run``, the time inside its ``mj_step``
+calls (MuJoCo alone: the floor of the run, and the wall time's ratio to it), and where the
+rest went — the physics (``World.advance``: MuJoCo steps plus the per-substep Python), the partition
 (``compute_coverage``, every call the loop makes), the controller's ``act`` — with H_norm at
 the start, a quarter, half way and the end, in how many control periods it fell (the threats
 move) and by how much at most, and whether every agent stayed inside Ω at every recorded instant.
@@ -16,6 +17,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -43,8 +45,9 @@ def timed(spent: dict[str, float], key: str, fn):
 def one(controller: str, duration: float) -> dict:
     sc = load_scenario("harbour_1000").with_overrides({"sim.duration": duration})
     spent: dict[str, float] = defaultdict(float)
-    saved = (World.advance, loop_mod.compute_coverage, runner_mod.controller_act)
+    saved = (World.advance, loop_mod.compute_coverage, runner_mod.controller_act, mujoco.mj_step)
     World.advance = timed(spent, "physics", World.advance)  # type: ignore[method-assign]
+    mujoco.mj_step = timed(spent, "mujoco", mujoco.mj_step)  # MuJoCo alone: the floor
     loop_mod.compute_coverage = timed(spent, "partition", loop_mod.compute_coverage)
     runner_mod.controller_act = timed(spent, "act", runner_mod.controller_act)
     try:
@@ -52,7 +55,7 @@ def one(controller: str, duration: float) -> dict:
         res = run(sc, controller, progress=False)
         wall = time.perf_counter() - t0
     finally:
-        World.advance, loop_mod.compute_coverage, runner_mod.controller_act = saved  # type: ignore[method-assign]
+        World.advance, loop_mod.compute_coverage, runner_mod.controller_act, mujoco.mj_step = saved  # type: ignore[method-assign]
     H = np.asarray(res.metrics["H_norm"])
     pos = np.asarray(res.metrics["positions"])
     dH = np.diff(H)
@@ -70,13 +73,16 @@ def main() -> None:
     print()
     print(f"`harbour_1000`, {args.duration:g} s, no video:")
     print()
-    print("| controller | wall | physics (`World.advance`) | partition (`compute_coverage`) | `act` | rest "
+    print("| controller | wall | MuJoCo alone (`mj_step`) | wall / MuJoCo | physics (`World.advance`) "
+          "| partition (`compute_coverage`) | `act` | rest "
           "| H_norm 0, ¼, ½, end | periods where H_norm fell (largest fall) | inside Ω |")
-    print("|---|---:|---:|---:|---:|---:|---|---|---|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---|---|---|")
     for c in args.controllers.split(","):
         r = one(c, args.duration)
         rest = r["wall"] - r.get("physics", 0) - r.get("partition", 0) - r.get("act", 0)
-        print(f"| {c} | {r['wall']:.1f} s | {r.get('physics', 0):.1f} s | {r.get('partition', 0):.1f} s "
+        mj = r.get("mujoco", 0.0)
+        print(f"| {c} | {r['wall']:.1f} s | {mj:.1f} s | {r['wall'] / mj if mj else float('nan'):.2f} "
+              f"| {r.get('physics', 0):.1f} s | {r.get('partition', 0):.1f} s "
               f"| {r.get('act', 0):.1f} s | {rest:.1f} s | {', '.join(f'{h:.3f}' for h in r['H'])} "
               f"| {r['falls']} of {r['steps']} ({r['worst_fall']:.1e}) | {'yes' if r['inside'] else 'no'} |",
               flush=True)

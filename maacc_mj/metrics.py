@@ -150,14 +150,29 @@ def first_time_below(t: np.ndarray, err: np.ndarray, threshold: float) -> float 
 
 def _versions() -> dict[str, str]:
     import platform
+    import sys
 
     import mujoco
-    import scipy
 
     from . import __version__
 
     return {"maacc_mj": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
-            "scipy": scipy.__version__, "python": platform.python_version()}
+            "scipy": _scipy_version(sys.modules.get("scipy")), "python": platform.python_version()}
+
+
+def _scipy_version(imported: Any = None) -> str:
+    """SciPy's version: the module's when it is imported, else its installed distribution's
+    (a run on convex water never imports SciPy, ≈ 20 ms for one string)."""
+    if imported is not None:
+        return str(imported.__version__)
+    from importlib import metadata
+
+    try:
+        return metadata.version("scipy")
+    except metadata.PackageNotFoundError:  # not installed as a distribution: import it
+        import scipy
+
+        return str(scipy.__version__)
 
 
 #: A summary metric: ``(scenario, metrics arrays, world) -> {key: JSON value}``, merged into

@@ -130,11 +130,12 @@ REQUIREMENTS = {"centroids": "the centroid error (c_i − p_i, geodesically p_i 
 def check_supported(ctrl: Any, cname: str, scenario: Scenario) -> None:
     """Refuse, before the run, a controller whose law cannot be posed on the geodesic
     partition of non-convex water (naming it and what is missing); convex water: nothing."""
-    from .geodesic import PROVIDES
     from .harbour import is_harbour
 
     if not is_harbour(scenario.workspace):
         return
+    from .geodesic import PROVIDES  # (with SciPy and Shapely: not imported for convex water)
+
     need = tuple(getattr(ctrl, "requires", ("centroids",)))
     missing = [r for r in need if r not in PROVIDES]
     if missing:

@@ -62,6 +62,8 @@ class StaticPath:
     """q̄(t) = q̄₀."""
 
     kind: ClassVar[str] = "static"
+    #: positions(ts)[i] is state(ts[i])[0] bit for bit (the same arithmetic, elementwise)
+    positions_are_states: ClassVar[bool] = True
     start: tuple[float, float] = key("point")
 
     def positions(self, ts: np.ndarray) -> np.ndarray:
@@ -77,6 +79,7 @@ class LinearPath:
     """q̄(t) = q̄₀ + v t."""
 
     kind: ClassVar[str] = "linear"
+    positions_are_states: ClassVar[bool] = True
     start: tuple[float, float] = key("point")
     velocity: tuple[float, float] = key("point", (0.0, 0.0), doc="m/s")
 
@@ -178,7 +181,10 @@ class BoundedPath:
         # at most MAX_SAMPLES samples (a long horizon is sampled more coarsely, not in gigabytes)
         resolution = max(resolution, horizon / BoundedPath.MAX_SAMPLES)
         ts = np.arange(0.0, horizon + resolution, resolution)
-        pos = np.array([inner.state(float(t))[0] for t in ts])
+        if getattr(inner, "positions_are_states", False):  # one call instead of one per sample
+            pos = inner.positions(ts)
+        else:  # e.g. a sine: NumPy's vectorised sin may differ from the scalar one in the last bit
+            pos = np.array([inner.state(float(t))[0] for t in ts])
         inside = contains(pos)
         # A target may start on the boundary; it "leaves" only once it has been inside.
         first_in = np.argmax(inside) if inside.any() else len(ts)

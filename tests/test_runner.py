@@ -162,3 +162,11 @@ def test_same_seed_writes_identical_metrics_files(short, tmp_path):
     run(short, out_dir=tmp_path / "a", progress=False)
     run(short, out_dir=tmp_path / "b", progress=False)
     assert (tmp_path / "a" / "metrics.npz").read_bytes() == (tmp_path / "b" / "metrics.npz").read_bytes()
+
+
+def test_summary_scipy_version_without_importing_scipy_is_scipys_own():
+    import scipy
+
+    from maacc_mj.metrics import _scipy_version
+
+    assert _scipy_version() == _scipy_version(scipy) == scipy.__version__

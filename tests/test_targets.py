@@ -29,6 +29,15 @@ def test_vectorized_positions_match_states(path):
     np.testing.assert_allclose(path.positions(ts), [path.state(t)[0] for t in ts], atol=1e-14)
 
 
+@pytest.mark.parametrize("path", [p for p in PATHS if getattr(p, "positions_are_states", False)],
+                         ids=lambda p: type(p).__name__)
+def test_positions_are_states_bit_for_bit_where_declared(path):
+    """The paths whose bounded exit is sampled with one positions() call say so only when
+    it is state() exactly, at every sample of a bound's grid."""
+    ts = np.arange(0.0, 150.05, 0.05)
+    np.testing.assert_array_equal(path.positions(ts), [path.state(float(t))[0] for t in ts])
+
+
 def test_waypoints_hold_at_the_end():
     p = WaypointPath((0.0, 0.0), ((1.0, 0.0),), 0.1)
     np.testing.assert_allclose(p.state(5.0)[0], [0.5, 0.0])

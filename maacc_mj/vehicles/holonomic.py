@@ -99,6 +99,17 @@ class Holonomic(VehicleModel):
         stiff = self.params.kv * physics_step / self.params.mass
         return super().containment_speed(physics_step) / max(1.0, stiff)
 
+    def _scratch(self, steps: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`account`'s work buffers for (steps, width) rows, kept while the shape holds.
+        Column-major, as NumPy lays out ``qvel[:, dof_xy]``: the sums over the steps then run
+        along contiguous columns (pairwise), as they always have (the pinned energies)."""
+        buf = getattr(self, "_buffers", None)
+        if buf is None or buf[0].shape != (steps, width):
+            buf = (np.empty((steps, width), order="F"), np.empty((steps, width), order="F"),
+                   np.empty((steps, width // 2), order="F"))
+            self._buffers = buf
+        return buf
+
     def account(self, world: "World", log: "StepArrays") -> np.ndarray:
         # implicitfast integrates the velocity servo implicitly: the force it applies over a
         # step is kv (u − v_{k+1}) (clamped to forcerange), not the kv (u − v_k) that
@@ -107,24 +118,24 @@ class Holonomic(VehicleModel):
         # The same arithmetic on (steps, 2n) rows [x0, y0, x1, y1, ...]: NumPy broadcasts
         # (n, 2) against (steps, n, 2) with an inner loop of length 2 (≈ 10× slower at
         # n = 1000), and a sum over a length-2 axis is the same a_x + a_y as adding the even
-        # and odd columns. In place where the values allow: at n = 1000 every temporary is
-        # 1.6 MB of fresh pages.
+        # and odd columns. The temporaries live in buffers kept between calls: at n = 1000
+        # each is 1.6 MB, and fresh pages (page faults) cost more than the arithmetic.
         ctrl = world.data.ctrl[world.index.actuators].reshape(-1)
         steps = len(log.qvel)
-        v = log.qvel[:, world.index.dof_xy].reshape(steps, -1)
-        f = np.subtract(ctrl, v)
+        v, v_mid, pair = self._scratch(steps, ctrl.size)
+        np.take(log.qvel, world.index.dof_xy.reshape(-1), axis=1, out=v)
+        f = np.subtract(ctrl, v)  # returned (the log keeps it): a new array, column-major as v
         f *= self._kv.reshape(-1)  # kv (u − v)
         if self._flim is not None:
             lim = self._flim.reshape(-1)
             np.clip(f, -lim, lim, out=f)
-        v_mid = np.empty_like(v)  # ½ (v_k + v_{k−1}), v_{−1} = v0
-        np.add(v[1:], v[:-1], out=v_mid[1:])
+        np.add(v[1:], v[:-1], out=v_mid[1:])  # ½ (v_k + v_{k−1}), v_{−1} = v0
         if steps:
             np.add(v[0], log.v0.reshape(-1), out=v_mid[0])
         v_mid *= 0.5
         dt = world.model.opt.timestep
         p = np.multiply(f, v_mid, out=v_mid)  # F·v per axis
-        pair = p[:, 0::2] + p[:, 1::2]
+        np.add(p[:, 0::2], p[:, 1::2], out=pair)
         world.energy.work += np.abs(pair, out=pair).sum(axis=0) * dt
         f2 = np.multiply(f, f, out=p)
         np.add(f2[:, 0::2], f2[:, 1::2], out=pair)

@@ -132,6 +132,11 @@ class ActTimeout(BaseException):
 
 # --------------------------------------------------------------------------- containment
 
+#: :func:`check_containment` first tests each agent's bounding box from this many agents on
+#: (for a few agents the per-point pass over steps·n points is cheaper than the boxes' reductions)
+BOX_MIN_AGENTS = 32
+
+
 def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, controller: str,
                       speed_bound: float | None = None, source: str = "<scenario>") -> None:
     """Raise :class:`ContainmentError` for the first (time, agent) of ``positions``
@@ -143,7 +148,7 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
         return
     A, b = workspace.halfplanes()
     tol = float(getattr(workspace, "boundary_tol", 0.0))
-    if q.ndim == 3 and len(q) > 1 and q.shape[1] and _boxes_inside(q, A, b + tol):
+    if q.ndim == 3 and len(q) > 1 and q.shape[1] >= BOX_MIN_AGENTS and _boxes_inside(q, A, b + tol):
         return
     qx, qy = q[..., 0], q[..., 1]
     s = np.empty(qx.shape)

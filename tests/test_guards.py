@@ -279,7 +279,7 @@ def test_containment_bounding_boxes_decide_as_every_point_does(seed, monkeypatch
     ang = np.linspace(0, 2 * np.pi, 7)[:-1] + 0.3
     ws = Workspace(np.column_stack([np.cos(ang), np.sin(ang)]).tolist())
     A, b = ws.halfplanes()
-    steps, n = 40, 30
+    steps, n = 40, guards.BOX_MIN_AGENTS + 8  # enough agents for the boxes to be tried
     q = rng.uniform(-0.5, 0.5, (steps, n, 2))
     times = np.arange(steps) * 0.01
     if seed % 3:  # put some points exactly on, within and beyond the tolerance of an edge

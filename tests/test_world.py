@@ -106,15 +106,20 @@ def test_mocap_rows_write_each_target_where_fancy_indexing_would():
 
 
 def test_positions_of_steps_are_the_gathered_positions():
-    from maacc_mj.vehicles.index import AgentIndex
+    import dataclasses
+
+    from maacc_mj.vehicles.index import VIEW_MIN_SIZE
 
     w = make()
     w.command(np.tile([0.05, -0.02], (5, 1)))
-    log = w.advance(0.2)
+    log = w.advance(2.0)
+    assert log.qpos.size >= VIEW_MIN_SIZE
     view = w.index.positions_of_steps(log.qpos)
     np.testing.assert_array_equal(view, log.qpos[:, w.index.qpos_xy])
     assert not view.flags.writeable and np.shares_memory(view, log.qpos)
-    odd = AgentIndex(**{**w.index.__dict__, "qpos_xy": w.index.qpos_xy[::-1].copy()})  # not strided
+    small = log.qpos[:10]  # a small block: the gathered copy
+    np.testing.assert_array_equal(w.index.positions_of_steps(small), small[:, w.index.qpos_xy])
+    odd = dataclasses.replace(w.index, qpos_xy=w.index.qpos_xy[::-1].copy())  # not strided
     np.testing.assert_array_equal(odd.positions_of_steps(log.qpos), log.qpos[:, odd.qpos_xy])
 
 

@@ -27,6 +27,11 @@ def _ids(model: "mujoco.MjModel", obj: Any, names: Sequence[str]) -> np.ndarray:
     return out
 
 
+#: :meth:`AgentIndex.positions_of_steps` returns a view for qpos blocks of at least this many
+#: numbers (below, NumPy's gather is faster than assembling a strided view)
+VIEW_MIN_SIZE = 4096
+
+
 @dataclass(frozen=True)
 class AgentIndex:
     """Addresses of the agents' state and actuators, and of the targets' mocap bodies.
@@ -86,8 +91,13 @@ class AgentIndex:
         (no copy) when the slides sit at ``offset + stride·i`` and ``+ 1`` in every row (the
         models the package builds), else :meth:`positions`'s copy."""
         q = np.asarray(qpos)
-        lay = _regular_pairs(self.qpos_xy)
-        if lay is None or q.ndim != 2 or q.dtype != np.float64 or not q.flags.c_contiguous or len(q) == 0:
+        if q.ndim != 2 or q.size < VIEW_MIN_SIZE or q.dtype != np.float64 or not q.flags.c_contiguous:
+            return self.positions(q)  # small blocks: the gather is cheaper than building a view
+        lay = self.__dict__.get("_xy_layout", False)
+        if lay is False:  # computed once per index (not a field: equality and hashing ignore it)
+            lay = _regular_pairs(self.qpos_xy)
+            object.__setattr__(self, "_xy_layout", lay)
+        if lay is None:
             return self.positions(q)
         off, stride = lay
         n = len(self.qpos_xy)

@@ -9,6 +9,9 @@ hits them alike: the bare process (``import mujoco``, load the scenario's compil
 its XML, 30 000 ``mj_step``), then ``maacc-mj run thesis_one_target_linear`` without figures,
 with figures (drawn in background processes: the default) and with the figures drawn in the
 same process after the run (the previous behaviour); each with its ratio to the bare process.
+The processes run with Python's bytecode cache on (in a temporary folder), as an installed
+package would, whatever ``PYTHONDONTWRITEBYTECODE`` says; ``--baseline`` adds the same commands
+on another source tree.
 """
 from __future__ import annotations
 
@@ -78,16 +81,23 @@ def command_table(repeat: int, baseline: str | None = None) -> None:
                                                                     "--quiet", "--out", str(tmp / "b")],
         f"maacc-mj run {name}, then the figures in the same process": [py, "-c", INLINE_FIGURES, str(tmp / "c")],
     }
-    envs = {k: None for k in cases}
-    if baseline:  # the same commands on another source tree (e.g. before a change), interleaved
-        import os
+    import os
 
-        env = {**os.environ, "PYTHONPATH": baseline}
+    # bytecode cached, as for an installed package: with PYTHONDONTWRITEBYTECODE set, every
+    # process would compile the package's sources again (≈ 0.13 s); the cache goes to a
+    # temporary folder, not into the source trees, and a first untimed round fills it
+    cached = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cached["PYTHONPYCACHEPREFIX"] = str(tmp / "pycache")
+    envs: dict[str, dict[str, str]] = {k: cached for k in cases}
+    if baseline:  # the same commands on another source tree (e.g. before a change), interleaved
+        env = {**cached, "PYTHONPATH": baseline}
         for label, cmd in list(cases.items())[1:]:
             cases[f"{label} [baseline]"] = cmd
             envs[f"{label} [baseline]"] = env
     best = {k: float("inf") for k in cases}
     cpu = {k: float("inf") for k in cases}
+    for label, cmd in cases.items():  # untimed: fills the bytecode cache
+        subprocess.run(cmd, check=True, capture_output=True, env=envs[label], cwd=tmp)
     for _ in range(repeat):
         for label, cmd in cases.items():
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)

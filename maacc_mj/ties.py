@@ -32,6 +32,9 @@ SEPARATION_REL = 1e-6
 MAX_PASSES = 8
 #: all pairs with NumPy up to this many generators, a k-d tree above
 _ALL_PAIRS_MAX = 256
+#: :func:`_apart` gives up (the k-d tree decides) when more than this many points share one
+#: column of width 2 ε (e.g. a grid's column of identical x)
+_APART_ROUNDS = 16
 #: up to this many generators the no-tie check is a Python loop (cheaper than NumPy's set-up)
 _SMALL = 12
 
@@ -45,6 +48,8 @@ def close_pairs(p: np.ndarray, eps: float) -> np.ndarray:
         d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=-1)
         i, j = np.nonzero(np.triu(d2 < eps * eps, k=1))
         return np.stack([i, j], axis=1).astype(np.intp)
+    if _apart(p, eps):  # the common case: no k-d tree (≈ 0.1 ms instead of ≈ 0.5 ms at n = 1000)
+        return np.zeros((0, 2), dtype=np.intp)
     from scipy.spatial import cKDTree
 
     pairs = cKDTree(p).query_pairs(eps, output_type="ndarray")
@@ -52,6 +57,24 @@ def close_pairs(p: np.ndarray, eps: float) -> np.ndarray:
         return np.zeros((0, 2), dtype=np.intp)
     pairs = np.sort(pairs, axis=1)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))].astype(np.intp)
+
+
+def _apart(p: np.ndarray, eps: float) -> bool:
+    """True when no two points of ``p`` can be within ``eps``: every pair is more than 2 eps
+    apart in x or in y (a margin no rounding of a distance can cross). Pairs closer than
+    2 eps in x are found by sorting x; each is then tested in y."""
+    order = np.argsort(p[:, 0], kind="stable")
+    xs, ys = p[order, 0], p[order, 1]
+    if not (np.isfinite(xs).all() and np.isfinite(ys).all()):
+        return False
+    span = 2.0 * eps
+    for j in range(1, min(len(xs), _APART_ROUNDS + 1)):
+        near = np.flatnonzero(xs[j:] - xs[:-j] <= span)  # sorted: pairs (i, i + j) close in x
+        if near.size == 0:
+            return True  # pairs further apart in the sorted order are further apart in x
+        if (np.abs(ys[near + j] - ys[near]) <= span).any():
+            return False
+    return len(xs) <= _APART_ROUNDS  # many points in one column of width 2 eps: not decided here
 
 
 def separate_generators(positions: np.ndarray, workspace: Any, rel: float = SEPARATION_REL) -> np.ndarray:

@@ -77,3 +77,34 @@ def test_losing_every_agent_is_refused_naming_faults():
         load_scenario("static_density", {"sim.duration": 10.0, "faults": faults})
     assert e.value.key == "faults[4]" and "last agent" in e.value.reason
     load_scenario("static_density", {"sim.duration": 10.0, "faults": faults[:4]})  # one left: fine
+
+
+@pytest.mark.parametrize("case", ["random", "near pairs", "columns", "one column"])
+def test_close_pairs_above_the_all_pairs_size_are_the_kd_trees(case):
+    """n > 256: the sorted-x pre-check that skips the k-d tree finds what the tree finds,
+    with pairs within, at and just beyond ε, generators sharing x (a grid), and one column."""
+    from scipy.spatial import cKDTree
+
+    from maacc_mj import ties
+
+    rng = np.random.default_rng(3)
+    n, eps = 600, 1e-3
+    p = rng.uniform(0.0, 10.0, (n, 2))
+    if case == "near pairs":
+        for k, f in enumerate((0.3, 0.999, 1.0, 1.001, 1.9, 2.5)):
+            d = rng.normal(size=2)
+            p[k + 1] = p[k * 7] + f * eps * d / np.linalg.norm(d)
+    elif case == "columns":
+        p[:, 0] = np.round(p[:, 0], 1)  # ≈ 6 generators per x
+    elif case == "one column":
+        p[:, 0] = 5.0
+    got = close_pairs(p, eps)
+    tree = np.sort(cKDTree(p).query_pairs(eps, output_type="ndarray"), axis=1)
+    want = tree[np.lexsort((tree[:, 1], tree[:, 0]))] if len(tree) else np.zeros((0, 2), dtype=np.intp)
+    np.testing.assert_array_equal(got, want)
+    if case == "random":
+        assert len(got) == 0 and ties._apart(p, eps)
+    if case == "near pairs":
+        assert len(got) >= 3 and not ties._apart(p, eps)
+    if case == "one column":  # more than _APART_ROUNDS share x: the tree decides
+        assert not ties._apart(p, eps)

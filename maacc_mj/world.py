@@ -343,8 +343,11 @@ class World:
         steps = int(round(duration / dt))
         ts = d.time + dt * np.arange(1, steps + 1)
         tpos = targets_positions(self.paths, ts)
-        qpos = np.empty((steps, m.nq))
-        qvel = np.empty((steps, m.nv))
+        # one allocation for both (C-contiguous halves): at n = 1000 it is ≥ 4 MiB, which NumPy
+        # asks the kernel to back with huge pages (one fault per 2 MiB, not per 4 kB page)
+        block = np.empty(steps * (m.nq + m.nv))
+        qpos = block[:steps * m.nq].reshape(steps, m.nq)
+        qvel = block[steps * m.nq:].reshape(steps, m.nv)
         mocap = self.index.mocap
         v0 = d.qvel[self.index.dof_xy]
         self.contacts.update(self.positions(), self.vehicle.reach(self, steps * dt))

@@ -132,6 +132,11 @@ class ActTimeout(BaseException):
 
 # --------------------------------------------------------------------------- containment
 
+#: :func:`check_containment` first tests each agent's bounding box from this many agents on
+#: (for a few agents the per-point pass over steps·n points is cheaper than the boxes' reductions)
+BOX_MIN_AGENTS = 32
+
+
 def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, controller: str,
                       speed_bound: float | None = None, source: str = "<scenario>") -> None:
     """Raise :class:`ContainmentError` for the first (time, agent) of ``positions``
@@ -143,6 +148,8 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
         return
     A, b = workspace.halfplanes()
     tol = float(getattr(workspace, "boundary_tol", 0.0))
+    if q.ndim == 3 and len(q) > 1 and q.shape[1] >= BOX_MIN_AGENTS and _boxes_inside(q, A, b + tol):
+        return
     qx, qy = q[..., 0], q[..., 1]
     s = np.empty(qx.shape)
     for (ax, ay), be in zip(A.tolist(), (b + tol).tolist()):  # the common case: every point inside
@@ -161,6 +168,23 @@ def check_containment(workspace: Any, positions: np.ndarray, times: np.ndarray, 
     outside = float(worst[first])
     raise ContainmentError(source, controller, float(times[s]), int(i), p,
                            outside if np.isfinite(outside) else np.inf, speed_bound)
+
+
+def _boxes_inside(q: np.ndarray, A: np.ndarray, bound: np.ndarray) -> bool:
+    """True when every agent's bounding box over the steps of ``q`` (steps, n, 2) lies inside
+    every half-plane ``a·p ≤ bound``, computed as :func:`check_containment` computes a·p (x·aₓ,
+    plus y·a_y): then so does every point, exactly, since rounded products and sums are
+    monotone, and the per-point test can be skipped (n boxes instead of steps·n points)."""
+    qx, qy = q[..., 0], q[..., 1]  # per column: a reduction over (steps, n, 2) views is ≈ 30× slower
+    x0, x1, y0, y1 = qx.min(axis=0), qx.max(axis=0), qy.min(axis=0), qy.max(axis=0)  # NaN fails below
+    for (ax, ay), be in zip(A.tolist(), bound.tolist()):
+        cx = x1 if ax >= 0 else x0  # the corner where a·p is largest
+        cy = y1 if ay >= 0 else y0
+        s = cx * ax
+        s += cy * ay
+        if not s.max() <= be:
+            return False
+    return True
 
 
 def _check_land(water: Any, q: np.ndarray, times: np.ndarray, controller: str, speed_bound: float | None,
@@ -252,7 +276,8 @@ def raise_mujoco_warnings(world: Any, before: np.ndarray, caught: list[str], con
 
 def warning_counts(data: Any) -> np.ndarray:
     """How often each MuJoCo warning has occurred in ``data`` (by ``mjtWarning``)."""
-    return np.array([w.number for w in data.warning])
+    # the list's column, one array (≈ 1 µs); iterating the seven structs costs ≈ 70 µs
+    return np.array(data.warning.number)
 
 
 def _warning_agent(world: Any, kind: int) -> int | None:

@@ -222,15 +222,17 @@ class ClosedLoop:
         self.obs = self.observe()
         return self.obs
 
-    def observe(self) -> Observation:
+    def observe(self, coverage: Any = None) -> Observation:
         """What the agents observe at t = kΔ: the measured state, the targets, and the
-        coverage quantities of that instant, through the observe hooks."""
+        coverage quantities of that instant, through the observe hooks. ``coverage``: that
+        instant's partition computed elsewhere (a batched partition of several loops, which
+        must equal ``self.coverage(self.world.positions(), self.t)``); None computes it here."""
         t = self.t
         p, v = self.world.positions(), self.world.velocities()
         tp, tv = self.world.targets(t)
         for a in (p, v, tp, tv):  # fresh arrays the loop owns: read-only at no cost
             a.flags.writeable = False
-        cov = self.partition(p, self.density(tp, tv), t)
+        cov = self.partition(p, self.density(tp, tv), t) if coverage is None else coverage
         w = self.world
         obs = Observation(t=t, positions=p, velocities=v, target_positions=tp,
                           target_velocities=tv, coverage=cov, control_period=self.dt,
@@ -300,13 +302,16 @@ class ClosedLoop:
         raise_mujoco_warnings(self.world, before, caught, self.commander, t0, self.scenario.source)
         return log
 
-    def advance(self) -> StepLog:
+    def advance(self, log: StepLog | None = None) -> StepLog:
         """One control period of physics; k += 1; the observation at the new instant is
         *not* computed (call :meth:`observe`). An agent outside Ω at any of its physics steps
-        raises :class:`~maacc_mj.guards.ContainmentError`."""
+        raises :class:`~maacc_mj.guards.ContainmentError`. ``log``: this period's physics
+        already run on this loop's world by an equivalent of :meth:`simulate` (a batched
+        stepper of several worlds, :mod:`maacc_mj.envs.batch`); None runs it here."""
         if self.truncated:
             raise RuntimeError(f"episode is over (t = {self.t:.3f} s = sim.duration); call reset()")
-        log = self.simulate(self.dt)
+        if log is None:
+            log = self.simulate(self.dt)
         check_containment(self.scenario.workspace, log.qpos[:, self.world.index.qpos_xy], log.t,
                           self.commander, self.speed_bound, self.scenario.source)
         self.k += 1
@@ -317,19 +322,30 @@ class ClosedLoop:
     def step(self, u: Any, name: str = "env action") -> StepResult:
         """apply → advance → observe, for environments: a partition that cannot be computed
         (coincident agents) ends the episode with ``failed`` instead of raising."""
+        prev, applied = self.start_step(u, name)
+        self.advance()
+        return self.finish_step(prev, applied)
+
+    def start_step(self, u: Any, name: str = "env action") -> tuple[Observation, np.ndarray]:
+        """The first part of :meth:`step`: check and apply ``u``; (the observation before the
+        step, the command as applied). Then :meth:`advance` and :meth:`finish_step`."""
         if self.obs is None:
             raise RuntimeError("call reset() before step()")
         if self.truncated:
             raise RuntimeError(f"episode is over (t = {self.t:.3f} s = sim.duration); call reset()")
-        prev = self.obs
         _, applied = self.apply(u, name)
-        self.advance()
+        return self.obs, applied
+
+    def finish_step(self, prev: Observation, applied: np.ndarray, coverage: Any = None) -> StepResult:
+        """The last part of :meth:`step`, after :meth:`advance`: observe (``coverage`` as in
+        :meth:`observe`); a partition that cannot be computed ends the episode with ``failed``."""
+        obs = prev
         try:
-            self.obs = self.observe()
+            obs = self.obs = self.observe(coverage)
             failed = None
         except ValueError as exc:  # e.g. coincident agents: no Voronoi partition
             failed = f"coverage failed at t = {self.t:.3f} s: {exc}"
-        return StepResult(self.obs if failed is None else prev, prev, applied, failed)
+        return StepResult(obs, prev, applied, failed)
 
     # ------------------------------------------------------------------ snapshots
     def snapshot(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], int]:

@@ -30,11 +30,15 @@ from .rewards import RewardConfig, RewardTerms, as_reward_fn, step_reward
 
 __all__ = ["ClosedLoop", "StepResult", "RewardConfig", "RewardTerms", "step_reward", "as_reward_fn",
            "make_gym_env", "make_parallel_env", "Renderer", "RenderingMixin", "raster_frame",
-           "resolve_scenario", "GYM_ENV_IDS", "register_envs"]
+           "resolve_scenario", "GYM_ENV_IDS", "GYM_VECTOR_ENTRY_POINTS", "register_envs"]
 
 #: Every Gymnasium id this package registers → its entry point (docs/envs.md, "Versioning").
 GYM_ENV_IDS: dict[str, str] = {
     "maacc_mj/Coverage-v0": "maacc_mj.envs.gym_env:CoverageEnv",
+}
+#: the ids with a native vector env → its ``vector_entry_point`` (docs/envs.md, "Native vector env")
+GYM_VECTOR_ENTRY_POINTS: dict[str, str] = {
+    "maacc_mj/Coverage-v0": "maacc_mj.envs.vector_env:CoverageVectorEnv",
 }
 
 
@@ -46,7 +50,10 @@ def register_envs() -> list[str]:
     removed in 1.0), so registration happens when this package is imported — explicitly, or
     through the ``"maacc_mj.envs:maacc_mj/Coverage-v0"`` form of ``gymnasium.make``, which
     imports the module before looking the id up. The entry points are strings, so
-    registering imports neither the env module nor MuJoCo.
+    registering imports neither the env module nor MuJoCo. Ids of
+    :data:`GYM_VECTOR_ENTRY_POINTS` also get a ``vector_entry_point``: ``gymnasium.make_vec``
+    then returns the native :class:`~maacc_mj.envs.vector_env.CoverageVectorEnv` for
+    ``vectorization_mode="vector_entry_point"`` and when no mode is given.
     """
     try:
         import gymnasium
@@ -54,7 +61,8 @@ def register_envs() -> list[str]:
         return []
     for env_id, entry_point in GYM_ENV_IDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(env_id, entry_point=entry_point)
+            gymnasium.register(env_id, entry_point=entry_point,
+                               vector_entry_point=GYM_VECTOR_ENTRY_POINTS.get(env_id))
     return list(GYM_ENV_IDS)
 
 

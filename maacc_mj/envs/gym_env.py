@@ -30,6 +30,8 @@ from .starts import random_start
 __all__ = ["CoverageEnv", "ENV_ID"]
 
 ENV_ID = "maacc_mj/Coverage-v0"
+#: who commands, in the loop's error messages
+ACTION_NAME = "CoverageEnv action"
 DEFAULT_U_MAX = 0.5
 
 
@@ -192,10 +194,17 @@ class CoverageEnv(RenderingMixin, gym.Env):
         return self._encode(obs), self._info(obs)
 
     def step(self, action):
+        return self._conclude(self.loop.step(self._command(action), name=ACTION_NAME))
+
+    def _command(self, action) -> np.ndarray:
+        """The first part of :meth:`step`: the action checked and clipped to the box."""
         if self._done:
             raise RuntimeError("step() after the episode ended; call reset()")
-        u = np.clip(checks.action("action", action, (self.loop.n, 2)), -self.u_max, self.u_max)
-        res = self.loop.step(u, name="CoverageEnv action")
+        return np.clip(checks.action("action", action, (self.loop.n, 2)), -self.u_max, self.u_max)
+
+    def _conclude(self, res):
+        """The last part of :meth:`step`: the Gymnasium tuple of the loop's step ``res``
+        (also used by :class:`maacc_mj.envs.vector_env.CoverageVectorEnv`)."""
         dt = self.loop.dt
         self._energy += float((res.applied ** 2).sum() * dt)
         info = self._info(res.obs)

@@ -1,0 +1,212 @@
+"""Several closed loops stepped at once: their physics and their partitions (docs/envs.md, "Native vector env").
+
+The native vector env (:class:`maacc_mj.envs.vector_env.CoverageVectorEnv`) steps N
+:class:`~maacc_mj.loop.ClosedLoop` s — N MuJoCo worlds and N partitions — per env step. One
+control period of one world is :meth:`ClosedLoop.simulate <maacc_mj.loop.ClosedLoop.simulate>`
+(``World.advance`` under the MuJoCo-warning guard); here it can run three ways
+(:data:`PHYSICS_MODES`), all bit-identical to it (``tests/envs/test_vector_env.py``):
+
+* ``"rollout"`` — :class:`RolloutAdvance`: the period's ``mj_step`` s in one
+  ``mujoco.rollout`` call on the world's own ``MjData`` (a C loop, the GIL released for the
+  whole period), the per-step inputs World.advance sets (the targets' mocap positions) given
+  as rollout controls. The worlds run on a thread pool. Worlds whose advance needs Python at
+  every physics step (a vehicle model with a ``substep`` hook, e.g. the Otter; hull–hull
+  contact counting with ``agents.collide``) fall back to ``World.advance`` on the same pool.
+* ``"threads"`` — ``World.advance`` itself on a thread pool (MuJoCo releases the GIL in each
+  ``mj_step``, but the Python between two steps holds it).
+* ``"loop"`` — ``World.advance`` one world after the other in the calling thread.
+
+:func:`coverages` is the partitions' batched call: the coverage of each loop's current
+instant, for loops handed to it as soon as their physics is done (a generator), so that the
+partitions of the first worlds overlap the physics of the others.
+"""
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from typing import Any
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from ..guards import mujoco_warnings, raise_mujoco_warnings
+from ..loop import ClosedLoop
+from ..targets import targets_positions
+from ..world import StepArrays, StepLog, World
+
+__all__ = ["PHYSICS_MODES", "RolloutAdvance", "BatchPhysics", "coverages", "default_threads"]
+
+#: how :class:`BatchPhysics` steps the worlds (module docstring)
+PHYSICS_MODES = ("rollout", "threads", "loop")
+
+_USER = int(mujoco.mjtState.mjSTATE_USER)
+_FULL = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+_LOCAL = threading.local()
+
+
+def _rollout_runner() -> mj_rollout.Rollout:
+    """This thread's ``mujoco.rollout.Rollout`` without a pool of its own (it runs in the
+    calling thread, with the GIL released)."""
+    r = getattr(_LOCAL, "rollout", None)
+    if r is None:
+        r = _LOCAL.rollout = mj_rollout.Rollout(nthread=0)
+    return r
+
+
+def default_threads(num_envs: int) -> int:
+    """Worker threads for ``num_envs`` worlds: the CPUs this process may use, at most one per world."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, num_envs))
+
+
+class RolloutAdvance:
+    """``World.advance(duration)`` of one world through ``mujoco.rollout`` (bit-identical).
+
+    What World.advance does around the physics (the wall-contact filter's update, the
+    targets' mocap positions at every step, the vehicle's energy account, the per-step log)
+    is done the same way; the physics steps are one rollout on the world's own ``MjData``,
+    whose user inputs (``mjSTATE_USER``: ctrl, applied forces, mocap, equality flags, user
+    data) are given for every step as they are at the start, with the targets' mocap xy
+    replaced per step as World.advance sets them. The rollout starts from the data's full
+    physics state and its ``qacc_warmstart``, and leaves the data in the state after the
+    last step, as ``mj_step`` would. MuJoCo's rollout clears the data's warning counters;
+    they are put back (plus the period's) so the loop's warning guard sees what it would.
+
+    Only for worlds whose advance is plain ``mj_step`` s (:meth:`supports`).
+    """
+
+    def __init__(self, world: World):
+        m = world.model
+        self.nuser = mujoco.mj_stateSize(m, _USER)
+        self.nfull = mujoco.mj_stateSize(m, _FULL)
+        # mjSTATE_USER is ctrl (nu), qfrc_applied (nv), xfrc_applied (6 nbody), eq_active (neq),
+        # mocap_pos (3 nmocap), mocap_quat, userdata; FULLPHYSICS starts with time, qpos, qvel
+        self._mocap0 = m.nu + m.nv + 6 * m.nbody + m.neq
+        self._qpos = slice(1, 1 + m.nq)
+        self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
+        self._user = np.empty(self.nuser)
+
+    @staticmethod
+    def supports(world: World) -> bool:
+        """Whether the world's advance is plain ``mj_step`` s with nothing read per step."""
+        return world.vehicle.substep is None and not world.scenario.agents.collide
+
+    def advance(self, world: World, duration: float) -> StepLog:
+        m, d = world.model, world.data
+        dt = m.opt.timestep
+        steps = int(round(duration / dt))
+        ts = d.time + dt * np.arange(1, steps + 1)
+        tpos = targets_positions(world.paths, ts)
+        mocap = world.index.mocap
+        v0 = d.qvel[world.index.dof_xy]
+        world.contacts.update(world.positions(), world.vehicle.reach(world, steps * dt))
+        mujoco.mj_getState(m, d, self._user, _USER)
+        control = np.empty((1, steps, self.nuser))
+        control[0] = self._user
+        if len(mocap):
+            pos = control[0, :, self._mocap0:self._mocap0 + 3 * m.nmocap].reshape(steps, m.nmocap, 3)
+            pos[:, mocap, :2] = tpos
+        state0 = np.empty((1, self.nfull))
+        mujoco.mj_getState(m, d, state0[0], _FULL)
+        warm = d.qacc_warmstart[None].copy()
+        out = np.empty((1, steps, self.nfull))
+        counts = d.warning.number.copy()
+        _rollout_runner().rollout([m], [d], state0, control, control_spec=_USER, skip_checks=True,
+                                  nstep=steps, initial_warmstart=warm, state=out)
+        d.warning.number[:] += counts
+        qpos, qvel = out[0, :, self._qpos], out[0, :, self._qvel]
+        f = world.vehicle.account(world, StepArrays(t=ts, qpos=qpos, qvel=qvel, v0=v0))
+        return StepLog(t=ts, qpos=qpos, agent_forces=f, targets=tpos, qvel=qvel)
+
+
+def simulate_rollout(loop: ClosedLoop, stepper: RolloutAdvance) -> StepLog:
+    """:meth:`ClosedLoop.simulate(loop.dt) <maacc_mj.loop.ClosedLoop.simulate>` with the
+    world's physics through ``stepper`` (the same warning guard)."""
+    w = loop.world
+    before, t0 = w.data.warning.number.copy(), w.time
+    with mujoco_warnings() as caught:
+        log = stepper.advance(w, loop.dt)
+    if caught or (w.data.warning.number > before).any():  # (the guard's own test, without its cost)
+        raise_mujoco_warnings(w, before, caught, loop.commander, t0, loop.scenario.source)
+    return log
+
+
+class BatchPhysics:
+    """One control period of physics for several of a fixed list of loops (module docstring).
+
+    ``physics``: one of :data:`PHYSICS_MODES` or ``"auto"`` (``"rollout"``); ``threads``:
+    worker threads (default :func:`default_threads`; 1 runs everything in the calling thread).
+    """
+
+    def __init__(self, loops: Sequence[ClosedLoop], physics: str = "auto", threads: int | None = None):
+        if physics == "auto":
+            physics = "rollout"
+        if physics not in PHYSICS_MODES:
+            raise ValueError(f"physics must be 'auto' or one of {', '.join(PHYSICS_MODES)}, got {physics!r}")
+        threads = default_threads(len(loops)) if threads is None else int(threads)
+        if threads < 1:
+            raise ValueError(f"threads must be at least 1, got {threads}")
+        self.loops = list(loops)
+        self.physics = physics
+        self.threads = 1 if physics == "loop" else threads
+        self._steppers: list[RolloutAdvance | None] = [
+            RolloutAdvance(lp.world) if physics == "rollout" and RolloutAdvance.supports(lp.world) else None
+            for lp in self.loops]
+        self._pool: ThreadPoolExecutor | None = None
+        if self.threads > 1:
+            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="maacc-physics")
+
+    def _simulate(self, i: int) -> StepLog:
+        stepper = self._steppers[i]
+        loop = self.loops[i]
+        return loop.simulate(loop.dt) if stepper is None else simulate_rollout(loop, stepper)
+
+    def run(self, which: Iterable[int]) -> Iterator[tuple[int, StepLog]]:
+        """Simulate one period of the loops ``which`` (indices); yields (index, log) in the
+        order given, each as soon as its world is done (the others may still be running).
+        An exception of a world (:class:`~maacc_mj.guards.PhysicsError`) is raised when its
+        turn comes, after every submitted world has finished."""
+        idx = list(which)
+        if self._pool is None:
+            for i in idx:
+                yield i, self._simulate(i)
+            return
+        futures: list[Future] = [self._pool.submit(self._simulate, i) for i in idx]
+        try:
+            for i, fut in zip(idx, futures):
+                yield i, fut.result()
+        finally:  # never leave a world stepping behind the caller's back
+            for fut in futures:
+                fut.cancel()
+            for fut in futures:
+                if not fut.cancelled():
+                    fut.exception()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+def coverages(loops: Iterable[ClosedLoop], executor: Executor | None = None) -> list[Any]:
+    """The partitions of several loops in one call: for each loop, the coverage of its current
+    instant — ``loop.coverage(loop.world.positions(), loop.t)``, what :meth:`ClosedLoop.observe
+    <maacc_mj.loop.ClosedLoop.observe>` would compute — or the ``ValueError`` that partition
+    raised (coincident agents). ``loops`` may be a generator: each loop is partitioned as soon
+    as it is yielded. With an ``executor`` the partitions run on it (worth it for a partition
+    that releases the GIL); without, in the calling thread."""
+    def one(loop: ClosedLoop) -> Any:
+        try:
+            return loop.coverage(loop.world.positions(), loop.t)
+        except ValueError as exc:
+            return exc
+
+    if executor is None:
+        return [one(lp) for lp in loops]
+    return [f.result() for f in [executor.submit(one, lp) for lp in loops]]

@@ -7,8 +7,9 @@ hulls often push against the walls (MuJoCo finds contacts). For N = 1, 4, 16, 64
 env steps each (N·K ≈ ``--world-steps``), timed in one process, alternated, best of
 ``--repeat``:
 
-* ``vector/<physics>``: ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point",
-  physics=<physics>)``, for every mode of :data:`maacc_mj.envs.batch.PHYSICS_MODES`;
+* ``vector/<physics>[:threads]``: ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point",
+  physics=<physics>, threads=<threads>)``, for the modes of :data:`maacc_mj.envs.batch.PHYSICS_MODES`
+  (default threads: one physics worker per CPU but one; ``rollout:0``: in the calling thread);
 * ``sync``: ``gymnasium.make_vec(..., vectorization_mode="sync")`` (SyncVectorEnv);
 * ``bare loop``: bare MuJoCo, one thread: N ``MjData`` of the scenario's compiled model, and
   for every (world, period) the vector env stepped, the world's integration state at the
@@ -107,18 +108,29 @@ def bare_rollout(runner, model, datas, work, steps: int) -> None:
                        initial_warmstart=warm, skip_checks=False)
 
 
+def vector_env(N: int, mode: str):
+    """The native vector env for a ``--modes`` entry ``physics[:threads]``."""
+    physics, _, threads = mode.partition(":")
+    if physics not in PHYSICS_MODES:
+        raise SystemExit(f"unknown physics mode {physics!r}; known: {', '.join(PHYSICS_MODES)}")
+    return gym.make_vec(ENV_ID, num_envs=N, vectorization_mode="vector_entry_point", physics=physics,
+                        threads=int(threads) if threads else None, **KW)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="1,4,16,64")
     ap.add_argument("--world-steps", type=int, default=64, help="N × K, the world-periods timed per repeat")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--modes", default=",".join(PHYSICS_MODES))
+    ap.add_argument("--modes", default="rollout,rollout:0,rollout:2,threads,loop",
+                    help="physics modes of the vector env, each optionally :threads (physics worker "
+                         "threads; default one per CPU but one)")
     args = ap.parse_args()
     print(machine())
     print(f"load average at start: {load_average()}")
     ncpu = len(os.sched_getaffinity(0))
     modes = [m for m in args.modes.split(",") if m]
-    header = (f"{'N':>3} {'K':>3} | " + " ".join(f"{'vector/' + m:>15}" for m in modes)
+    header = (f"{'N':>3} {'K':>3} | " + " ".join(f"{'vector/' + m:>17}" for m in modes)
               + f" {'sync':>9} {'bare loop':>10} {'bare rollout':>13} | {'vec/bare loop':>13} {'vec/bare rollout':>16}")
     print("env-steps/s (N world-steps per env step), best of", args.repeat)
     print(header)
@@ -130,8 +142,7 @@ def main() -> None:
         model, work, steps = record(N, acts)
         datas = [mujoco.MjData(model) for _ in range(max(N, ncpu))]
         runner = mj_rollout.Rollout(nthread=ncpu)
-        envs = {f"vector/{m}": gym.make_vec(ENV_ID, num_envs=N, vectorization_mode="vector_entry_point",
-                                            physics=m, **KW) for m in modes}
+        envs = {f"vector/{m}": vector_env(N, m) for m in modes}
         envs["sync"] = gym.make_vec(ENV_ID, num_envs=N, vectorization_mode="sync", **KW)
         best = {k: np.inf for k in [*envs, "bare loop", "bare rollout"]}
         for _ in range(args.repeat):
@@ -153,7 +164,7 @@ def main() -> None:
         rate = {k: N * K / v for k, v in best.items()}  # env-steps/s, autoreset steps included
         bare = {k: rate[k] for k in ("bare loop", "bare rollout")}
         vec_best = max(rate[f"vector/{m}"] for m in modes)
-        print(f"{N:>3} {K:>3} | " + " ".join(f"{rate['vector/' + m]:>15.1f}" for m in modes)
+        print(f"{N:>3} {K:>3} | " + " ".join(f"{rate['vector/' + m]:>17.1f}" for m in modes)
               + f" {rate['sync']:>9.1f} {bare['bare loop']:>10.1f} {bare['bare rollout']:>13.1f} | "
               f"{vec_best / bare['bare loop']:>13.2f} {vec_best / bare['bare rollout']:>16.2f}", flush=True)
     print(f"load average at end: {load_average()}")

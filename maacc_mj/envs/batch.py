@@ -57,12 +57,14 @@ def _rollout_runner() -> mj_rollout.Rollout:
 
 
 def default_threads(num_envs: int) -> int:
-    """Worker threads for ``num_envs`` worlds: the CPUs this process may use, at most one per world."""
+    """Physics worker threads for ``num_envs`` worlds: one per CPU this process may use but
+    one (the calling thread partitions the worlds meanwhile), at most one per world; 0 (the
+    physics in the calling thread) for a single world or a single CPU."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cpus = os.cpu_count() or 1
-    return max(1, min(cpus, num_envs))
+    return 0 if num_envs < 2 else max(0, min(cpus - 1, num_envs))
 
 
 class RolloutAdvance:
@@ -141,7 +143,8 @@ class BatchPhysics:
     """One control period of physics for several of a fixed list of loops (module docstring).
 
     ``physics``: one of :data:`PHYSICS_MODES` or ``"auto"`` (``"rollout"``); ``threads``:
-    worker threads (default :func:`default_threads`; 1 runs everything in the calling thread).
+    physics worker threads (default :func:`default_threads`; 0 steps every world in the
+    calling thread).
     """
 
     def __init__(self, loops: Sequence[ClosedLoop], physics: str = "auto", threads: int | None = None):
@@ -150,16 +153,16 @@ class BatchPhysics:
         if physics not in PHYSICS_MODES:
             raise ValueError(f"physics must be 'auto' or one of {', '.join(PHYSICS_MODES)}, got {physics!r}")
         threads = default_threads(len(loops)) if threads is None else int(threads)
-        if threads < 1:
-            raise ValueError(f"threads must be at least 1, got {threads}")
+        if threads < 0:
+            raise ValueError(f"threads must be a number of worker threads ≥ 0, got {threads}")
         self.loops = list(loops)
         self.physics = physics
-        self.threads = 1 if physics == "loop" else threads
+        self.threads = 0 if physics == "loop" else threads
         self._steppers: list[RolloutAdvance | None] = [
             RolloutAdvance(lp.world) if physics == "rollout" and RolloutAdvance.supports(lp.world) else None
             for lp in self.loops]
         self._pool: ThreadPoolExecutor | None = None
-        if self.threads > 1:
+        if self.threads > 0:
             self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="maacc-physics")
 
     def _simulate(self, i: int) -> StepLog:

@@ -71,8 +71,9 @@ class CoverageVectorEnv(VectorEnv):
     same for every sub-env; ``max_episode_steps`` truncates as ``gymnasium.make(...,
     max_episode_steps=K)`` does (its ``TimeLimit``); ``autoreset_mode``; ``physics``
     (``"auto"`` = ``"rollout"``, ``"threads"``, ``"loop"``: how the worlds step,
-    :mod:`maacc_mj.envs.batch`; every mode gives the same numbers) and ``threads`` (worker
-    threads, default one per CPU, at most one per world).
+    :mod:`maacc_mj.envs.batch`; every mode gives the same numbers) and ``threads`` (physics
+    worker threads, default one per CPU but one — the calling thread partitions meanwhile —
+    at most one per world; 0: every world in the calling thread).
 
     ## Rendering
 

@@ -55,7 +55,7 @@ def test_make_vec_returns_the_native_env_with_batched_spaces():
     assert vec.single_action_space == single.action_space
     assert vec.observation_space == batch_space(single.observation_space, 3)
     assert vec.action_space == batch_space(single.action_space, 3)
-    assert vec.physics == "rollout" and vec.threads >= 1
+    assert vec.physics == "rollout" and vec.threads >= 0
     vec.close()
     # no mode: Gymnasium takes the vector entry point when the spec has one
     default = gym.make_vec(ENV_ID, num_envs=2, **KW)
@@ -189,7 +189,7 @@ def test_max_episode_steps_truncates_as_make_vec_sync():
 def test_physics_modes_and_thread_counts_agree():
     acts = actions(3, 4, 8)
     runs = []
-    for physics, threads in (("rollout", 1), ("rollout", 3), ("threads", 2), ("loop", None)):
+    for physics, threads in (("rollout", 0), ("rollout", 1), ("rollout", 3), ("threads", 2), ("loop", None)):
         vec = make_native(3, physics=physics, threads=threads, **MOVING)
         out = [vec.reset(seed=1)] + [vec.step(a) for a in acts]
         runs.append(out)

@@ -100,6 +100,13 @@ class RolloutAdvance:
         return world.vehicle.substep is None and not world.scenario.agents.collide
 
     def advance(self, world: World, duration: float) -> StepLog:
+        """``World.advance(duration)``: :meth:`prepare`, :meth:`roll`, :meth:`finish`."""
+        period = self.prepare(world, duration)
+        self.roll(world, period)
+        return self.finish(world, period)
+
+    def prepare(self, world: World, duration: float) -> "_Period":
+        """Everything before the physics (in the thread that owns the loop)."""
         m, d = world.model, world.data
         dt = m.opt.timestep
         steps = int(round(duration / dt))
@@ -116,27 +123,56 @@ class RolloutAdvance:
             pos[:, mocap, :2] = tpos
         state0 = np.empty((1, self.nfull))
         mujoco.mj_getState(m, d, state0[0], _FULL)
-        warm = d.qacc_warmstart[None].copy()
-        out = np.empty((1, steps, self.nfull))
-        counts = d.warning.number.copy()
-        _rollout_runner().rollout([m], [d], state0, control, control_spec=_USER, skip_checks=True,
-                                  nstep=steps, initial_warmstart=warm, state=out)
-        d.warning.number[:] += counts
-        qpos, qvel = out[0, :, self._qpos], out[0, :, self._qvel]
-        f = world.vehicle.account(world, StepArrays(t=ts, qpos=qpos, qvel=qvel, v0=v0))
-        return StepLog(t=ts, qpos=qpos, agent_forces=f, targets=tpos, qvel=qvel)
+        return _Period(steps, ts, tpos, v0, state0, d.qacc_warmstart[None].copy(), control,
+                       np.empty((1, steps, self.nfull)), d.warning.number.copy(), world.time)
+
+    def roll(self, world: World, period: "_Period") -> None:
+        """The physics: one rollout, the GIL released (any thread; MuJoCo's warning messages
+        are collected into ``period.caught``)."""
+        m, d = world.model, world.data
+        with mujoco_warnings() as caught:
+            _rollout_runner().rollout([m], [d], period.state0, period.control, control_spec=_USER,
+                                      skip_checks=True, nstep=period.steps,
+                                      initial_warmstart=period.warm, state=period.out)
+        period.caught = caught
+        d.warning.number[:] += period.counts
+
+    def finish(self, world: World, period: "_Period") -> StepLog:
+        """Everything after the physics: the energy account and the period's log."""
+        out = period.out[0]
+        qpos, qvel = out[:, self._qpos], out[:, self._qvel]
+        f = world.vehicle.account(world, StepArrays(t=period.ts, qpos=qpos, qvel=qvel, v0=period.v0))
+        return StepLog(t=period.ts, qpos=qpos, agent_forces=f, targets=period.tpos, qvel=qvel)
+
+
+class _Period:
+    """One world's control period in :class:`RolloutAdvance`: its inputs and outputs."""
+
+    __slots__ = ("steps", "ts", "tpos", "v0", "state0", "warm", "control", "out", "counts", "t0", "caught")
+
+    def __init__(self, steps: int, ts: np.ndarray, tpos: np.ndarray, v0: np.ndarray, state0: np.ndarray,
+                 warm: np.ndarray, control: np.ndarray, out: np.ndarray, counts: np.ndarray, t0: float):
+        self.steps, self.ts, self.tpos, self.v0 = steps, ts, tpos, v0
+        self.state0, self.warm, self.control, self.out = state0, warm, control, out
+        self.counts, self.t0 = counts, t0
+        self.caught: list[str] = []
+
+
+def check_warnings(loop: ClosedLoop, period: _Period) -> None:
+    """The warning guard of :meth:`ClosedLoop.simulate <maacc_mj.loop.ClosedLoop.simulate>`
+    for a rolled-out period: :class:`~maacc_mj.guards.PhysicsError` if MuJoCo warned."""
+    w = loop.world
+    if period.caught or (w.data.warning.number > period.counts).any():  # the guard's own test, cheaper
+        raise_mujoco_warnings(w, period.counts, period.caught, loop.commander, period.t0, loop.scenario.source)
 
 
 def simulate_rollout(loop: ClosedLoop, stepper: RolloutAdvance) -> StepLog:
     """:meth:`ClosedLoop.simulate(loop.dt) <maacc_mj.loop.ClosedLoop.simulate>` with the
     world's physics through ``stepper`` (the same warning guard)."""
-    w = loop.world
-    before, t0 = w.data.warning.number.copy(), w.time
-    with mujoco_warnings() as caught:
-        log = stepper.advance(w, loop.dt)
-    if caught or (w.data.warning.number > before).any():  # (the guard's own test, without its cost)
-        raise_mujoco_warnings(w, before, caught, loop.commander, t0, loop.scenario.source)
-    return log
+    period = stepper.prepare(loop.world, loop.dt)
+    stepper.roll(loop.world, period)
+    check_warnings(loop, period)
+    return stepper.finish(loop.world, period)
 
 
 class BatchPhysics:
@@ -174,16 +210,33 @@ class BatchPhysics:
         """Simulate one period of the loops ``which`` (indices); yields (index, log) in the
         order given, each as soon as its world is done (the others may still be running).
         An exception of a world (:class:`~maacc_mj.guards.PhysicsError`) is raised when its
-        turn comes, after every submitted world has finished."""
+        turn comes, after every submitted world has finished.
+
+        On the pool, a rollout world's job is the rollout alone: what comes before and after
+        it (:meth:`RolloutAdvance.prepare` / :meth:`~RolloutAdvance.finish`, Python) runs in
+        the calling thread, so a worker hardly needs the GIL the caller's partitions hold."""
         idx = list(which)
         if self._pool is None:
             for i in idx:
                 yield i, self._simulate(i)
             return
-        futures: list[Future] = [self._pool.submit(self._simulate, i) for i in idx]
+        futures: list[Future] = []
+        periods: dict[int, _Period] = {}
+        for i in idx:
+            stepper = self._steppers[i]
+            if stepper is None:
+                futures.append(self._pool.submit(self._simulate, i))
+            else:
+                periods[i] = p = stepper.prepare(self.loops[i].world, self.loops[i].dt)
+                futures.append(self._pool.submit(stepper.roll, self.loops[i].world, p))
         try:
             for i, fut in zip(idx, futures):
-                yield i, fut.result()
+                log = fut.result()
+                stepper = self._steppers[i]
+                if stepper is not None:
+                    check_warnings(self.loops[i], periods[i])
+                    log = stepper.finish(self.loops[i].world, periods[i])
+                yield i, log
         finally:  # never leave a world stepping behind the caller's back
             for fut in futures:
                 fut.cancel()

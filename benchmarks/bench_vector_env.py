@@ -108,6 +108,19 @@ def bare_rollout(runner, model, datas, work, steps: int) -> None:
                        initial_warmstart=warm, skip_checks=False)
 
 
+def run_env(env, acts: list[np.ndarray]) -> None:
+    for a in acts:
+        env.step(a)
+
+
+def timed(best: dict[str, float], cpu: dict[str, float], name: str, fn, *args) -> None:
+    """``fn(*args)``, keeping the least wall and the least process (CPU) time under ``name``."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    fn(*args)
+    best[name] = min(best[name], time.perf_counter() - t0)
+    cpu[name] = min(cpu[name], time.process_time() - c0)
+
+
 def vector_env(N: int, mode: str):
     """The native vector env for a ``--modes`` entry ``physics[:threads]``."""
     physics, _, threads = mode.partition(":")
@@ -134,6 +147,7 @@ def main() -> None:
               + f" {'sync':>9} {'bare loop':>10} {'bare rollout':>13} | {'vec/bare loop':>13} {'vec/bare rollout':>16}")
     print("env-steps/s (N world-steps per env step), best of", args.repeat)
     print(header)
+    cpu_rows: list[tuple[int, dict[str, float]]] = []
     for N in (int(x) for x in args.sizes.split(",")):
         K = max(2, args.world_steps // N)
         probe = gym.make_vec(ENV_ID, num_envs=N, vectorization_mode="vector_entry_point", **KW)
@@ -145,19 +159,13 @@ def main() -> None:
         envs = {f"vector/{m}": vector_env(N, m) for m in modes}
         envs["sync"] = gym.make_vec(ENV_ID, num_envs=N, vectorization_mode="sync", **KW)
         best = {k: np.inf for k in [*envs, "bare loop", "bare rollout"]}
+        cpu = dict(best)
         for _ in range(args.repeat):
             for name, env in envs.items():
                 env.reset(seed=0)
-                t0 = time.perf_counter()
-                for a in acts:
-                    env.step(a)
-                best[name] = min(best[name], time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            bare_loop(model, datas, work, steps)
-            best["bare loop"] = min(best["bare loop"], time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            bare_rollout(runner, model, datas[:ncpu], work, steps)
-            best["bare rollout"] = min(best["bare rollout"], time.perf_counter() - t0)
+                timed(best, cpu, name, run_env, env, acts)
+            timed(best, cpu, "bare loop", bare_loop, model, datas, work, steps)
+            timed(best, cpu, "bare rollout", bare_rollout, runner, model, datas[:ncpu], work, steps)
         for env in envs.values():
             env.close()
         runner.close()
@@ -167,6 +175,14 @@ def main() -> None:
         print(f"{N:>3} {K:>3} | " + " ".join(f"{rate['vector/' + m]:>17.1f}" for m in modes)
               + f" {rate['sync']:>9.1f} {bare['bare loop']:>10.1f} {bare['bare rollout']:>13.1f} | "
               f"{vec_best / bare['bare loop']:>13.2f} {vec_best / bare['bare rollout']:>16.2f}", flush=True)
+        cpu_rows.append((N, {k: v / (N * K) * 1e3 for k, v in cpu.items()}))
+    print("\nCPU ms per env-step (process time of every thread, best of the repeats; on a loaded machine the "
+          "single-thread columns' CPU is their uncontended cost)")
+    names = list(cpu_rows[0][1]) if cpu_rows else []
+    print(f"{'N':>3} | " + " ".join(f"{n:>17}" for n in names) + f" | {'bare loop / vector/rollout:0':>29}")
+    for N, row in cpu_rows:
+        ratio = row["bare loop"] / row["vector/rollout:0"] if "vector/rollout:0" in row else float("nan")
+        print(f"{N:>3} | " + " ".join(f"{row[n]:>17.3f}" for n in names) + f" | {ratio:>29.2f}")
     print(f"load average at end: {load_average()}")
     print("bare columns: the same N·K env-steps' MuJoCo work alone (an autoreset step has none); "
           "ratios: the fastest vector mode's time against theirs")

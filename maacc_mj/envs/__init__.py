@@ -4,6 +4,10 @@
   for the whole team), registered as ``"maacc_mj/Coverage-v0"`` when this package is imported
   (``gymnasium.make("maacc_mj/Coverage-v0", scenario=..., reward=..., render_mode=...)``, or
   ``gymnasium.make("maacc_mj.envs:maacc_mj/Coverage-v0", ...)`` without importing it first);
+* :class:`maacc_mj.envs.vector_env.CoverageVectorEnv` — the id's native vector env
+  (``gymnasium.make_vec("maacc_mj/Coverage-v0", num_envs=N)``): N episodes stepped together,
+  one ``mujoco.rollout`` per world on a thread pool (:mod:`maacc_mj.envs.batch`), with the
+  results of N sequential ``CoverageEnv`` s bit for bit;
 * :class:`maacc_mj.envs.pettingzoo_env.CoverageParallelEnv` — a PettingZoo ``ParallelEnv``,
   one agent per vehicle, each observing its own local (Voronoi-neighbour) view. PettingZoo
   has no registry: its id is the versioned module :mod:`maacc_mj.envs.coverage_v0`

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_returned_data_not_reused, data_equ
 from gymnasium.vector import AutoresetMode, SyncVectorEnv  # noqa: E402
 from gymnasium.vector.utils import batch_space  # noqa: E402
 
-import maacc_mj.envs  # noqa: E402,F401  (registers the ids)
+import maacc_mj.envs  # noqa: E402  (registers the ids)
 from maacc_mj.envs.batch import BatchPhysics, RolloutAdvance, coverages  # noqa: E402
 from maacc_mj.envs.gym_env import ENV_ID, CoverageEnv  # noqa: E402
 from maacc_mj.envs.vector_env import CoverageVectorEnv  # noqa: E402
@@ -56,6 +56,7 @@ def test_make_vec_returns_the_native_env_with_batched_spaces():
     assert vec.observation_space == batch_space(single.observation_space, 3)
     assert vec.action_space == batch_space(single.action_space, 3)
     assert vec.physics == "rollout" and vec.threads >= 0
+    assert gym.spec(ENV_ID).vector_entry_point == maacc_mj.envs.GYM_VECTOR_ENTRY_POINTS[ENV_ID]
     vec.close()
     # no mode: Gymnasium takes the vector entry point when the spec has one
     default = gym.make_vec(ENV_ID, num_envs=2, **KW)
@@ -231,6 +232,24 @@ def test_gymnasium_vector_checks():
     wrapped.close()
     assert vec.closed
     vec.close()  # idempotent
+
+
+def test_reset_options_and_bad_actions_as_the_single_env():
+    p0 = np.asarray(load_scenario("static_density").agents.positions) + 0.03
+    vec = make_native(2, **KW)
+    single = CoverageEnv(**KW)
+    obs, _ = vec.reset(seed=0, options={"positions": p0})
+    want, _ = single.reset(seed=0, options={"positions": p0})
+    for key in obs:
+        assert_same(obs[key], np.stack([want[key]] * 2), key)
+    bad = np.zeros((2, 5, 2), np.float32)
+    bad[1, 3, 0] = np.nan
+    with pytest.raises(Exception) as got:
+        vec.step(bad)
+    with pytest.raises(Exception) as ref:
+        single.step(bad[1])
+    assert type(got.value) is type(ref.value) and str(got.value) == str(ref.value)
+    vec.close()
 
 
 def test_render_returns_every_sub_envs_frame_and_close():

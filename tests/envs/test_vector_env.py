@@ -362,3 +362,21 @@ def test_coverages_is_each_loops_observed_partition():
     bad.world.set_positions(np.full((5, 2), np.nan))
     [err] = coverages([bad])
     assert isinstance(err, ValueError)
+
+
+@pytest.mark.parametrize("name", [
+    "thesis_one_target_lossy_comms",   # the effects hook (communication), its random streams
+    "harbour_otter_static",            # the Otter (per-step hook: World.advance on the pool) and the safety layer
+    "thesis_pier_harbour",             # non-convex water: land walls, the geodesic partition
+])
+def test_hooks_vehicles_and_harbours_identical_to_syncvectorenv(name):
+    kw = dict(scenario=name, overrides={"sim.duration": 3.0}, init_noise=0.02)
+    vec = make_native(2, **kw)
+    sync = SyncVectorEnv([lambda: CoverageEnv(**kw) for _ in range(2)])
+    assert_same(vec.reset(seed=1), sync.reset(seed=1), "reset")
+    rng = np.random.default_rng(0)
+    for k in range(4):  # through the autoreset
+        a = rng.uniform(-0.3, 0.3, vec.action_space.shape).astype(np.float32)
+        assert_same(vec.step(a), sync.step(a), f"{name} step {k}")
+    vec.close()
+    sync.close()

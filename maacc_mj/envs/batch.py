@@ -79,6 +79,9 @@ class RolloutAdvance:
     physics state and its ``qacc_warmstart``, and leaves the data in the state after the
     last step, as ``mj_step`` would. MuJoCo's rollout clears the data's warning counters;
     they are put back (plus the period's) so the loop's warning guard sees what it would.
+    After a MuJoCo warning the rollout stops stepping (World.advance steps on to the period's
+    end): the world's state then differs, but the same :class:`~maacc_mj.guards.PhysicsError`
+    ends the step either way (tested).
 
     Only for worlds whose advance is plain ``mj_step`` s (:meth:`supports`).
     """

@@ -72,7 +72,8 @@ def test_make_install_says_what_it_is_doing(tmp_path):
     if shutil.which("make") is None:
         pytest.skip("no make")
     shutil.copy(ROOT / "Makefile", tmp_path / "Makefile")
-    (tmp_path / "pyproject.toml").write_text("")
+    for name in ("pyproject.toml", "setup.py"):  # the install stamp's prerequisites
+        (tmp_path / name).write_text("")
     out = subprocess.run(["make", "-n", "demo"], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
     steps = [ln for ln in out.splitlines() if ln.startswith("echo")]
     assert len(steps) >= 5, out

@@ -167,6 +167,8 @@ def _main(args: argparse.Namespace, figures) -> int:
         ensure_backend()
     overrides = parse_overrides(args.overrides)
     scenario = load_scenario(args.scenario, overrides)
+    if figures is not None:  # the figures' axes, labels and ticks drawn while this process simulates
+        figures.prepare(scenario)
     seed = scenario.sim.seed if args.seed is None else args.seed
     # a controller typed on this command line (--controller, --set controller.name=) is the
     # user's own choice and may be module:Class; one read from the file must be registered

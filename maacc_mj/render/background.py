@@ -3,10 +3,13 @@
 ``maacc-mj run`` spent most of its time on figures: importing matplotlib (≈ 0.5 s) and drawing
 two figures one after the other, after the simulation. :class:`FigureWorker` forks when it is
 created — before the simulation starts — so the child imports matplotlib and
-:mod:`maacc_mj.render.plots` while the parent simulates; :meth:`FigureWorker.submit` hands it
-the finished results folder and returns at once (the parent can render the video meanwhile),
-and the child draws every figure of :data:`~maacc_mj.render.plots.RUN_FIGURES` in a process of
-its own; :meth:`FigureWorker.result` waits for them and returns the paths.
+:mod:`maacc_mj.render.plots` while the parent simulates; :meth:`FigureWorker.prepare` hands it
+the scenario, and it builds and draws the figures' parts that need no data
+(:class:`~maacc_mj.render.plots.PreparedFigures`: axes, labels, ticks, the workspace) while the
+simulation still runs; :meth:`FigureWorker.submit` hands it the finished results folder and
+returns at once (the parent can render the video meanwhile), and the child draws every figure of
+:data:`~maacc_mj.render.plots.RUN_FIGURES` in a process of its own, into its prepared part where
+there is one; :meth:`FigureWorker.result` waits for them and returns the paths.
 
 The child never touches MuJoCo (it forks before the world is built and only reads the results
 folder). Without ``os.fork`` (not POSIX), or with ``parallel=False``, the figures are drawn in
@@ -17,13 +20,24 @@ from __future__ import annotations
 
 import json
 import os
+import select
+import struct
 import sys
+import threading
 import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FigureWorker"]
+__all__ = ["FigureWorker", "scenario_source"]
+
+
+def scenario_source(scenario: Any) -> dict[str, Any]:
+    """What a run's summary says of its ``scenario``: the keys
+    :func:`~maacc_mj.scenario.scenario_from_summary` re-parses it from (JSON data)."""
+    from ..outputs import jsonable
+
+    return jsonable({"scenario_file": scenario.source, "scenario_definition": scenario.to_dict()})
 
 
 def _read_all(fd: int) -> bytes:
@@ -35,6 +49,40 @@ def _read_all(fd: int) -> bytes:
         chunks.append(b)
     os.close(fd)
     return b"".join(chunks)
+
+
+_LEN = struct.Struct("<Q")
+
+
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    chunks, got = [], 0
+    while got < n:
+        b = os.read(fd, min(65536, n - got))
+        if not b:
+            return None
+        chunks.append(b)
+        got += len(b)
+    return b"".join(chunks)
+
+
+def _read_message(fd: int) -> Any:
+    """The next message a :func:`_message` framed, or None at the end of the pipe."""
+    head = _read_exactly(fd, _LEN.size)
+    if head is None:
+        return None
+    body = _read_exactly(fd, _LEN.unpack(head)[0])
+    return None if body is None else json.loads(body)
+
+
+def _message(obj: Any) -> bytes:
+    data = json.dumps(obj).encode()
+    return _LEN.pack(len(data)) + data
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:  # a pipe takes a large message in pieces
+        view = view[os.write(fd, view):]
 
 
 def _forked(fn: Callable[[], Any]) -> tuple[int, int]:
@@ -67,10 +115,37 @@ def _answer(pid: int, fd: int) -> Any:
     return msg["value"]
 
 
-def _draw_all(run_dir: str, summary: dict | None, scenario: Any, kw: dict) -> list[str]:
-    """In the worker: every figure of the run in its own forked process; their paths. With
-    ``summary`` (a folder still being written, no summary.json yet) the metrics are read from its
-    ``metrics.npz``, else the finished folder is loaded."""
+def _pending(fd: int) -> bool:
+    """Whether the pipe ``fd`` has something to read (the job, or its end)."""
+    return bool(select.select([fd], [], [], 0)[0])
+
+
+def _prepare(source: dict, kw: dict, fd: int) -> Any:
+    """In the worker, while the simulation runs: the figures' parts that need no data for the
+    scenario of ``source`` (``scenario_file``, ``scenario_definition``), the coverage panels
+    first; it stops once the job is in the pipe ``fd`` (the rest is drawn from scratch, each
+    figure in its own process). None if it fails: the figures are then drawn from scratch, and
+    fail there if they must."""
+    from . import plots
+
+    try:
+        prepared = plots.PreparedFigures(dpi=kw.get("dpi", plots.DPI))
+        sim = (source.get("scenario_definition") or {}).get("sim") or {}
+        prepared.prepare_coverage(float(sim.get("duration", 150.0)))
+        if not _pending(fd):
+            from ..scenario import scenario_from_summary
+
+            prepared.prepare_snapshots(scenario_from_summary(source), source)
+        return prepared
+    except Exception:
+        return None
+
+
+def _draw_all(run_dir: str, summary: dict | None, scenario: Any, kw: dict, prepared: Any = None) -> list[str]:
+    """In the worker: every figure of the run in its own forked process (into its ``prepared``
+    part where there is one); their paths. With ``summary`` (a folder still being written, no
+    summary.json yet) the metrics are read from its ``metrics.npz``, else the finished folder
+    is loaded."""
     import numpy as np
 
     from ..outputs import load_run
@@ -84,7 +159,8 @@ def _draw_all(run_dir: str, summary: dict | None, scenario: Any, kw: dict) -> li
     run = (summary, metrics)
 
     def draw(name: str) -> Callable[[], list[str]]:
-        return lambda: [str(p) for p in plots.plot_run(run_dir, scenario=scenario, run=run, names=[name], **kw)]
+        return lambda: [str(p) for p in plots.plot_run(run_dir, scenario=scenario, run=run, names=[name],
+                                                        prepared=prepared, **kw)]
 
     jobs = [_forked(draw(name)) for name in plots.run_figures(metrics)]
     paths: list[str] = []
@@ -112,6 +188,7 @@ class FigureWorker:
         self._pid: int | None = None
         self._cmd: int | None = None
         self._res: int | None = None
+        self._sending: threading.Thread | None = None
         if not parallel or not hasattr(os, "fork"):
             return
         r_cmd, w_cmd = os.pipe()
@@ -130,11 +207,48 @@ class FigureWorker:
         os.close(w_cmd)
         from . import plots  # noqa: F401  (the import is what overlaps the simulation)
 
-        msg = _read_all(r_cmd)
-        if not msg:  # cancelled
-            return None
-        job = json.loads(msg)
-        return _draw_all(job["dir"], job["summary"], self.scenario, self.plot_kw)
+        prepared = None
+        while True:
+            msg = _read_message(r_cmd)
+            if msg is None:  # cancelled
+                return None
+            if "prepare" in msg:
+                prepared = _prepare(msg["prepare"], self.plot_kw, r_cmd)
+                continue
+            return _draw_all(msg["dir"], msg["summary"], self.scenario, self.plot_kw, prepared)
+
+    def _send(self, obj: Any, *, wait: bool) -> None:
+        """One message to the child; ``wait=False``: from a thread (a message larger than
+        the pipe's buffer would block this process until the child reads it)."""
+        if self._sending is not None:
+            self._sending.join()
+            self._sending = None
+        assert self._cmd is not None
+        data, fd = _message(obj), self._cmd
+
+        def send() -> None:
+            try:
+                _write_all(fd, data)
+            except OSError:  # the child is gone: result() reports it
+                pass
+
+        if wait:
+            send()
+        else:
+            self._sending = threading.Thread(target=send, name="figure-worker-prepare", daemon=True)
+            self._sending.start()
+
+    def prepare(self, scenario: Any) -> None:
+        """Let the worker build and draw the figures' parts that need no data for ``scenario``
+        (the run's, :class:`~maacc_mj.render.plots.PreparedFigures`) while this process
+        simulates; returns at once. Optional: without it the figures are drawn from scratch."""
+        if self._cmd is None or self._run_dir is not None:
+            return
+        try:
+            source = scenario_source(scenario)
+        except (AttributeError, TypeError, ValueError):
+            return  # not a Scenario: nothing to prepare
+        self._send({"prepare": source}, wait=False)
 
     def submit(self, run_dir: str | Path, summary: dict | None = None, metrics: dict | None = None) -> None:
         """Start drawing the figures of the run in ``run_dir`` (returns at once): a finished
@@ -147,11 +261,7 @@ class FigureWorker:
         if self._cmd is not None:
             from ..outputs import jsonable
 
-            job = {"dir": self._run_dir, "summary": None if summary is None else jsonable(summary)}
-            data = json.dumps(job).encode()
-            view = memoryview(data)
-            while view:  # a pipe takes a large summary in pieces
-                view = view[os.write(self._cmd, view):]
+            self._send({"dir": self._run_dir, "summary": None if summary is None else jsonable(summary)}, wait=True)
             os.close(self._cmd)
             self._cmd = None
 
@@ -178,6 +288,9 @@ class FigureWorker:
 
     def cancel(self) -> None:
         """Stop the worker without drawing (the run failed)."""
+        if self._sending is not None:
+            self._sending.join()
+            self._sending = None
         if self._cmd is not None:
             os.close(self._cmd)
             self._cmd = None

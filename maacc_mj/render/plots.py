@@ -22,9 +22,9 @@ matplotlib.use("Agg", force=False)
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-__all__ = ["plot_run", "plot_compare", "plot_energy_bars", "make_coverage_figure", "make_boat_figure",
-           "make_station_energy_figure",
-           "make_snapshot_figure", "make_compare_figure", "make_energy_figure", "save_figure"]
+__all__ = ["plot_run", "PreparedFigures", "plot_compare", "plot_energy_bars", "make_coverage_figure",
+           "make_boat_figure", "make_station_energy_figure",
+           "make_snapshot_figure", "make_compare_figure", "make_energy_figure", "save_figure", "write_png"]
 
 DPI = 110
 
@@ -35,14 +35,51 @@ def _colors(n: int) -> list:
     return [tuple(agent_color(i)[:3]) for i in range(n)]
 
 
+#: zlib level of the PNGs :func:`save_figure` writes: RGB at level 3 takes ≈ ½ the time of
+#: savefig's RGBA at PIL's default 6 on the run figures, and the files are ≈ 6 % smaller
+PNG_COMPRESS_LEVEL = 3
+
+
 def save_figure(fig: Figure, path: str | Path, *, dpi: int = DPI) -> Path:
     """Write ``fig`` to ``path`` (format from the suffix) through a temporary file."""
     from ..outputs import atomic_write
 
     path = Path(path)
     fmt = path.suffix.lstrip(".") or "png"
-    atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), mode="wb")
+    if fmt == "png":
+        atomic_write(path, lambda fh: write_png(fig, fh, dpi=dpi), mode="wb")
+    else:
+        atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), mode="wb")
     return path
+
+
+def write_png(fig: Figure, fh, *, dpi: float = DPI) -> None:
+    """``fig`` as PNG into the binary file ``fh``: the pixels ``fig.savefig(fh, format="png",
+    dpi=dpi)`` writes, RGB when every pixel is opaque (RGBA otherwise), zlib level
+    :data:`PNG_COMPRESS_LEVEL`, matplotlib's metadata and the resolution."""
+    from matplotlib.backend_bases import FigureCanvasBase
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+    from PIL.PngImagePlugin import PngInfo
+
+    if type(fig.canvas) is FigureCanvasBase:  # a bare Figure: drawn on Agg, as savefig would
+        FigureCanvasAgg(fig)
+    elif not isinstance(fig.canvas, FigureCanvasAgg):  # an interactive back-end's: its own way
+        fig.savefig(fh, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+        return
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg)
+    old = fig.dpi
+    fig.dpi = dpi
+    try:
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+        img = Image.fromarray(rgba[..., :3] if rgba[..., 3].min() == 255 else rgba)
+    finally:
+        fig.dpi = old
+    info = PngInfo()
+    info.add_text("Software", f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/")
+    img.save(fh, format="png", pnginfo=info, dpi=(dpi, dpi), compress_level=PNG_COMPRESS_LEVEL)
 
 
 def _scenario_from(summary: Mapping[str, Any], scenario=None):
@@ -95,141 +132,191 @@ def _clip_spike(ax, t: np.ndarray, y: np.ndarray, *, skip: int = 2, factor: floa
         ax.set_title(f"{ax.get_title()} (t < {t[skip]:g} s: up to {early:.3g}, off scale)", y=1.0, fontsize=9)
 
 
-def make_coverage_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray]) -> Figure:
-    """Figure 4.2's time series: 2×3 panels, one line per agent where per-agent (the team's
-    distribution above :data:`LINES_MAX_AGENTS` agents)."""
+#: the coverage panels: (row, column), metrics key, y label, title; the last one (H_norm) is one line
+COVERAGE_PANELS = (
+    ((0, 0), "error_norm", r"$\|c_i - p_i\|$ (m)", "error norm"),
+    ((0, 1), "command_norm", r"$\|u_i\|$ (m/s)", "control norm"),
+    # V and J add ‖e‖² (m²) and ‖u‖² per control step: Q = I, R = I s², so both are in m²
+    ((1, 0), "value_V", r"$V_i$ (m²; Q = I, R = I s²)", "value function V"),
+    ((1, 1), "cost_J", r"$J_i$ (m²; Q = I, R = I s²)", "cost J"),
+    ((1, 2), "energy_cumulative", r"$\int\|u_i\|^2 dt$ (m²/s)", "cumulative energy"),
+    ((0, 2), "H_norm", r"$H / H_{max}$", r"normalized coverage $H_{norm}$"),
+)
+
+
+def _coverage_frame(*, dpi: float | None = None) -> tuple[Figure, np.ndarray]:
+    """The coverage figure's part that needs no data: axes, labels, titles, grid."""
+    fig = Figure(figsize=(12, 6.4), dpi=dpi)  # fixed margins: a layout engine costs 2× the drawing
+    fig.subplots_adjust(left=0.06, right=0.985, bottom=0.08, top=0.9, wspace=0.25, hspace=0.42)
+    axs = fig.subplots(2, 3)
+    for (r, c), _, ylabel, title in COVERAGE_PANELS:
+        axs[r, c].set_ylabel(ylabel)
+        axs[r, c].set_title(title, y=1.0)  # a fixed title height skips a tick-label layout pass
+    for a in axs.flat:
+        a.set_xlabel("t (s)")
+        a.grid(alpha=0.3)
+    return fig, axs
+
+
+def _coverage_data(fig: Figure, axs: np.ndarray, summary: Mapping[str, Any],
+                   metrics: Mapping[str, np.ndarray]) -> Figure:
+    """Draw a run's time series into :func:`_coverage_frame`'s axes."""
     t = metrics["t"]
     n = metrics["error_norm"].shape[1]
     cols = _colors(n)
-    fig = Figure(figsize=(12, 6.4))  # fixed margins: a layout engine costs 2× the drawing
-    fig.subplots_adjust(left=0.06, right=0.985, bottom=0.08, top=0.9, wspace=0.25, hspace=0.42)
-    axs = fig.subplots(2, 3)
     N = len(t) - 1
-    # V and J add ‖e‖² (m²) and ‖u‖² per control step: Q = I, R = I s², so both are in m²
-    per_agent = [
-        (axs[0, 0], metrics["error_norm"], r"$\|c_i - p_i\|$ (m)", "error norm", slice(None)),
-        (axs[0, 1], metrics["command_norm"], r"$\|u_i\|$ (m/s)", "control norm", slice(0, N)),
-        (axs[1, 0], metrics["value_V"], r"$V_i$ (m²; Q = I, R = I s²)", "value function V", slice(None)),
-        (axs[1, 1], metrics["cost_J"], r"$J_i$ (m²; Q = I, R = I s²)", "cost J", slice(None)),
-        (axs[1, 2], metrics["energy_cumulative"], r"$\int\|u_i\|^2 dt$ (m²/s)", "cumulative energy",
-         slice(None)),
-    ]
-    for ax, y, ylabel, title, sl in per_agent:
-        per_agent_lines(ax, t[sl], y[sl], cols)
-        ax.set_ylabel(ylabel)
-        ax.set_title(title, y=1.0)  # a fixed title height skips a tick-label layout pass
+    for (r, c), key, _, _ in COVERAGE_PANELS[:-1]:
+        sl = slice(0, N) if key == "command_norm" else slice(None)  # u_k of the N control steps
+        per_agent_lines(axs[r, c], t[sl], metrics[key][sl], cols)
     axs[0, 0].set_yscale("log") if np.all(metrics["error_norm"] > 0) else None
     _clip_spike(axs[0, 1], t[:N], metrics["command_norm"][:N])
     if n <= LEGEND_MAX_AGENTS or n > LINES_MAX_AGENTS:  # a thousand legend entries cover the panels
         axs[0, 0].legend(fontsize=8, ncol=2 if n <= LEGEND_MAX_AGENTS else 1)
-    ax = axs[0, 2]
-    ax.plot(t, metrics["H_norm"], color="k", lw=1.6)
-    ax.set_ylabel(r"$H / H_{max}$")
-    ax.set_title(r"normalized coverage $H_{norm}$", y=1.0)
-    for a in axs.flat:
-        a.set_xlabel("t (s)")
-        a.grid(alpha=0.3)
+    axs[0, 2].plot(t, metrics["H_norm"], color="k", lw=1.6)
     fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')} "
                  f"(team energy {summary.get('team_energy', float('nan')):.4g} m²/s)")
     return fig
 
 
-def _density_grid(scenario, targets: np.ndarray, res: int = 160):
-    from ..density import RiskDensity
+def make_coverage_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray]) -> Figure:
+    """Figure 4.2's time series: 2×3 panels, one line per agent where per-agent (the team's
+    distribution above :data:`LINES_MAX_AGENTS` agents)."""
+    fig, axs = _coverage_frame()
+    return _coverage_data(fig, axs, summary, metrics)
 
+
+def _density_grid(scenario, res: int = 160) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The snapshots' density grid over the workspace's bounding box: X, Y (res × res) and
+    which of its points are in the workspace."""
     v = np.asarray(scenario.workspace.vertices, float)
     lo, hi = v.min(0), v.max(0)
-    xs = np.linspace(lo[0], hi[0], res)
-    ys = np.linspace(lo[1], hi[1], res)
-    X, Y = np.meshgrid(xs, ys)
-    q = np.stack([X, Y], -1)
-    phi = RiskDensity(scenario.density.phi0, scenario.density.beta, targets).phi(q)
-    inside = scenario.workspace.contains(q.reshape(-1, 2), tol=1e-9).reshape(phi.shape)
-    return X, Y, np.ma.masked_where(~inside, phi)
+    X, Y = np.meshgrid(np.linspace(lo[0], hi[0], res), np.linspace(lo[1], hi[1], res))
+    inside = scenario.workspace.contains(np.stack([X, Y], -1).reshape(-1, 2), tol=1e-9).reshape(X.shape)
+    return X, Y, inside
+
+
+def _density_on(scenario, grid: tuple[np.ndarray, np.ndarray, np.ndarray], targets: np.ndarray):
+    """φ on :func:`_density_grid`'s points, masked outside the workspace."""
+    from ..density import RiskDensity
+
+    X, Y, inside = grid
+    phi = RiskDensity(scenario.density.phi0, scenario.density.beta, targets).phi(np.stack([X, Y], -1))
+    return np.ma.masked_where(~inside, phi)
+
+
+class _SnapshotFrame:
+    """The snapshot figure's part that needs no data, for one scenario: one axes per
+    snapshot with the workspace (a harbour's land filled), its limits, aspect and axis labels,
+    and the density grid."""
+
+    def __init__(self, sc, count: int, *, dpi: float | None = None):
+        from matplotlib.patches import Polygon
+
+        from ..harbour import is_harbour
+
+        self.scenario = sc
+        self.fig = fig = Figure(figsize=(4.2 * count, 4.4), dpi=dpi)
+        fig.subplots_adjust(left=0.05, right=0.99, bottom=0.11, top=0.86, wspace=0.22)
+        self.axs = np.atleast_1d(fig.subplots(1, count))
+        self.harbour = harbour = is_harbour(sc.workspace)
+        ws = sc.workspace
+        verts = np.asarray(ws.vertices, float)
+        for ax in self.axs:
+            if harbour:  # non-convex water: land filled, rings
+                from .land import fill_land, rings
+
+                fill_land(ax, ws, 0.05 * ws.diameter_scale)
+                for ring in rings(ws):
+                    ax.plot(ring[:, 0], ring[:, 1], color="k", lw=1.2, zorder=3)
+            else:
+                ax.add_patch(Polygon(verts, closed=True, fill=False, ec="k", lw=1.6))
+            pad = 0.05 if not harbour else 0.02 * ws.diameter_scale
+            ax.set_xlim(verts[:, 0].min() - pad, verts[:, 0].max() + pad)
+            ax.set_ylim(verts[:, 1].min() - pad, verts[:, 1].max() + pad)
+            ax.set_aspect("equal")
+            ax.set_xlabel("x (m)")
+            ax.set_ylabel("y (m)")
+        self.grid = _density_grid(sc)
+
+    def draw_data(self, summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],
+                  idx: Sequence[int]) -> Figure:
+        """Draw the snapshots ``idx`` of a run of this scenario into the axes."""
+        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.patches import Ellipse, Polygon
+
+        from ..voronoi import voronoi_cells
+
+        sc, grid = self.scenario, self.grid
+        t, P, C, T = metrics["t"], metrics["positions"], metrics["centroids"], metrics["targets"]
+        n = P.shape[1]
+        cols = _colors(n)
+        beta = sc.density.beta
+        vmax = sc.density.phi0 + 1.0
+        X, Y, _ = grid
+        for ax, k in zip(self.axs, idx):
+            found = T[k][np.isfinite(T[k]).all(axis=1)]  # targets detected by then ([tracking])
+            ax.imshow(_density_on(sc, grid, found), cmap="Reds", vmin=0.0, vmax=vmax, origin="lower",
+                      interpolation="nearest", extent=(X[0, 0], X[0, -1], Y[0, 0], Y[-1, 0]),
+                      aspect="auto")  # one image, not 160² quads
+            ax.set_aspect("equal")
+            big = n > LINES_MAX_AGENTS  # one collection per kind, thin and small, not n artists
+            cells: list = []
+            if self.harbour:  # geodesic (curved) cells, goal paths
+                _draw_harbour(ax, sc, P[k], C[k], found, float(t[k]), cols)
+            else:
+                try:
+                    cells = voronoi_cells(P[k], sc.workspace)
+                except ValueError:
+                    cells = []
+            if big:
+                ax.add_collection(PolyCollection([c.vertices for c in cells if len(c.vertices) >= 3],
+                                                 facecolors="none", edgecolors="0.25", linewidths=0.3))
+                ax.add_collection(LineCollection(list(np.transpose(P[: k + 1], (1, 0, 2))), colors=cols,
+                                                 linewidths=0.3, alpha=0.5))
+                ax.scatter(P[k, :, 0], P[k, :, 1], s=4, c=cols, lw=0)
+                ax.scatter(C[k, :, 0], C[k, :, 1], s=3, c="k", marker="x", lw=0.4)
+            else:
+                for cell in cells:
+                    if len(cell.vertices) >= 3:
+                        ax.add_patch(Polygon(cell.vertices, closed=True, fill=False, ec="0.25", lw=0.9))
+                for i in range(n):
+                    ax.plot(P[: k + 1, i, 0], P[: k + 1, i, 1], color=cols[i], lw=1.0, alpha=0.7)
+                    ax.plot(*P[k, i], "o", color=cols[i], ms=7, mec="k", mew=0.6)
+                    ax.plot(*C[k, i], "x", color=cols[i], ms=7, mew=2.0)
+            for h in range(T.shape[1]):
+                if not np.isfinite(T[k, h]).all():  # a target not detected yet ([tracking])
+                    continue
+                ax.plot(*T[k, h], "*", color="crimson", ms=12, mec="k", mew=0.5)
+                ax.add_patch(Ellipse(T[k, h], 2 * beta[0], 2 * beta[1], fill=False, ec="crimson",
+                                     lw=1.2, ls="--"))
+            ax.set_title(f"t = {t[k]:.0f} s, $H_{{norm}}$ = {metrics['H_norm'][k]:.3f}", y=1.0)
+        self.fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')}: "
+                          "agents (o), centroids (x), targets (*) and risk ellipses")
+        return self.fig
+
+
+def _snapshot_indices(metrics: Mapping[str, np.ndarray], indices: Sequence[int] | None) -> list[int]:
+    K = len(metrics["t"])
+    return list(indices) if indices is not None else [0, (K - 1) // 2, K - 1]
 
 
 def make_snapshot_figure(summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],
                          scenario=None, indices: Sequence[int] | None = None) -> Figure:
     """Configuration snapshots (start, middle, end by default): φ, cells, agents, centroids,
     targets with their (β_x, β_y) ellipse, and each agent's path so far."""
-    from matplotlib.collections import LineCollection, PolyCollection
-    from matplotlib.patches import Ellipse, Polygon
-
-    from ..voronoi import voronoi_cells
-
-    sc = _scenario_from(summary, scenario)
-    t, P, C, T = metrics["t"], metrics["positions"], metrics["centroids"], metrics["targets"]
-    K = len(t)
-    idx = list(indices) if indices is not None else [0, (K - 1) // 2, K - 1]
-    n = P.shape[1]
-    cols = _colors(n)
-    fig = Figure(figsize=(4.2 * len(idx), 4.4))
-    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.11, top=0.86, wspace=0.22)
-    axs = np.atleast_1d(fig.subplots(1, len(idx)))
-    verts = np.asarray(sc.workspace.vertices, float)
-    beta = sc.density.beta
-    vmax = sc.density.phi0 + 1.0
-    from ..harbour import is_harbour
-
-    harbour = is_harbour(sc.workspace)
-    for ax, k in zip(axs, idx):
-        X, Y, phi = _density_grid(sc, T[k][np.isfinite(T[k]).all(axis=1)])
-        ax.imshow(phi, cmap="Reds", vmin=0.0, vmax=vmax, origin="lower", interpolation="nearest",
-                  extent=(X[0, 0], X[0, -1], Y[0, 0], Y[-1, 0]), aspect="auto")  # one image, not 160² quads
-        big = n > LINES_MAX_AGENTS  # one collection per kind, thin and small, not n artists
-        cells: list = []
-        if harbour:  # non-convex water: land filled, geodesic (curved) cells, goal paths
-            _draw_harbour(ax, sc, P[k], C[k], T[k][np.isfinite(T[k]).all(axis=1)], float(t[k]), cols)
-        else:
-            ax.add_patch(Polygon(verts, closed=True, fill=False, ec="k", lw=1.6))
-            try:
-                cells = voronoi_cells(P[k], sc.workspace)
-            except ValueError:
-                cells = []
-        if big:
-            ax.add_collection(PolyCollection([c.vertices for c in cells if len(c.vertices) >= 3],
-                                             facecolors="none", edgecolors="0.25", linewidths=0.3))
-            ax.add_collection(LineCollection(list(np.transpose(P[: k + 1], (1, 0, 2))), colors=cols, linewidths=0.3,
-                                             alpha=0.5))
-            ax.scatter(P[k, :, 0], P[k, :, 1], s=4, c=cols, lw=0)
-            ax.scatter(C[k, :, 0], C[k, :, 1], s=3, c="k", marker="x", lw=0.4)
-        else:
-            for cell in cells:
-                if len(cell.vertices) >= 3:
-                    ax.add_patch(Polygon(cell.vertices, closed=True, fill=False, ec="0.25", lw=0.9))
-            for i in range(n):
-                ax.plot(P[: k + 1, i, 0], P[: k + 1, i, 1], color=cols[i], lw=1.0, alpha=0.7)
-                ax.plot(*P[k, i], "o", color=cols[i], ms=7, mec="k", mew=0.6)
-                ax.plot(*C[k, i], "x", color=cols[i], ms=7, mew=2.0)
-        for h in range(T.shape[1]):
-            if not np.isfinite(T[k, h]).all():  # a target not detected yet ([tracking])
-                continue
-            ax.plot(*T[k, h], "*", color="crimson", ms=12, mec="k", mew=0.5)
-            ax.add_patch(Ellipse(T[k, h], 2 * beta[0], 2 * beta[1], fill=False, ec="crimson",
-                                 lw=1.2, ls="--"))
-        ax.set_aspect("equal")
-        pad = 0.05 if not harbour else 0.02 * sc.workspace.diameter_scale
-        ax.set_xlim(verts[:, 0].min() - pad, verts[:, 0].max() + pad)
-        ax.set_ylim(verts[:, 1].min() - pad, verts[:, 1].max() + pad)
-        ax.set_title(f"t = {t[k]:.0f} s, $H_{{norm}}$ = {metrics['H_norm'][k]:.3f}", y=1.0)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-    fig.suptitle(f"{summary.get('scenario', '?')} — {summary.get('controller', '?')}: "
-                 "agents (o), centroids (x), targets (*) and risk ellipses")
-    return fig
+    idx = _snapshot_indices(metrics, indices)
+    frame = _SnapshotFrame(_scenario_from(summary, scenario), len(idx))
+    return frame.draw_data(summary, metrics, idx)
 
 
 def _draw_harbour(ax, sc, p, c, targets, t: float, cols) -> None:
-    """One snapshot's non-convex water: land filled, rings, the geodesic cells' boundary
-    curves and (``[render] paths``) each agent's shortest water path to its goal."""
+    """One snapshot's geodesic cells' boundary curves and (``[render] paths``) each agent's
+    shortest water path to its goal (the land and rings are :class:`_SnapshotFrame`'s)."""
     from matplotlib.collections import LineCollection
 
-    from .land import cell_segments, fill_land, geodesic_state, goal_paths, rings
+    from .land import cell_segments, geodesic_state, goal_paths
 
     ws = sc.workspace
-    fill_land(ax, ws, 0.05 * ws.diameter_scale)
-    for ring in rings(ws):
-        ax.plot(ring[:, 0], ring[:, 1], color="k", lw=1.2, zorder=3)
     try:
         seg = cell_segments(geodesic_state(sc, p, targets, t))
     except ValueError:
@@ -271,19 +358,108 @@ def run_figures(metrics: Mapping[str, np.ndarray]) -> list[str]:
     return names
 
 
+#: the log-scale candidates among the coverage panels (error and control norm), and how many
+#: tick objects :class:`PreparedFigures` makes for them beforehand: a log axis spanning
+#: ≈ 6 decades has ≈ 8 minor ticks a decade, each a Tick of two lines and two texts
+_LOG_CANDIDATES = ((0, 0), (0, 1))
+_PREPARED_TICKS = {"major": 12, "minor": 70}
+
+
+class PreparedFigures:
+    """The run figures' parts that need no data, built and drawn once before the data exist.
+
+    :class:`~maacc_mj.render.background.FigureWorker` makes one while the simulation runs;
+    :func:`plot_run` then only draws the data into them. :meth:`prepare_coverage` builds the
+    coverage panels' axes, labels and titles, :meth:`prepare_snapshots` the snapshots' axes
+    with the workspace (a harbour's land), limits, labels and density grid; each is drawn once
+    on its Agg canvas at the figures' ``dpi``, so what a first drawing pays for is paid
+    beforehand: the fonts found, mathtext's parser built, every label's text laid out (the
+    renderer keeps its text layout cache), the axes' tick objects made (the ones a log axis of
+    several decades needs, too). The figures are the same as the ones drawn from scratch,
+    pixel for pixel (tests/render/test_prepared.py). Each prepared figure is used once.
+    """
+
+    def __init__(self, *, dpi: float = DPI):
+        self.dpi = dpi
+        self._coverage: tuple[Figure, np.ndarray] | None = None
+        self._snapshots: _SnapshotFrame | None = None
+        self.source: Any = None
+
+    def prepare_coverage(self, duration: float = 150.0) -> None:
+        """The coverage panels of a run of ``duration`` seconds (the time axis laid out for it;
+        any other duration still fits)."""
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        fig, axs = _coverage_frame(dpi=self.dpi)
+        FigureCanvasAgg(fig)
+        for a in axs.flat:  # the time axis and the decades a log panel shows, laid out once
+            a.set_xlim(-0.05 * duration, 1.05 * duration)
+        for r, c in _LOG_CANDIDATES:
+            axs[r, c].set_yscale("log")
+            axs[r, c].set_ylim(1e-4, 1e1)
+        fig.canvas.draw()
+        for r, c in _LOG_CANDIDATES:
+            axs[r, c].set_yscale("linear")
+            axs[r, c].yaxis.get_minor_ticks(_PREPARED_TICKS["minor"])
+        for a in axs.flat:
+            a.autoscale(True)  # the limits back to the data's, as from scratch
+            a.yaxis.get_major_ticks(_PREPARED_TICKS["major"])
+        self._coverage = (fig, axs)
+
+    def prepare_snapshots(self, scenario: Any, source: Mapping[str, Any]) -> None:
+        """The snapshots of a run of ``scenario``; ``source``: what the run's summary will say
+        of it (:func:`~maacc_mj.render.background.scenario_source`, the keys it is re-parsed
+        from) — a run whose summary says otherwise gets its snapshots drawn from scratch."""
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        from .. import voronoi  # noqa: F401  (imported for the drawing, as the density is)
+        from ..outputs import jsonable
+
+        frame = _SnapshotFrame(scenario, 3, dpi=self.dpi)
+        FigureCanvasAgg(frame.fig)
+        frame.fig.canvas.draw()
+        self._snapshots, self.source = frame, jsonable(dict(source))
+
+    def take(self, name: str, summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],
+             scenario: Any = None) -> Figure | None:
+        """The figure ``name`` of this run drawn into its prepared part, or None when there is
+        none (not prepared, used already, or prepared for another scenario)."""
+        if name == "coverage_panels" and self._coverage is not None:
+            (fig, axs), self._coverage = self._coverage, None
+            return _coverage_data(fig, axs, summary, metrics)
+        if name == "snapshots" and self._snapshots is not None:
+            from ..outputs import jsonable
+
+            frame = self._snapshots
+            if scenario is not None:
+                same = scenario is frame.scenario
+            else:
+                same = self.source is not None and jsonable({k: summary.get(k) for k in self.source}) == self.source
+            idx = _snapshot_indices(metrics, None)
+            if not same or len(idx) != len(frame.axs):
+                return None
+            self._snapshots = None
+            return frame.draw_data(summary, metrics, idx)
+        return None
+
+
 def plot_run(run_dir, *, scenario=None, svg: bool = False, dpi: int = DPI,
              run: tuple[Mapping[str, Any], Mapping[str, np.ndarray]] | None = None,
-             names: Sequence[str] | None = None) -> list[Path]:
+             names: Sequence[str] | None = None, prepared: PreparedFigures | None = None) -> list[Path]:
     """Write a finished run's figures (:func:`run_figures`, or the ``names`` among them) into
     ``run_dir/figures/``; return their paths.
-    ``run`` = (summary, metrics) when they are not on disk yet (a folder being written)."""
+    ``run`` = (summary, metrics) when they are not on disk yet (a folder being written);
+    ``prepared``: the figures' parts built beforehand (:class:`PreparedFigures`), used where
+    they fit this run."""
     from ..outputs import load_run
 
     run_dir = Path(run_dir)
     summary, metrics = load_run(run_dir) if run is None else run
     out = []
     for name in run_figures(metrics) if names is None else names:
-        fig = RUN_FIGURES[name](summary, metrics, scenario)
+        fig = prepared.take(name, summary, metrics, scenario) if prepared is not None else None
+        if fig is None:
+            fig = RUN_FIGURES[name](summary, metrics, scenario)
         for ext in ("png", "svg") if svg else ("png",):
             out.append(save_figure(fig, run_dir / "figures" / f"{name}.{ext}", dpi=dpi))
     return out

@@ -9,6 +9,12 @@ hits them alike: the bare process (``import mujoco``, load the scenario's compil
 its XML, 30 000 ``mj_step``), then ``maacc-mj run thesis_one_target_linear`` without figures,
 with figures (drawn in background processes: the default) and with the figures drawn in the
 same process after the run (the previous behaviour); each with its ratio to the bare process.
+
+``figures`` section: CPU of each figure of ``thesis_one_target_linear``'s run folder as
+``maacc-mj run`` draws it — in a process forked from one that has imported the figures module
+(from scratch), and forked from one that has prepared them (``PreparedFigures``: axes,
+labels and ticks built and drawn while the simulation runs), with what preparing costs; best
+of ``--repeat`` forks, on this tree and on ``--baseline``'s (which may predate the preparing).
 """
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import load_average, machine  # noqa: E402
 
 from maacc_mj.runner import run  # noqa: E402
 from maacc_mj.scenario import load_scenario  # noqa: E402
@@ -57,6 +63,87 @@ main(["run", "thesis_one_target_linear", "--out", sys.argv[1], "--quiet", "--no-
 from maacc_mj.render.plots import plot_run
 plot_run(sys.argv[1])
 """
+
+
+FIGURES = r"""
+import os, sys, time
+from maacc_mj.render import plots
+from maacc_mj.outputs import load_run
+from maacc_mj.scenario import scenario_from_summary
+run_dir, repeat = sys.argv[1], int(sys.argv[2])
+summary, metrics = load_run(run_dir)
+
+def cpu_in_child(fn):
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        t0 = time.process_time()
+        fn()
+        os.write(w, repr(time.process_time() - t0).encode())
+        os._exit(0)
+    os.close(w)
+    out = os.read(r, 64)
+    os.close(r)
+    os.waitpid(pid, 0)
+    return float(out)
+
+def best(fn):
+    return min(cpu_in_child(fn) for _ in range(repeat))
+
+def draw(name, prepared=None):
+    kw = {"prepared": prepared} if prepared is not None else {}
+    return lambda: plots.plot_run(run_dir, run=(summary, metrics), names=[name], **kw)
+
+names = plots.run_figures(metrics)
+for name in names:
+    print(f"scratch {name} {best(draw(name)):.4f}")
+if hasattr(plots, "PreparedFigures"):
+    source = {k: summary[k] for k in ("scenario_file", "scenario_definition")}
+
+    def prepare():
+        p = plots.PreparedFigures()
+        p.prepare_coverage(float(source["scenario_definition"]["sim"]["duration"]))
+        p.prepare_snapshots(scenario_from_summary(source), source)
+        return p
+
+    print(f"prepare all {best(prepare):.4f}")
+    prepared = prepare()
+    for name in names:
+        print(f"prepared {name} {best(draw(name, prepared)):.4f}")
+"""
+
+
+def figures_table(repeat: int, baseline: str | None = None) -> None:
+    import os
+    import subprocess
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_figures_"))
+    py = sys.executable
+    subprocess.run([py, "-m", "maacc_mj.cli", "run", "thesis_one_target_linear", "--quiet", "--no-figures",
+                    "--out", str(tmp / "run")], check=True, capture_output=True, cwd=tmp)
+    trees = {"this tree": None, **({"baseline": {**os.environ, "PYTHONPATH": baseline}} if baseline else {})}
+    rows: dict[tuple[str, str, str], float] = {}
+    for _ in range(2):  # the trees alternated, each best of ``repeat`` forks
+        for label, env in trees.items():
+            out = subprocess.run([py, "-c", FIGURES, str(tmp / "run"), str(repeat)], check=True,
+                                 capture_output=True, text=True, env=env, cwd=tmp).stdout
+            for line in out.splitlines():
+                kind, name, cpu = line.split()
+                key = (label, kind, name)
+                rows[key] = min(rows.get(key, float("inf")), float(cpu))
+    print(f"\nCPU (s) of each figure of thesis_one_target_linear's run in a forked process, best of "
+          f"{repeat} forks × 2 (load average {load_average()}):\n")
+    print("| tree | figure | from scratch | preparing | into the prepared part |")
+    print("|---|---|---:|---:|---:|")
+    for label in trees:
+        names = [n for (lab, kind, n) in rows if lab == label and kind == "scratch"]
+        for n in names:
+            prep = rows.get((label, "prepare", "all"))
+            into = rows.get((label, "prepared", n))
+            print(f"| {label} | {n} | {rows[(label, 'scratch', n)]:.3f} | "
+                  f"{'—' if prep is None else f'{prep:.3f} (both)'} | {'—' if into is None else f'{into:.3f}'} |")
 
 
 def command_table(repeat: int, baseline: str | None = None) -> None:
@@ -118,6 +205,8 @@ def main() -> None:
     print(f"Machine: {machine()}\n")
     if "command" in sections:
         command_table(args.repeat, args.baseline)
+    if "figures" in sections:
+        figures_table(args.repeat, args.baseline)
     if "runs" not in sections:
         return
     print("Whole 150 s runs (151 control steps, 30 000 physics steps), best of "

@@ -123,15 +123,17 @@ def _pending(fd: int) -> bool:
 def _prepare(source: dict, kw: dict, fd: int) -> Any:
     """In the worker, while the simulation runs: the figures' parts that need no data for the
     scenario of ``source`` (``scenario_file``, ``scenario_definition``), the coverage panels
-    first; it stops once the job is in the pipe ``fd`` (the rest is drawn from scratch, each
-    figure in its own process). None if it fails: the figures are then drawn from scratch, and
+    first; it stops at the next step once the job is in the pipe ``fd`` (the rest is drawn
+    from scratch, each figure in its own process). None if it fails: the figures are then drawn from scratch, and
     fail there if they must."""
     from . import plots
 
+    if _pending(fd):  # the run was over before this process had imported matplotlib
+        return None
     try:
         prepared = plots.PreparedFigures(dpi=kw.get("dpi", plots.DPI))
         sim = (source.get("scenario_definition") or {}).get("sim") or {}
-        prepared.prepare_coverage(float(sim.get("duration", 150.0)))
+        prepared.prepare_coverage(float(sim.get("duration", 150.0)), stop=lambda: _pending(fd))
         if not _pending(fd):
             from ..scenario import scenario_from_summary
 

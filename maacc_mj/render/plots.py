@@ -12,7 +12,8 @@ notebooks); the ``plot_*`` ones write PNG (and optionally SVG) atomically and re
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import contextlib
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -359,10 +360,21 @@ def run_figures(metrics: Mapping[str, np.ndarray]) -> list[str]:
 
 
 #: the log-scale candidates among the coverage panels (error and control norm), and how many
-#: tick objects :class:`PreparedFigures` makes for them beforehand: a log axis spanning
-#: ≈ 6 decades has ≈ 8 minor ticks a decade, each a Tick of two lines and two texts
+#: tick objects :class:`PreparedFigures` makes for an axis beforehand (each costs ≈ 1 ms: three
+#: lines and two texts): up to 10 major ticks, and on a log axis 8 minor ones a decade for the
+#: ≈ 4–5 decades a thesis run's norms span (32–48 in the bundled scenarios' runs)
 _LOG_CANDIDATES = ((0, 0), (0, 1))
-_PREPARED_TICKS = {"major": 12, "minor": 70}
+_PREPARED_TICKS = {"major": 10, "minor": 48}
+
+
+def _lay_out(fig: Figure) -> None:
+    """Everything a drawing of ``fig`` on its Agg canvas computes — tick objects and their
+    labels, text layout (kept in the canvas renderer's cache), mathtext — without its pixels
+    (matplotlib's own way for ``Figure.draw_without_rendering``, on the canvas renderer)."""
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    disabled = getattr(renderer, "_draw_disabled", None)
+    with disabled() if disabled is not None else contextlib.nullcontext():
+        fig.draw(renderer)
 
 
 class PreparedFigures:
@@ -385,26 +397,33 @@ class PreparedFigures:
         self._snapshots: _SnapshotFrame | None = None
         self.source: Any = None
 
-    def prepare_coverage(self, duration: float = 150.0) -> None:
+    def prepare_coverage(self, duration: float = 150.0, *, stop: Callable[[], bool] | None = None) -> None:
         """The coverage panels of a run of ``duration`` seconds (the time axis laid out for it;
-        any other duration still fits)."""
+        any other duration still fits). ``stop()`` is asked between the steps (the axes, their
+        layout, the tick objects); once it says True the rest is left to the drawing."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         fig, axs = _coverage_frame(dpi=self.dpi)
         FigureCanvasAgg(fig)
+        self._coverage = (fig, axs)
+        if stop is not None and stop():
+            return
         for a in axs.flat:  # the time axis and the decades a log panel shows, laid out once
             a.set_xlim(-0.05 * duration, 1.05 * duration)
         for r, c in _LOG_CANDIDATES:
             axs[r, c].set_yscale("log")
             axs[r, c].set_ylim(1e-4, 1e1)
-        fig.canvas.draw()
+        _lay_out(fig)
         for r, c in _LOG_CANDIDATES:
             axs[r, c].set_yscale("linear")
-            axs[r, c].yaxis.get_minor_ticks(_PREPARED_TICKS["minor"])
         for a in axs.flat:
             a.autoscale(True)  # the limits back to the data's, as from scratch
+        if stop is not None and stop():
+            return
+        for r, c in _LOG_CANDIDATES:
+            axs[r, c].yaxis.get_minor_ticks(_PREPARED_TICKS["minor"])
+        for a in axs.flat:
             a.yaxis.get_major_ticks(_PREPARED_TICKS["major"])
-        self._coverage = (fig, axs)
 
     def prepare_snapshots(self, scenario: Any, source: Mapping[str, Any]) -> None:
         """The snapshots of a run of ``scenario``; ``source``: what the run's summary will say
@@ -417,7 +436,7 @@ class PreparedFigures:
 
         frame = _SnapshotFrame(scenario, 3, dpi=self.dpi)
         FigureCanvasAgg(frame.fig)
-        frame.fig.canvas.draw()
+        _lay_out(frame.fig)
         self._snapshots, self.source = frame, jsonable(dict(source))
 
     def take(self, name: str, summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],

@@ -162,7 +162,8 @@ def test_worker_prepares_and_draws_the_same_figures(run_dir, tmp_path):
 
 def test_worker_preparation_stops_once_the_job_is_there(run_dir):
     """The coverage panels first; the snapshots only while no job waits in the pipe (then
-    they are drawn from scratch, in a process of their own)."""
+    they are drawn from scratch, in a process of their own); nothing once the job was there
+    before the preparing began."""
     from maacc_mj.outputs import load_run
     from maacc_mj.render.background import _prepare
 
@@ -172,10 +173,23 @@ def test_worker_preparation_stops_once_the_job_is_there(run_dir):
     try:
         idle = _prepare(source, {}, r)
         assert idle._coverage is not None and idle._snapshots is not None
-        os.write(w, b"x")  # the job arrived
-        busy = _prepare(source, {}, r)
-        assert busy._coverage is not None and busy._snapshots is None
         assert _prepare({"scenario_definition": {"sim": {"duration": "?"}}}, {}, r) is None  # drawn from scratch
+        os.write(w, b"x")  # the job arrived
+        assert _prepare(source, {}, r) is None
     finally:
         os.close(r)
         os.close(w)
+
+
+@pytest.mark.parametrize("steps", [1, 2])
+def test_coverage_preparation_stopped_early_still_gives_the_figure(run_dir, tmp_path, steps):
+    from maacc_mj.outputs import load_run
+
+    summary, metrics = load_run(run_dir)
+    asked = []
+    p = plots.PreparedFigures()
+    p.prepare_coverage(12.0, stop=lambda: asked.append(1) or len(asked) >= steps)
+    assert len(asked) == steps
+    a = plots.save_figure(p.take("coverage_panels", summary, metrics), tmp_path / "a.png")
+    b = plots.save_figure(plots.make_coverage_figure(summary, metrics), tmp_path / "b.png")
+    assert np.array_equal(_pixels(a), _pixels(b))

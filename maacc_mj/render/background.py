@@ -4,12 +4,13 @@
 two figures one after the other, after the simulation. :class:`FigureWorker` forks when it is
 created — before the simulation starts — so the child imports matplotlib and
 :mod:`maacc_mj.render.plots` while the parent simulates; :meth:`FigureWorker.prepare` hands it
-the scenario, and it builds and draws the figures' parts that need no data
+the scenario, and it lays out the figures' parts that need no data
 (:class:`~maacc_mj.render.plots.PreparedFigures`: axes, labels, ticks, the workspace) while the
-simulation still runs; :meth:`FigureWorker.submit` hands it the finished results folder and
-returns at once (the parent can render the video meanwhile), and the child draws every figure of
-:data:`~maacc_mj.render.plots.RUN_FIGURES` in a process of its own, into its prepared part where
-there is one; :meth:`FigureWorker.result` waits for them and returns the paths.
+simulation still runs, in a thread of low priority (it takes the CPU the simulation leaves);
+:meth:`FigureWorker.submit` hands it the finished results folder and returns at once (the
+parent can render the video meanwhile), and the child draws every figure of
+:data:`~maacc_mj.render.plots.RUN_FIGURES` in a process of its own, into its prepared part
+where there is one; :meth:`FigureWorker.result` waits for them and returns the paths.
 
 The child never touches MuJoCo (it forks before the world is built and only reads the results
 folder). Without ``os.fork`` (not POSIX), or with ``parallel=False``, the figures are drawn in
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import struct
 import sys
 import threading
@@ -115,32 +115,58 @@ def _answer(pid: int, fd: int) -> Any:
     return msg["value"]
 
 
-def _pending(fd: int) -> bool:
-    """Whether the pipe ``fd`` has something to read (the job, or its end)."""
-    return bool(select.select([fd], [], [], 0)[0])
+#: the nice value of the thread that prepares the figures (Linux: a thread's own): it takes the
+#: CPU the simulation and other processes leave, and only that
+PREPARE_NICE = 10
 
 
-def _prepare(source: dict, kw: dict, fd: int) -> Any:
-    """In the worker, while the simulation runs: the figures' parts that need no data for the
-    scenario of ``source`` (``scenario_file``, ``scenario_definition``), the coverage panels
-    first; it stops at the next step once the job is in the pipe ``fd`` (the rest is drawn
-    from scratch, each figure in its own process). None if it fails: the figures are then drawn from scratch, and
-    fail there if they must."""
+def _prepare(source: dict, kw: dict, stop: Callable[[], bool]) -> Any:
+    """The figures' parts that need no data for the scenario of ``source`` (``scenario_file``,
+    ``scenario_definition``), the coverage panels first; it stops at its next step once
+    ``stop()`` (the job has arrived: the rest is drawn from scratch, each figure in its own
+    process). None if it fails: the figures are then drawn from scratch, and fail there if they
+    must."""
     from . import plots
 
-    if _pending(fd):  # the run was over before this process had imported matplotlib
+    if stop():  # the run was over before this process had imported matplotlib
         return None
     try:
         prepared = plots.PreparedFigures(dpi=kw.get("dpi", plots.DPI))
         sim = (source.get("scenario_definition") or {}).get("sim") or {}
-        prepared.prepare_coverage(float(sim.get("duration", 150.0)), stop=lambda: _pending(fd))
-        if not _pending(fd):
+        prepared.prepare_coverage(float(sim.get("duration", 150.0)), stop=stop)
+        if not stop():
             from ..scenario import scenario_from_summary
 
-            prepared.prepare_snapshots(scenario_from_summary(source), source)
+            prepared.prepare_snapshots(scenario_from_summary(source), source, stop=stop)
         return prepared
     except Exception:
         return None
+
+
+class _Preparation:
+    """:func:`_prepare` in a thread of its own at nice :data:`PREPARE_NICE` (on Linux, where
+    a nice value is a thread's, so the figure processes forked later by the worker's main
+    thread keep the worker's own), while the worker's main thread waits for the job."""
+
+    def __init__(self, source: dict, kw: dict):
+        self._stop = threading.Event()
+        self.prepared: Any = None
+        self._thread = threading.Thread(target=self._run, args=(source, kw), name="prepare-figures", daemon=True)
+        self._thread.start()
+
+    def _run(self, source: dict, kw: dict) -> None:  # pragma: no cover - runs in the worker
+        if sys.platform.startswith("linux"):
+            try:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), PREPARE_NICE)
+            except OSError:
+                pass
+        self.prepared = _prepare(source, kw, self._stop.is_set)
+
+    def finish(self) -> Any:
+        """Stop at the next step; what was prepared (a PreparedFigures, or None)."""
+        self._stop.set()
+        self._thread.join()
+        return self.prepared
 
 
 def _draw_all(run_dir: str, summary: dict | None, scenario: Any, kw: dict, prepared: Any = None) -> list[str]:
@@ -209,14 +235,15 @@ class FigureWorker:
         os.close(w_cmd)
         from . import plots  # noqa: F401  (the import is what overlaps the simulation)
 
-        prepared = None
+        preparing = None
         while True:
             msg = _read_message(r_cmd)
+            if msg is not None and "prepare" in msg:
+                preparing = _Preparation(msg["prepare"], self.plot_kw)
+                continue
+            prepared = preparing.finish() if preparing is not None else None  # no thread left to fork with
             if msg is None:  # cancelled
                 return None
-            if "prepare" in msg:
-                prepared = _prepare(msg["prepare"], self.plot_kw, r_cmd)
-                continue
             return _draw_all(msg["dir"], msg["summary"], self.scenario, self.plot_kw, prepared)
 
     def _send(self, obj: Any, *, wait: bool) -> None:

@@ -367,14 +367,19 @@ _LOG_CANDIDATES = ((0, 0), (0, 1))
 _PREPARED_TICKS = {"major": 10, "minor": 48}
 
 
-def _lay_out(fig: Figure) -> None:
-    """Everything a drawing of ``fig`` on its Agg canvas computes — tick objects and their
-    labels, text layout (kept in the canvas renderer's cache), mathtext — without its pixels
-    (matplotlib's own way for ``Figure.draw_without_rendering``, on the canvas renderer)."""
+def _lay_out(fig: Figure, stop: Callable[[], bool] | None = None) -> bool:
+    """Everything a drawing of ``fig``'s axes on its Agg canvas computes — tick objects and
+    their labels, text layout (kept in the canvas renderer's cache), mathtext — without the
+    pixels (matplotlib's own way for ``Figure.draw_without_rendering``, on the canvas
+    renderer), one axes after the other while ``stop()`` is False; whether all were."""
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
     disabled = getattr(renderer, "_draw_disabled", None)
-    with disabled() if disabled is not None else contextlib.nullcontext():
-        fig.draw(renderer)
+    for ax in fig.axes:
+        if stop is not None and stop():
+            return False
+        with disabled() if disabled is not None else contextlib.nullcontext():
+            ax.draw(renderer)
+    return True
 
 
 class PreparedFigures:
@@ -399,8 +404,8 @@ class PreparedFigures:
 
     def prepare_coverage(self, duration: float = 150.0, *, stop: Callable[[], bool] | None = None) -> None:
         """The coverage panels of a run of ``duration`` seconds (the time axis laid out for it;
-        any other duration still fits). ``stop()`` is asked between the steps (the axes, their
-        layout, the tick objects); once it says True the rest is left to the drawing."""
+        any other duration still fits). ``stop()`` is asked between the steps (the axes, each
+        one's layout, the tick objects); once it says True the rest is left to the drawing."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         fig, axs = _coverage_frame(dpi=self.dpi)
@@ -413,22 +418,24 @@ class PreparedFigures:
         for r, c in _LOG_CANDIDATES:
             axs[r, c].set_yscale("log")
             axs[r, c].set_ylim(1e-4, 1e1)
-        _lay_out(fig)
+        done = _lay_out(fig, stop)
         for r, c in _LOG_CANDIDATES:
             axs[r, c].set_yscale("linear")
         for a in axs.flat:
             a.autoscale(True)  # the limits back to the data's, as from scratch
-        if stop is not None and stop():
+        if not done or (stop is not None and stop()):
             return
         for r, c in _LOG_CANDIDATES:
             axs[r, c].yaxis.get_minor_ticks(_PREPARED_TICKS["minor"])
         for a in axs.flat:
             a.yaxis.get_major_ticks(_PREPARED_TICKS["major"])
 
-    def prepare_snapshots(self, scenario: Any, source: Mapping[str, Any]) -> None:
+    def prepare_snapshots(self, scenario: Any, source: Mapping[str, Any], *,
+                          stop: Callable[[], bool] | None = None) -> None:
         """The snapshots of a run of ``scenario``; ``source``: what the run's summary will say
         of it (:func:`~maacc_mj.render.background.scenario_source`, the keys it is re-parsed
-        from) — a run whose summary says otherwise gets its snapshots drawn from scratch."""
+        from) — a run whose summary says otherwise gets its snapshots drawn from scratch.
+        ``stop()``: as for :meth:`prepare_coverage` (asked between the axes' layouts)."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         from .. import voronoi  # noqa: F401  (imported for the drawing, as the density is)
@@ -436,7 +443,7 @@ class PreparedFigures:
 
         frame = _SnapshotFrame(scenario, 3, dpi=self.dpi)
         FigureCanvasAgg(frame.fig)
-        _lay_out(frame.fig)
+        _lay_out(frame.fig, stop)
         self._snapshots, self.source = frame, jsonable(dict(source))
 
     def take(self, name: str, summary: Mapping[str, Any], metrics: Mapping[str, np.ndarray],

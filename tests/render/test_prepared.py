@@ -161,24 +161,33 @@ def test_worker_prepares_and_draws_the_same_figures(run_dir, tmp_path):
 
 
 def test_worker_preparation_stops_once_the_job_is_there(run_dir):
-    """The coverage panels first; the snapshots only while no job waits in the pipe (then
-    they are drawn from scratch, in a process of their own); nothing once the job was there
-    before the preparing began."""
+    """The coverage panels first; the snapshots only while no job has arrived (then they are
+    drawn from scratch, in a process of their own); nothing once the job was there before the
+    preparing began."""
     from maacc_mj.outputs import load_run
     from maacc_mj.render.background import _prepare
 
     summary, _ = load_run(run_dir)
     source = {k: summary[k] for k in ("scenario_file", "scenario_definition")}
-    r, w = os.pipe()
-    try:
-        idle = _prepare(source, {}, r)
-        assert idle._coverage is not None and idle._snapshots is not None
-        assert _prepare({"scenario_definition": {"sim": {"duration": "?"}}}, {}, r) is None  # drawn from scratch
-        os.write(w, b"x")  # the job arrived
-        assert _prepare(source, {}, r) is None
-    finally:
-        os.close(r)
-        os.close(w)
+    idle = _prepare(source, {}, lambda: False)
+    assert idle._coverage is not None and idle._snapshots is not None
+    assert _prepare({"scenario_definition": {"sim": {"duration": "?"}}}, {}, lambda: False) is None  # from scratch
+    assert _prepare(source, {}, lambda: True) is None  # the job was there first
+    asked = []
+    part = _prepare(source, {}, lambda: asked.append(1) or len(asked) > 3)  # stopped in the coverage's layout
+    assert part._coverage is not None and part._snapshots is None
+
+
+def test_preparation_thread_hands_over_what_it_prepared(run_dir):
+    from maacc_mj.outputs import load_run
+    from maacc_mj.render.background import _Preparation
+
+    summary, _ = load_run(run_dir)
+    source = {k: summary[k] for k in ("scenario_file", "scenario_definition")}
+    p = _Preparation(source, {})
+    p._thread.join()  # done before the job came
+    done = p.finish()
+    assert done._coverage is not None and done._snapshots is not None
 
 
 @pytest.mark.parametrize("steps", [1, 2])
@@ -189,7 +198,7 @@ def test_coverage_preparation_stopped_early_still_gives_the_figure(run_dir, tmp_
     asked = []
     p = plots.PreparedFigures()
     p.prepare_coverage(12.0, stop=lambda: asked.append(1) or len(asked) >= steps)
-    assert len(asked) == steps
+    assert len(asked) == steps  # 1: the axes only; 2: and the first one's layout
     a = plots.save_figure(p.take("coverage_panels", summary, metrics), tmp_path / "a.png")
     b = plots.save_figure(plots.make_coverage_figure(summary, metrics), tmp_path / "b.png")
     assert np.array_equal(_pixels(a), _pixels(b))

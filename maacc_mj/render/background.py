@@ -6,7 +6,8 @@ created — before the simulation starts — so the child imports matplotlib and
 :mod:`maacc_mj.render.plots` while the parent simulates; :meth:`FigureWorker.prepare` hands it
 the scenario, and it lays out the figures' parts that need no data
 (:class:`~maacc_mj.render.plots.PreparedFigures`: axes, labels, ticks, the workspace) while the
-simulation still runs, in a thread of low priority (it takes the CPU the simulation leaves);
+simulation still runs — when the machine has a core to spare for it (the child measures the
+share of a core its import got), as it otherwise takes CPU from the simulation;
 :meth:`FigureWorker.submit` hands it the finished results folder and returns at once (the
 parent can render the video meanwhile), and the child draws every figure of
 :data:`~maacc_mj.render.plots.RUN_FIGURES` in a process of its own, into its prepared part
@@ -21,9 +22,11 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import struct
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -115,17 +118,23 @@ def _answer(pid: int, fd: int) -> Any:
     return msg["value"]
 
 
-#: the nice value of the thread that prepares the figures (Linux: a thread's own): it takes the
-#: CPU the simulation and other processes leave, and only that
-PREPARE_NICE = 10
+#: the least share of a core (CPU time over wall time) the worker got while importing matplotlib
+#: for it to prepare the figures: below it the machine has no core to spare, and preparing
+#: would take CPU from the simulation
+PREPARE_MIN_CPU_SHARE = 0.8
+
+
+def _pending(fd: int) -> bool:
+    """Whether the pipe ``fd`` has something to read (the job, or its end)."""
+    return bool(select.select([fd], [], [], 0)[0])
 
 
 def _prepare(source: dict, kw: dict, stop: Callable[[], bool]) -> Any:
-    """The figures' parts that need no data for the scenario of ``source`` (``scenario_file``,
-    ``scenario_definition``), the coverage panels first; it stops at its next step once
-    ``stop()`` (the job has arrived: the rest is drawn from scratch, each figure in its own
-    process). None if it fails: the figures are then drawn from scratch, and fail there if they
-    must."""
+    """In the worker, while the simulation runs: the figures' parts that need no data for the
+    scenario of ``source`` (``scenario_file``, ``scenario_definition``), the coverage panels
+    first; it stops at its next step (an axes' layout at most) once ``stop()`` (the job has
+    arrived: the rest is drawn from scratch, each figure in its own process). None if it
+    fails: the figures are then drawn from scratch, and fail there if they must."""
     from . import plots
 
     if stop():  # the run was over before this process had imported matplotlib
@@ -141,32 +150,6 @@ def _prepare(source: dict, kw: dict, stop: Callable[[], bool]) -> Any:
         return prepared
     except Exception:
         return None
-
-
-class _Preparation:
-    """:func:`_prepare` in a thread of its own at nice :data:`PREPARE_NICE` (on Linux, where
-    a nice value is a thread's, so the figure processes forked later by the worker's main
-    thread keep the worker's own), while the worker's main thread waits for the job."""
-
-    def __init__(self, source: dict, kw: dict):
-        self._stop = threading.Event()
-        self.prepared: Any = None
-        self._thread = threading.Thread(target=self._run, args=(source, kw), name="prepare-figures", daemon=True)
-        self._thread.start()
-
-    def _run(self, source: dict, kw: dict) -> None:  # pragma: no cover - runs in the worker
-        if sys.platform.startswith("linux"):
-            try:
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), PREPARE_NICE)
-            except OSError:
-                pass
-        self.prepared = _prepare(source, kw, self._stop.is_set)
-
-    def finish(self) -> Any:
-        """Stop at the next step; what was prepared (a PreparedFigures, or None)."""
-        self._stop.set()
-        self._thread.join()
-        return self.prepared
 
 
 def _draw_all(run_dir: str, summary: dict | None, scenario: Any, kw: dict, prepared: Any = None) -> list[str]:
@@ -233,17 +216,19 @@ class FigureWorker:
 
     def _child(self, r_cmd: int, w_cmd: int) -> list[str] | None:  # pragma: no cover - child
         os.close(w_cmd)
+        wall, cpu = time.perf_counter(), time.process_time()
         from . import plots  # noqa: F401  (the import is what overlaps the simulation)
 
-        preparing = None
+        share = (time.process_time() - cpu) / max(time.perf_counter() - wall, 1e-9)
+        prepared = None
         while True:
             msg = _read_message(r_cmd)
-            if msg is not None and "prepare" in msg:
-                preparing = _Preparation(msg["prepare"], self.plot_kw)
-                continue
-            prepared = preparing.finish() if preparing is not None else None  # no thread left to fork with
             if msg is None:  # cancelled
                 return None
+            if "prepare" in msg:
+                if share >= PREPARE_MIN_CPU_SHARE:  # a core to spare: prepare while the simulation runs
+                    prepared = _prepare(msg["prepare"], self.plot_kw, lambda: _pending(r_cmd))
+                continue
             return _draw_all(msg["dir"], msg["summary"], self.scenario, self.plot_kw, prepared)
 
     def _send(self, obj: Any, *, wait: bool) -> None:

@@ -132,8 +132,12 @@ def test_messages_larger_than_a_pipe_buffer_arrive_whole():
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
-def test_worker_prepares_and_draws_the_same_figures(run_dir, tmp_path):
+def test_worker_prepares_and_draws_the_same_figures(run_dir, tmp_path, monkeypatch):
     import shutil
+
+    from maacc_mj.render import background
+
+    monkeypatch.setattr(background, "PREPARE_MIN_CPU_SHARE", 0.0)  # prepares however loaded the machine
 
     from maacc_mj.outputs import load_run
     from maacc_mj.scenario import scenario_from_summary
@@ -176,18 +180,6 @@ def test_worker_preparation_stops_once_the_job_is_there(run_dir):
     asked = []
     part = _prepare(source, {}, lambda: asked.append(1) or len(asked) > 3)  # stopped in the coverage's layout
     assert part._coverage is not None and part._snapshots is None
-
-
-def test_preparation_thread_hands_over_what_it_prepared(run_dir):
-    from maacc_mj.outputs import load_run
-    from maacc_mj.render.background import _Preparation
-
-    summary, _ = load_run(run_dir)
-    source = {k: summary[k] for k in ("scenario_file", "scenario_definition")}
-    p = _Preparation(source, {})
-    p._thread.join()  # done before the job came
-    done = p.finish()
-    assert done._coverage is not None and done._snapshots is not None
 
 
 @pytest.mark.parametrize("steps", [1, 2])

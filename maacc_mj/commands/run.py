@@ -167,7 +167,7 @@ def _main(args: argparse.Namespace, figures) -> int:
         ensure_backend()
     overrides = parse_overrides(args.overrides)
     scenario = load_scenario(args.scenario, overrides)
-    if figures is not None:  # the figures' axes, labels and ticks drawn while this process simulates
+    if figures is not None:  # the figures' axes, labels and ticks laid out while this process simulates
         figures.prepare(scenario)
     seed = scenario.sim.seed if args.seed is None else args.seed
     # a controller typed on this command line (--controller, --set controller.name=) is the

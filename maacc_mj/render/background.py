@@ -253,9 +253,10 @@ class FigureWorker:
             self._sending.start()
 
     def prepare(self, scenario: Any) -> None:
-        """Let the worker build and draw the figures' parts that need no data for ``scenario``
-        (the run's, :class:`~maacc_mj.render.plots.PreparedFigures`) while this process
-        simulates; returns at once. Optional: without it the figures are drawn from scratch."""
+        """Let the worker build and lay out the figures' parts that need no data for
+        ``scenario`` (the run's, :class:`~maacc_mj.render.plots.PreparedFigures`) while this
+        process simulates, if it has a core to spare (:data:`PREPARE_MIN_CPU_SHARE`); returns
+        at once. Optional: without it the figures are drawn from scratch."""
         if self._cmd is None or self._run_dir is not None:
             return
         try:

@@ -8,13 +8,17 @@ timed apart so that the quadrature / density / integral stages show on their own
   λ = 1e-6 (benchmarks/partition_accuracy.py's configuration).
 
 Prints Markdown tables (best of R and median; "stages" = compute_coverage − partition_cells,
-both best-of) and the machine.
+both best-of) and the machine; then the two implementations (``kernel="numpy"``, the
+reference, and ``kernel="compiled"``, the default) alternated call by call in this process,
+each against ``scipy.spatial.Delaunay`` of the same points (also alternated), plus the compiled
+module's import time and first-call time (docs/benchmarks.md, "Compiled partition kernel").
 
-    python3 benchmarks/bench_partition.py [--repeats R] [--rtols 1e-6,1e-10]
+    python3 benchmarks/bench_partition.py [--repeats R] [--rtols 1e-6,1e-10] [--kernels-only]
 """
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -64,6 +68,40 @@ def times(fn, reps: int) -> np.ndarray:
     return np.array(ts)
 
 
+def alternated(fns, reps: int) -> list[float]:
+    """Best of ``reps`` for each of ``fns``, the calls alternated (one of each per round)."""
+    for fn in fns:
+        fn()
+    best = [math.inf] * len(fns)
+    for _ in range(reps):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
+
+
+def kernel_table(reps_scale: float = 1.0) -> None:
+    """compute_coverage, numpy against compiled, and the ratio to Qhull's triangulation."""
+    from scipy.spatial import Delaunay
+
+    t0 = time.perf_counter()
+    import maacc_mj._kernels.coverage  # noqa: F401
+    t_import = time.perf_counter() - t0
+    print(f"compiled module import: {fmt(t_import)}")
+    print()
+    print("| workspace | n | numpy | compiled | speed-up | Delaunay | numpy / Delaunay | compiled / Delaunay |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    extra = [("harbour", 4096, agents(4096, Workspace(HARBOUR)), *list(cases())[0][3:])]
+    for name, n, p, ws, dens, sens in list(cases()) + extra:
+        reps = max(3, int(reps_scale * (200 if n <= 32 else 50 if n <= 128 else 15 if n <= 1024 else 5)))
+        tn, tc, td = alternated([lambda a=(p, ws, dens, sens): compute_coverage(*a, kernel="numpy"),
+                                 lambda a=(p, ws, dens, sens): compute_coverage(*a, kernel="compiled"),
+                                 lambda p=p: Delaunay(p)], reps)
+        print(f"| {name} | {n} | {fmt(tn)} | {fmt(tc)} | {tn / tc:.1f}× | {fmt(td)} | {tn / td:.1f}× | "
+              f"{tc / td:.1f}× |")
+
+
 def cases():
     ws = Workspace(HARBOUR)
     dens = RiskDensity(0.05, (0.4, 0.5), [(1.1, 0.1), (0.2, 2.4), (2.2, 3.0)],
@@ -80,11 +118,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=0, help="repeats per case (default: adaptive)")
     ap.add_argument("--rtols", default=f"{DEFAULT_RTOL:g},{TIGHT_RTOL:g}")
+    ap.add_argument("--kernels-only", action="store_true", help="only the numpy / compiled / Delaunay table")
     args = ap.parse_args()
     rtols = [float(x) for x in args.rtols.split(",")]
     print(f"Machine: {machine()}")
     print(f"Load average at start: {load_average()}")
     print()
+    kernel_table(args.repeats / 50 if args.repeats else 1.0)
+    print()
+    print(f"Load average: {load_average()}")
+    print()
+    if args.kernels_only:
+        return
     print("| workspace | n | rtol | best | median | cells (best) | stages (best) | area points | edge points |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, n, p, ws, dens, sens in cases():

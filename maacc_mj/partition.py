@@ -32,6 +32,7 @@ H = Σ_i ∫_{V_i} f φ (thesis 2.13) = Σ_i m̃_i/(2λ), since φ̃_i = 2λ f �
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -39,18 +40,19 @@ from typing import Literal, NamedTuple, cast
 
 import numpy as np
 
-from .density import RiskDensity, Sensing, _scratch
-from .geometry import VoronoiCell, Workspace
+from .density import FEW_TARGETS, RiskDensity, Sensing, _scratch
+from .geometry import BOUNDARY, VoronoiCell, Workspace, check_generators
 from .quadrature import (
     DEFAULT_RTOL,
     RTOL_RANGE,
     TIGHT_RTOL,
     GroupedTriangleQuadrature,
     check_rtol,
+    gauss_legendre_01,
     segment_quadrature_rows,
     triangle_quadrature_grouped,
 )
-from .voronoi import FlatCells, bounded_voronoi, cut_at
+from .voronoi import SMALL_N, FlatCells, bounded_voronoi, cut_at
 
 __all__ = [
     "compute_coverage", "CoverageState", "CentroidSet",
@@ -60,10 +62,16 @@ __all__ = [
     "evaluate_density", "PointValues", "area_integrals", "CellIntegrals", "centroids", "centroid_rates",
     "edge_integrals", "EdgeIntegrals", "jacobian_pairs", "centroid_jacobians", "coverage_metric",
     "local_scale", "local_rule", "triangle_discs", "near_sigmas", "density_cutoff", "check_rtol",
-    "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE", "coverage_errors",
+    "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE", "coverage_errors", "KERNELS", "KERNEL_ENV", "resolve_kernel",
 ]
 
 Kind = Literal["generalized", "plain"]
+Kernel = Literal["compiled", "numpy"]
+#: the implementations of :func:`compute_coverage`: "compiled" (maacc_mj._kernels.coverage, the
+#: default) and "numpy" (the stages below, the reference the tests compare it with)
+KERNELS: tuple[str, ...] = ("compiled", "numpy")
+#: the environment variable that picks the implementation when ``kernel`` is not given
+KERNEL_ENV = "MAACC_MJ_PARTITION_KERNEL"
 
 
 class CentroidSet(NamedTuple):
@@ -846,6 +854,7 @@ def compute_coverage(
     order: int | None = None,
     edge_order: int | None = None,
     rtol: float = DEFAULT_RTOL,
+    kernel: Kernel | None = None,
 ) -> CoverageState:
     """Partition, integrals, Jacobians and time derivatives at one instant (SPEC §2–3).
 
@@ -863,12 +872,21 @@ def compute_coverage(
         finite differences): the adaptive rules (:func:`local_rule`) and the targets left out of
         far elements (:func:`density_cutoff`) follow it. Measured errors: docs/benchmarks.md,
         "Partition accuracy". With ``h_max`` it only sets the density cut-off.
+    kernel: "compiled" (maacc_mj._kernels.coverage: the same rules, points and formulas, cell
+        by cell in one compiled pass) or "numpy" (the stages of this module, the reference);
+        default: the environment variable :data:`KERNEL_ENV`, else "compiled"
+        (:func:`resolve_kernel`). The two agree to round-off where no target is left out of an
+        element, and within the ``rtol`` cut-off otherwise (the compiled pass leaves targets out
+        per sub-element, the NumPy one per chunk of elements; docs/benchmarks.md, "Compiled
+        partition kernel").
 
     Raises ValueError for bad shapes, a bad ``rtol``, coincident generators or an empty cell (a
     generator far outside Ω).
     """
     rtol = check_rtol(rtol)
     p = _as_positions(positions)
+    if resolve_kernel(kernel) == "compiled":
+        return _coverage_compiled(p, workspace, density, sensing, t, h_max, order, edge_order, rtol)
     cells = partition_cells(p, workspace)
     tris, edges = fan_triangles(cells), shared_edges(cells)
     area_q = area_quadrature(tris, density, sensing, h_max, order, rtol)
@@ -896,5 +914,133 @@ def compute_coverage(
         jac_pairs=_ro(pairs), jac_blocks=_ro(gen_blocks), plain_jac_blocks=_ro(plain_blocks),
         dcdt=_ro(gen_dcdt), dmdt=_ro(cint.gen_dmdt), plain_dcdt=_ro(plain_dcdt), plain_dmdt=_ro(cint.dmdt),
         H=H, H_norm=H_norm, total_mass=total, areas=_ro(cint.areas),
+        mu=sensing.mu, lam=sensing.lam,
+    )
+
+
+# ====================================================================== compiled path
+def resolve_kernel(kernel: str | None = None) -> str:
+    """The implementation :func:`compute_coverage` runs: ``kernel`` if given, else the
+    environment variable :data:`KERNEL_ENV`, else "compiled" (ValueError for anything not in
+    :data:`KERNELS`)."""
+    k = kernel if kernel is not None else (os.environ.get(KERNEL_ENV) or "compiled")
+    if k not in KERNELS:
+        src = "kernel" if kernel is not None else KERNEL_ENV
+        raise ValueError(f"{src} must be one of {', '.join(KERNELS)}, got {k!r}")
+    return k
+
+
+@cache
+def _gl_tables(max_order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [0, 1] for orders 0 … max_order as [order, k] rows."""
+    x = np.zeros((max_order + 1, max_order))
+    w = np.zeros((max_order + 1, max_order))
+    for o in range(1, max_order + 1):
+        x[o, :o], w[o, :o] = gauss_legendre_01(o)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
+_EMPTY_F = np.zeros(1)
+_EMPTY_I = np.zeros(1, dtype=np.intp)
+
+
+def _compiled_rules(density: RiskDensity, sensing: Sensing, h_max: float | None, order: int | None,
+                    edge_order: int | None, rtol: float) -> tuple:
+    """The rule arguments of maacc_mj._kernels.coverage.integrate: what :func:`triangle_rules`
+    and :func:`edge_rules` choose by, as tables."""
+    far = 1.0 / math.sqrt(2.0 * sensing.lam)
+    if h_max is not None:
+        h = float(h_max)
+        if not h > 0.0:
+            raise ValueError(f"h_max must be > 0, got {h_max}")
+        o_tri = FIXED_TRIANGLE_ORDER if order is None else int(order)
+        o_edge = FIXED_EDGE_ORDER if edge_order is None else int(edge_order)
+        if o_tri < 1 or o_edge < 1:
+            raise ValueError(f"order must be >= 1, got {o_tri if o_tri < 1 else o_edge}")
+        return (True, h, o_tri, h, o_edge, _EMPTY_F, _EMPTY_F, _EMPTY_I, _EMPTY_F, _EMPTY_I, far, far, 0.0,
+                *_gl_tables(max(o_tri, o_edge)))
+    breaks, reach_of, order_of = _triangle_lookup(rtol, order)
+    seg_orders, seg_reach = _candidates(rtol, True, edge_order)
+    near = 1.0 / math.sqrt(1.0 / density.length_scale ** 2 + 2.0 * sensing.lam)
+    reach_base = near_sigmas(rtol) * max(density.beta)
+    return (False, 1.0, 1, 1.0, 1, breaks, reach_of, order_of, seg_reach, seg_orders, far, near, reach_base,
+            *_gl_tables(max(TABLE_ORDERS)))
+
+
+@cache
+def _skip_reach(beta: tuple[float, float], cutoff: float) -> float:
+    """A distance beyond which :meth:`RiskDensity.skip_bound` is below ``cutoff`` (so a
+    target that far from an element may be left out of it): the bound is decreasing beyond
+    max(β) and ≥ e^{−1/2} below it, so for cutoff < 1/2 the set where it reaches the cut-off
+    is [0, d*], d* found by bisection (and widened by 1e-9: evaluating a term is always
+    allowed); infinite (nothing left out) otherwise."""
+    if not cutoff < 0.5:
+        return math.inf
+    d = RiskDensity(0.0, beta)
+    lo, hi = max(beta), 2.0 * max(beta)
+    while d.skip_bound(np.array([hi]))[0] >= cutoff:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if d.skip_bound(np.array([mid]))[0] >= cutoff:
+            lo = mid
+        else:
+            hi = mid
+    return hi * (1.0 + 1e-9)
+
+
+def _compiled_cells(p: np.ndarray, workspace: Workspace) -> Cells:
+    """:func:`partition_cells`, the all-pairs clipping of n ≤ SMALL_N compiled (the same
+    arithmetic as maacc_mj.geometry.voronoi_cells_clipped)."""
+    if p.shape[0] > SMALL_N:
+        return partition_cells(p, workspace)
+    from ._kernels.coverage import cells_all_pairs
+
+    p = check_generators(p, workspace)
+    V, L, size = cells_all_pairs(p, np.ascontiguousarray(workspace.vertices, dtype=np.float64),
+                                 (1e-10 * workspace.diameter_scale) ** 2, BOUNDARY)
+    if size.min() < MIN_CELL_VERTICES:
+        bad = int(np.argmax(size < MIN_CELL_VERTICES))
+        raise ValueError(f"agent {bad} at {p[bad].tolist()} has an empty Voronoi cell (outside the workspace?)")
+    start = np.cumsum(size)
+    start -= size
+    return Cells(size, start, start + size, V, L)
+
+
+def _coverage_compiled(p: np.ndarray, workspace: Workspace, density: RiskDensity, sensing: Sensing, t: float,
+                       h_max: float | None, order: int | None, edge_order: int | None,
+                       rtol: float) -> CoverageState:
+    """:func:`compute_coverage` by maacc_mj._kernels.coverage.integrate (one compiled pass
+    over the cells: rules, points, density, area and edge integrals, Jacobian blocks)."""
+    from ._kernels.coverage import integrate
+
+    cells = _compiled_cells(p, workspace)
+    n = p.shape[0]
+    cutoff = density_cutoff(density, rtol)
+    sca, vec, pairs, blocks, _, _ = integrate(
+        cells.vertices, cells.labels, cells.size, cells.start, p,
+        density.phi0, density.beta[0], density.beta[1], density.target_positions,
+        cast(np.ndarray, density.target_velocities), cutoff, _skip_reach(density.beta, cutoff), sensing.mu, sensing.lam,
+        FEW_TARGETS, *_compiled_rules(density, sensing, h_max, order, edge_order, rtol))
+    masses, gen_masses = sca[1], sca[2]
+    total = float(masses.sum())
+    H = float(gen_masses.sum()) / (2.0 * sensing.lam)
+    nb = pairs[:, 1][pairs[:, 0] != pairs[:, 1]]
+    nb.flags.writeable = False
+    counts = np.bincount(pairs[:, 0], minlength=n) - 1
+    return CoverageState(
+        t=float(t),
+        positions=_ro(p),
+        cells=_ro_split(cells.vertices, cells.start),
+        edge_labels=_ro_split(cells.labels, cells.start),
+        neighbors=tuple(cut_at(nb, np.cumsum(counts) - counts)),
+        masses=_ro(masses), centroids=_ro(vec[0]), gen_masses=_ro(gen_masses), gen_centroids=_ro(vec[1]),
+        jac_pairs=_ro(pairs), jac_blocks=_ro(blocks[1]), plain_jac_blocks=_ro(blocks[0]),
+        dcdt=_ro(vec[3]), dmdt=_ro(sca[4]), plain_dcdt=_ro(vec[2]), plain_dmdt=_ro(sca[3]),
+        H=H, H_norm=H / (sensing.mu * total), total_mass=total, areas=_ro(sca[0]),
         mu=sensing.mu, lam=sensing.lam,
     )

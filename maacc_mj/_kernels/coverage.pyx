@@ -1,0 +1,805 @@
+# cython: language_level=3
+"""Compiled coverage integrals (SPEC §2–3): the quadrature, density and integral stages of
+:func:`maacc_mj.partition.compute_coverage` and the small-n bounded Voronoi cells, cell by
+cell in one pass, with no per-point arrays.
+
+The arithmetic per quadrature point is that of the NumPy reference
+(:mod:`maacc_mj.partition`, :mod:`maacc_mj.quadrature`, :mod:`maacc_mj.density`): the same
+rules (chosen by the same measured tables, passed in), the same points and weights, the same
+density formula; only the order of the sums differs (sequential here, BLAS there), and the
+targets left out of an element are chosen per sub-element rather than per chunk of elements
+(every left-out term still below the same cut-off). Deterministic: the loops run in a fixed
+order and the module is built without FMA contraction.
+"""
+from libc.math cimport exp, sqrt, fabs, ceil, hypot
+from libc.stdlib cimport malloc, free, realloc
+
+import numpy as np
+
+cdef enum:
+    MAX_SPLIT = 256
+    NACC = 21          # 7 area integrands x (1, dx, dy)
+    NEDGE = 24         # 2 densities x 3 moments x 4 factors
+
+
+# e^x by a table of 2^(j/32) and a degree-6 Taylor polynomial on |r| ≤ ln 2 / 64 (error
+# within a few ulp of the correctly rounded value; pure arithmetic, so the same bits on every
+# machine). Far faster than libm's exp here, which was the cost of every quadrature point.
+cdef double[32] _EXP2_TAB = [1.0, 1.0218971486541166, 1.0442737824274138, 1.0671404006768237, 1.0905077326652577, 1.1143867425958924, 1.1387886347566916, 1.1637248587775775, 1.189207115002721, 1.215247359980469, 1.241857812073484, 1.2690509571917332, 1.2968395546510096, 1.3252366431597413, 1.3542555469368927, 1.383909881963832, 1.4142135623730951, 1.4451808069770467, 1.4768261459394993, 1.5091644275934228, 1.5422108254079407, 1.5759808451078865, 1.6104903319492543, 1.645755478153965, 1.681792830507429, 1.718619298122478, 1.7562521603732995, 1.7947090750031072, 1.8340080864093424, 1.8741676341103, 1.9152065613971474, 1.9571441241754002]
+cdef double _INV_LN2_32 = 46.16624130844683      # 32 / ln 2
+cdef double _LN2_32_HI = 0.021660849392446835    # ln 2 / 32, 38 significant bits (k · HI exact)
+cdef double _LN2_32_LO = 5.145609244655338e-14
+cdef double _SHIFT = 6755399441055744.0          # 1.5 · 2^52: x + SHIFT − SHIFT rounds to an integer
+
+
+cdef union _Bits:
+    double d
+    long long i
+
+
+cdef inline double _exp(double x) noexcept nogil:
+    if not (x > -700.0 and x < 700.0):
+        return exp(x)
+    cdef double kf = x * _INV_LN2_32 + _SHIFT
+    kf = kf - _SHIFT
+    cdef long long ki = <long long>kf
+    cdef int j = <int>(ki & 31)
+    cdef long long k = (ki - j) // 32
+    cdef double r = (x - kf * _LN2_32_HI) - kf * _LN2_32_LO
+    cdef double p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0
+                                                                                       + r * (1.0 / 720.0))))))
+    cdef _Bits b
+    b.i = (k + 1023) << 52
+    return (_EXP2_TAB[j] * p) * b.d
+
+
+def exp_values(const double[::1] x):
+    """The kernel's e^x at every x (for the tests)."""
+    out_a = np.empty(x.shape[0])
+    cdef double[::1] out = out_a
+    cdef Py_ssize_t i
+    with nogil:
+        for i in range(x.shape[0]):
+            out[i] = _exp(x[i])
+    return out_a
+
+
+cdef inline double _skip_bound(double dist, double maxb, double minb) noexcept nogil:
+    cdef double d = dist if dist > 0.0 else 0.0
+    cdef double o = d / maxb
+    o = o * o
+    o = o * -0.5
+    o = exp(o)
+    cdef double r = d / minb
+    if r > 1.0:
+        o = o * r
+    return o
+
+
+cdef inline Py_ssize_t _searchsorted_left(const double[::1] a, double x) noexcept nogil:
+    cdef Py_ssize_t lo = 0, hi = a.shape[0], mid
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+cdef inline int _levels(double length, double h) noexcept nogil:
+    cdef double m = ceil(length / h)
+    if m < 1.0:
+        m = 1.0
+    if m > MAX_SPLIT:
+        m = MAX_SPLIT
+    return <int>m
+
+
+cdef void _sub_rule(int m, int order, const double[:, ::1] glx, const double[:, ::1] glw, double* corners,
+                    double* pts) noexcept nogil:
+    """maacc_mj.quadrature._sub_rule(m, order) with the same arithmetic: per sub-triangle of
+    subdivision_template(m) its corner a and edges e1, e2 (6 values), and its order² points
+    (s, t, weight as a fraction of the triangle's area)."""
+    cdef double hs = 1.0 / m, as0, as1, e1s0, e1s1, e2s0, e2s1, u, v, st0, st1, w
+    cdef int si, sj, up, iu, iv, sub = 0, k
+    for si in range(m):
+        for sj in range(m - si):
+            for up in range(2):
+                if up == 0:     # (i h, j h), ((i+1) h, j h), (i h, (j+1) h)
+                    as0 = si * hs
+                    as1 = sj * hs
+                    e1s0 = (si + 1) * hs - as0
+                    e1s1 = sj * hs - as1
+                    e2s0 = si * hs - as0
+                    e2s1 = (sj + 1) * hs - as1
+                else:           # ((i+1) h, j h), ((i+1) h, (j+1) h), (i h, (j+1) h)
+                    if sj >= m - si - 1:
+                        break
+                    as0 = (si + 1) * hs
+                    as1 = sj * hs
+                    e1s0 = (si + 1) * hs - as0
+                    e1s1 = (sj + 1) * hs - as1
+                    e2s0 = si * hs - as0
+                    e2s1 = (sj + 1) * hs - as1
+                corners[6 * sub] = as0
+                corners[6 * sub + 1] = as1
+                corners[6 * sub + 2] = e1s0
+                corners[6 * sub + 3] = e1s1
+                corners[6 * sub + 4] = e2s0
+                corners[6 * sub + 5] = e2s1
+                k = sub * order * order
+                for iu in range(order):
+                    u = glx[order, iu]
+                    for iv in range(order):
+                        v = glx[order, iv]
+                        st0 = u
+                        st1 = v * (1.0 - u)
+                        w = glw[order, iu] * glw[order, iv] * (1.0 - u) * 2.0
+                        pts[3 * k] = as0 + st0 * e1s0 + st1 * e2s0
+                        pts[3 * k + 1] = as1 + st0 * e1s1 + st1 * e2s1
+                        pts[3 * k + 2] = w / (m * m)
+                        k += 1
+                sub += 1
+
+
+cdef struct Density:
+    double phi0
+    int L
+    const double* tx
+    const double* ty
+    const double* cx     # -0.5 / bx^2
+    const double* cy
+    const double* ax     # vx / bx^2
+    const double* ay
+    double lam2
+    double mu
+    double lam
+    double cutoff
+    double maxb
+    double minb
+    double reach
+
+
+cdef inline void _point(const Density* D, const int* tl, int nt, double qx, double qy, double px, double py,
+                        double* phi, double* dphi, double* f, double* dx, double* dy) noexcept nogil:
+    """φ, ∂tφ at q over the targets ``tl[:nt]`` (in index order), and f(‖q − p‖²)."""
+    cdef double ph = D.phi0, dp = 0.0, ex, ey, e, g
+    cdef int k, h
+    for k in range(nt):
+        h = tl[k]
+        ex = qx - D.tx[h]
+        ey = qy - D.ty[h]
+        e = (ex * ex) * D.cx[h] + (ey * ey) * D.cy[h]
+        g = _exp(e)
+        ph = ph + g
+        dp = dp + (ex * D.ax[h] + ey * D.ay[h]) * g
+    phi[0] = ph
+    dphi[0] = dp
+    cdef double ddx = qx - px, ddy = qy - py
+    dx[0] = ddx
+    dy[0] = ddy
+    f[0] = D.mu * _exp(-D.lam * (ddx * ddx + ddy * ddy))
+
+
+cdef inline int _targets(const Density* D, const unsigned char* whole, int* tl, double cx, double cy,
+                         double rad) noexcept nogil:
+    """Targets of an element with bounding disc (cx, cy, rad), in index order: every ``whole``
+    one, and the others within ``D.reach`` of the disc (beyond it the skip bound is below the
+    cut-off)."""
+    cdef int h, nt = 0
+    cdef double ddx, ddy, r
+    for h in range(D.L):
+        if whole[h]:
+            tl[nt] = h
+            nt += 1
+        else:
+            ddx = cx - D.tx[h]
+            ddy = cy - D.ty[h]
+            r = D.reach + rad
+            if ddx * ddx + ddy * ddy <= r * r:
+                tl[nt] = h
+                nt += 1
+    return nt
+
+
+cdef inline double _near_scale(const Density* D, double cx, double cy, double rad, double far, double near,
+                               double reach_base) noexcept nogil:
+    """maacc_mj.partition.local_scale for one element."""
+    if D.L == 0:
+        return far
+    cdef double best = 0.0, ddx, ddy, d2, reach
+    cdef int h
+    for h in range(D.L):
+        ddx = cx - D.tx[h]
+        ddy = cy - D.ty[h]
+        ddx = ddx * ddx
+        ddy = ddy * ddy
+        d2 = ddx + ddy
+        if h == 0 or d2 < best:
+            best = d2
+    reach = reach_base + rad
+    return near if best <= reach * reach else far
+
+
+def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssize_t[::1] size,
+              const Py_ssize_t[::1] start, const double[:, ::1] p,
+              double phi0, double bx, double by, const double[:, ::1] tp, const double[:, ::1] tv,
+              double cutoff, double skip_reach, double mu, double lam, int few_targets,
+              bint fixed, double h_tri, int o_tri, double h_edge, int o_edge,
+              const double[::1] breaks, const double[::1] reach_of, const Py_ssize_t[::1] order_of,
+              const double[::1] seg_reach, const Py_ssize_t[::1] seg_orders,
+              double far, double near, double reach_base,
+              const double[:, ::1] glx, const double[:, ::1] glw):
+    """The cell integrals, centroids, ∂t c and both Jacobians of every cell (SPEC §2–3).
+
+    ``V``, ``labels``, ``size``, ``start``: the flat cells (maacc_mj.partition.Cells); ``p``
+    the generators; the density φ0, β, targets' positions/velocities, the cut-off of
+    maacc_mj.partition.density_cutoff and the distance beyond which a target's skip bound is
+    below it (``skip_reach``), f's μ, λ, density.FEW_TARGETS; the rules: ``fixed``
+    (h_max given: ``h_tri``/``o_tri``, ``h_edge``/``o_edge`` everywhere) or the measured
+    tables (maacc_mj.partition._triangle_lookup ``breaks``/``reach_of``/``order_of``, the
+    segment candidates ``seg_reach``/``seg_orders``, local_scale's widths ``far``/``near`` and
+    its reach near_sigmas · max β); ``glx``/``glw`` [order, k]: Gauss–Legendre on [0, 1].
+
+    Returns ``(scalars (5, n), vectors (4, n, 2), pairs (n + E, 2), blocks (2, n + E, 2, 2),
+    area points, edge points)``: scalars area, m, m̃, ∂t m, ∂t m̃; vectors c, c̃, ∂t c, ∂t c̃ (c
+    absolute); pairs (i, j) sorted, the diagonal included; blocks ∂c_i/∂p_j, [0] plain (ψ = φ),
+    [1] generalized (ψ = φ̃_i).
+    """
+    cdef Py_ssize_t n = size.shape[0], K = V.shape[0], L = tp.shape[0]
+    cdef Py_ssize_t i, k, e, t, T = 0, E = 0, kk
+    for i in range(n):
+        T += size[i] - 2
+    for k in range(K):
+        if labels[k] >= 0:
+            E += 1
+    sca_a = np.zeros((5, n))
+    vec_a = np.zeros((4, n, 2))
+    pairs_a = np.empty((n + E, 2), dtype=np.intp)
+    blocks_a = np.empty((2, n + E, 2, 2))
+    cdef double[:, ::1] sca = sca_a
+    cdef double[:, :, ::1] vec = vec_a
+    cdef Py_ssize_t[:, ::1] pairs = pairs_a
+    cdef double[:, :, :, ::1] blocks = blocks_a
+    cdef long n_area = 0, n_edge = 0
+    if n == 0:
+        return sca_a, vec_a, pairs_a, blocks_a, 0, 0
+
+    # target constants
+    cdef double* tbuf = <double*>malloc((6 * L + 1) * sizeof(double))
+    cdef int* tl = <int*>malloc((L + 1) * sizeof(int))
+    cdef unsigned char* whole = <unsigned char*>malloc((L + 1) * sizeof(unsigned char))
+    cdef double* tri_d = <double*>malloc((4 * T + 1) * sizeof(double))      # ctr x, y, rad, scale
+    cdef int* tri_r = <int*>malloc((2 * T + 1) * sizeof(int))               # m, order
+    cdef double* edg_d = <double*>malloc((4 * E + 1) * sizeof(double))     # ctr x, y, rad(hypot), scale
+    cdef int* edg_r = <int*>malloc((2 * E + 1) * sizeof(int))
+    cdef double* eout = <double*>malloc((NEDGE * E + 1) * sizeof(double))
+    cdef Py_ssize_t* eidx = <Py_ssize_t*>malloc((E + 1) * sizeof(Py_ssize_t))
+    cdef Py_ssize_t* ej = <Py_ssize_t*>malloc((E + 1) * sizeof(Py_ssize_t))
+    cdef Py_ssize_t* ecell = <Py_ssize_t*>malloc((E + 1) * sizeof(Py_ssize_t))
+    cdef long* msum = <long*>malloc((seg_reach.shape[0] + 1) * sizeof(long))
+    if (tbuf == NULL or tl == NULL or whole == NULL or tri_d == NULL or tri_r == NULL or edg_d == NULL
+            or edg_r == NULL or eout == NULL or eidx == NULL or ej == NULL or ecell == NULL or msum == NULL):
+        free(tbuf); free(tl); free(whole); free(tri_d); free(tri_r); free(edg_d); free(edg_r); free(eout)
+        free(eidx); free(ej); free(ecell); free(msum)
+        raise MemoryError()
+    cdef Density D
+    D.phi0 = phi0
+    D.L = <int>L
+    D.tx = tbuf
+    D.ty = tbuf + L
+    D.cx = tbuf + 2 * L
+    D.cy = tbuf + 3 * L
+    D.ax = tbuf + 4 * L
+    D.ay = tbuf + 5 * L
+    D.lam2 = 2.0 * lam
+    D.mu = mu
+    D.lam = lam
+    D.cutoff = cutoff
+    D.reach = skip_reach
+    D.maxb = bx if bx > by else by
+    D.minb = by if bx > by else bx
+    cdef int h, nrest, nt
+    cdef Py_ssize_t s0, sz, l, ko, nxt, j, a_, b_
+    cdef double x0, y0, x1, y1, x2, y2, cx, cy, rad, d2a, d2b, d2c, longest, sc, r, hh
+    cdef double e1x, e1y, e2x, e2y, e3x, e3y, area, l2, ddx, ddy, elen, length
+    cdef int m, order, si, sj, up, iu, iv, q, best_k, nk
+    cdef double hs, as0, as1, e1s0, e1s1, e2s0, e2s1, wsub, u, v, st0, st1, w, rs, rt, qx, qy
+    cdef double phi, dphi, fv, dx, dy, lf, lg
+    cdef double G[7]
+    cdef double acc[NACC]
+    cdef double pxi, pyi, inv_d, wpe, wge, sx, sy, ccx, ccy, crad, vx_, vy_
+    cdef double Ug[4]
+    cdef double dm[2][2]
+    cdef double dM[2][2][2]
+    cdef double cen[2][2]
+    cdef double mass[2]
+    cdef double* eo
+    cdef Py_ssize_t row, ne_c, ins, tmpi, pos
+    cdef long bestv = 0, val
+    cdef int cur_m = 0, cur_o = 0, nsub = 0, kq = 0, sub, fail = 0
+    cdef Py_ssize_t rcap = 0
+    cdef double* rbuf = NULL
+    cdef double* tmpp
+    cdef double* sb
+    cdef double* rp
+    with nogil:
+        for h in range(L):
+            tbuf[h] = tp[h, 0]
+            tbuf[L + h] = tp[h, 1]
+            tbuf[2 * L + h] = -0.5 / (bx * bx)
+            tbuf[3 * L + h] = -0.5 / (by * by)
+            tbuf[4 * L + h] = tv[h, 0] / (bx * bx)
+            tbuf[5 * L + h] = tv[h, 1] / (by * by)
+            whole[h] = 1
+        # ---------------------------------------------------------------- pass 1: elements
+        t = 0
+        e = 0
+        for i in range(n):
+            s0 = start[i]
+            sz = size[i]
+            x0 = V[s0, 0]
+            y0 = V[s0, 1]
+            for l in range(1, sz - 1):
+                x1 = V[s0 + l, 0]
+                y1 = V[s0 + l, 1]
+                x2 = V[s0 + l + 1, 0]
+                y2 = V[s0 + l + 1, 1]
+                # triangle_discs
+                cx = ((x0 + x1) + x2) / 3.0
+                cy = ((y0 + y1) + y2) / 3.0
+                d2a = (x0 - cx) * (x0 - cx) + (y0 - cy) * (y0 - cy)
+                d2b = (x1 - cx) * (x1 - cx) + (y1 - cy) * (y1 - cy)
+                d2c = (x2 - cx) * (x2 - cx) + (y2 - cy) * (y2 - cy)
+                rad = d2a if d2a > d2b else d2b
+                rad = rad if rad > d2c else d2c
+                rad = sqrt(rad)
+                tri_d[4 * t] = cx
+                tri_d[4 * t + 1] = cy
+                tri_d[4 * t + 2] = rad
+                # the rule
+                e1x = x1 - x0
+                e1y = y1 - y0
+                e2x = x2 - x0
+                e2y = y2 - y0
+                e3x = e2x - e1x
+                e3y = e2y - e1y
+                d2a = e1x * e1x + e1y * e1y
+                d2b = e2x * e2x + e2y * e2y
+                d2c = e3x * e3x + e3y * e3y
+                l2 = d2a if d2a > d2b else d2b
+                l2 = sqrt(l2 if l2 > d2c else d2c)        # quadrature._longest_edge
+                if fixed:
+                    hh = h_tri
+                    order = o_tri
+                else:
+                    d2a = (x0 - x2) * (x0 - x2) + (y0 - y2) * (y0 - y2)
+                    d2b = (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0)
+                    d2c = (x2 - x1) * (x2 - x1) + (y2 - y1) * (y2 - y1)
+                    longest = d2a if d2a > d2b else d2b
+                    longest = sqrt(longest if longest > d2c else d2c)   # triangle_discs
+                    sc = _near_scale(&D, cx, cy, rad, far, near, reach_base)
+                    r = longest / sc
+                    k = _searchsorted_left(breaks, r)
+                    hh = reach_of[k] * sc
+                    order = <int>order_of[k]
+                tri_r[2 * t] = _levels(l2, hh)
+                tri_r[2 * t + 1] = order
+                t += 1
+            for l in range(sz):
+                ko = s0 + l
+                if labels[ko] < 0:
+                    continue
+                nxt = ko + 1 if l + 1 < sz else s0
+                eidx[e] = ko
+                ej[e] = labels[ko]
+                ecell[e] = i
+                ddx = V[nxt, 0] - V[ko, 0]
+                ddy = V[nxt, 1] - V[ko, 1]
+                edg_d[4 * e] = (V[ko, 0] + V[nxt, 0]) * 0.5
+                edg_d[4 * e + 1] = (V[ko, 1] + V[nxt, 1]) * 0.5
+                edg_d[4 * e + 2] = 0.5 * hypot(ddx, ddy)
+                e += 1
+        # segment rule: one order for all edges (partition.local_rule, segment=True)
+        nk = <int>seg_reach.shape[0]
+        best_k = 0
+        if not fixed:
+            for q in range(nk):
+                msum[q] = 0
+            for e in range(E):
+                ko = eidx[e]
+                i = ecell[e]
+                nxt = ko + 1 if ko + 1 < start[i] + size[i] else start[i]
+                ddx = V[nxt, 0] - V[ko, 0]
+                ddy = V[nxt, 1] - V[ko, 1]
+                elen = sqrt(ddx * ddx + ddy * ddy)
+                sc = _near_scale(&D, edg_d[4 * e], edg_d[4 * e + 1], 0.5 * elen, far, near, reach_base)
+                edg_d[4 * e + 3] = sc
+                r = elen / sc
+                for q in range(nk):
+                    val = <long>ceil(r * (1.0 / seg_reach[q]))
+                    msum[q] += val if val > 1 else 1
+            for q in range(nk):
+                val = msum[q] * seg_orders[q]
+                if q == 0 or val < bestv:
+                    bestv = val
+                    best_k = q
+        for e in range(E):
+            ko = eidx[e]
+            i = ecell[e]
+            nxt = ko + 1 if ko + 1 < start[i] + size[i] else start[i]
+            ddx = V[nxt, 0] - V[ko, 0]
+            ddy = V[nxt, 1] - V[ko, 1]
+            length = hypot(ddx, ddy)
+            if fixed:
+                hh = h_edge
+                order = o_edge
+            else:
+                hh = edg_d[4 * e + 3] * seg_reach[best_k]
+                order = <int>seg_orders[best_k]
+            edg_r[2 * e] = _levels(length, hh)
+            edg_r[2 * e + 1] = order
+        # targets near every element: evaluated everywhere (density._phi_and_dphi_runs)
+        nrest = 0
+        for h in range(L):
+            for t in range(T):
+                ddx = tri_d[4 * t] - tbuf[h]
+                ddy = tri_d[4 * t + 1] - tbuf[L + h]
+                if _skip_bound(sqrt(ddx * ddx + ddy * ddy) - tri_d[4 * t + 2], D.maxb, D.minb) < cutoff:
+                    whole[h] = 0
+                    break
+            if whole[h]:
+                for e in range(E):
+                    ddx = edg_d[4 * e] - tbuf[h]
+                    ddy = edg_d[4 * e + 1] - tbuf[L + h]
+                    if _skip_bound(sqrt(ddx * ddx + ddy * ddy) - edg_d[4 * e + 2], D.maxb, D.minb) < cutoff:
+                        whole[h] = 0
+                        break
+            if not whole[h]:
+                nrest += 1
+        if nrest <= few_targets:
+            for h in range(L):
+                whole[h] = 1
+
+        # ---------------------------------------------------------------- pass 2: integrals
+        t = 0
+        e = 0
+        for i in range(n):
+            s0 = start[i]
+            sz = size[i]
+            pxi = p[i, 0]
+            pyi = p[i, 1]
+            for k in range(NACC):
+                acc[k] = 0.0
+            x0 = V[s0, 0]
+            y0 = V[s0, 1]
+            for l in range(1, sz - 1):
+                e1x = V[s0 + l, 0] - x0
+                e1y = V[s0 + l, 1] - y0
+                e2x = V[s0 + l + 1, 0] - x0
+                e2y = V[s0 + l + 1, 1] - y0
+                area = 0.5 * fabs(e1x * e2y - e1y * e2x)
+                m = tri_r[2 * t]
+                order = tri_r[2 * t + 1]
+                if m != cur_m or order != cur_o:
+                    nsub = m * m
+                    kq = order * order
+                    if nsub * (3 * kq + 6) > rcap:
+                        rcap = nsub * (3 * kq + 6)
+                        tmpp = <double*>realloc(rbuf, rcap * sizeof(double))
+                        if tmpp == NULL:
+                            fail = 1
+                            break
+                        rbuf = tmpp
+                    _sub_rule(m, order, glx, glw, rbuf, rbuf + 6 * nsub)
+                    cur_m = m
+                    cur_o = order
+                for sub in range(nsub):
+                    sb = rbuf + 6 * sub
+                    # the sub-triangle's bounding disc (the targets to evaluate)
+                    if m == 1:
+                        nt = _targets(&D, whole, tl, tri_d[4 * t], tri_d[4 * t + 1], tri_d[4 * t + 2])
+                    else:
+                        x1 = e1x * sb[0] + e2x * sb[1] + x0
+                        y1 = e1y * sb[0] + e2y * sb[1] + y0
+                        sx = e1x * sb[2] + e2x * sb[3]
+                        sy = e1y * sb[2] + e2y * sb[3]
+                        vx_ = e1x * sb[4] + e2x * sb[5]
+                        vy_ = e1y * sb[4] + e2y * sb[5]
+                        ccx = x1 + (sx + vx_) / 3.0
+                        ccy = y1 + (sy + vy_) / 3.0
+                        d2a = (x1 - ccx) * (x1 - ccx) + (y1 - ccy) * (y1 - ccy)
+                        d2b = (x1 + sx - ccx) * (x1 + sx - ccx) + (y1 + sy - ccy) * (y1 + sy - ccy)
+                        d2c = (x1 + vx_ - ccx) * (x1 + vx_ - ccx) + (y1 + vy_ - ccy) * (y1 + vy_ - ccy)
+                        crad = d2a if d2a > d2b else d2b
+                        crad = sqrt(crad if crad > d2c else d2c) * (1.0 + 1e-12) + 1e-300
+                        nt = _targets(&D, whole, tl, ccx, ccy, crad)
+                    rp = rbuf + 6 * nsub + 3 * kq * sub
+                    for iu in range(kq):
+                        rs = rp[3 * iu]
+                        rt = rp[3 * iu + 1]
+                        w = area * rp[3 * iu + 2]
+                        qx = e1x * rs + e2x * rt + x0
+                        qy = e1y * rs + e2y * rt + y0
+                        _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
+                        G[1] = w * phi
+                        G[3] = w * dphi
+                        lf = D.lam2 * fv
+                        G[2] = lf * G[1]
+                        G[4] = lf * G[3]
+                        lg = D.lam2 * G[2]
+                        G[5] = lg * dx
+                        G[6] = lg * dy
+                        acc[0] += w
+                        for q in range(1, 7):
+                            acc[3 * q] += G[q]
+                            acc[3 * q + 1] += G[q] * dx
+                            acc[3 * q + 2] += G[q] * dy
+                    n_area += kq
+                if fail:
+                    break
+                t += 1
+            if fail:
+                break
+            # cell values: area, m, m̃, ∂t m, ∂t m̃; c, c̃, ∂t c, ∂t c̃
+            for q in range(5):
+                sca[q, i] = acc[3 * q]
+            for q in range(2):       # q = 0 plain (rows 1, 3), 1 generalized (rows 2, 4)
+                mass[q] = acc[3 * (1 + q)]
+                cen[q][0] = acc[3 * (1 + q) + 1] / mass[q]
+                cen[q][1] = acc[3 * (1 + q) + 2] / mass[q]
+                vec[q, i, 0] = pxi + cen[q][0]
+                vec[q, i, 1] = pyi + cen[q][1]
+                vec[2 + q, i, 0] = (acc[3 * (3 + q) + 1] - cen[q][0] * acc[3 * (3 + q)]) / mass[q]
+                vec[2 + q, i, 1] = (acc[3 * (3 + q) + 2] - cen[q][1] * acc[3 * (3 + q)]) / mass[q]
+            # shared edges of cell i: E_ij, points on the segment from cell i's polygon
+            ne_c = 0
+            while e < E and ecell[e] == i:
+                ko = eidx[e]
+                j = ej[e]
+                nxt = ko + 1 if ko + 1 < s0 + sz else s0
+                eo = eout + NEDGE * e
+                for q in range(NEDGE):
+                    eo[q] = 0.0
+                x1 = V[ko, 0]
+                y1 = V[ko, 1]
+                sx = V[nxt, 0] - x1
+                sy = V[nxt, 1] - y1
+                length = hypot(sx, sy)
+                ddx = p[j, 0] - pxi
+                ddy = p[j, 1] - pyi
+                inv_d = 1.0 / sqrt(ddx * ddx + ddy * ddy)
+                m = edg_r[2 * e]
+                order = edg_r[2 * e + 1]
+                for si in range(m):
+                    if m == 1:
+                        nt = _targets(&D, whole, tl, edg_d[4 * e], edg_d[4 * e + 1], edg_d[4 * e + 2])
+                    else:
+                        ccx = x1 + sx * ((si + 0.5) / m)
+                        ccy = y1 + sy * ((si + 0.5) / m)
+                        nt = _targets(&D, whole, tl, ccx, ccy, (0.5 * length / m) * (1.0 + 1e-12) + 1e-300)
+                    for iu in range(order):
+                        u = (si + glx[order, iu]) / m
+                        w = length * (glw[order, iu] / m)
+                        qx = sx * u + x1
+                        qy = sy * u + y1
+                        _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
+                        wpe = w * phi * inv_d
+                        wge = D.lam2 * fv * wpe
+                        Ug[0] = ddx - dx
+                        Ug[1] = ddy - dy
+                        Ug[2] = dx
+                        Ug[3] = dy
+                        for q in range(4):   # eo[(s * 3 + r) * 4 + u]
+                            eo[q] += Ug[q] * wpe
+                            eo[4 + q] += Ug[q] * wpe * dx
+                            eo[8 + q] += Ug[q] * wpe * dy
+                            eo[12 + q] += wge * Ug[q]
+                            eo[16 + q] += wge * Ug[q] * dx
+                            eo[20 + q] += wge * Ug[q] * dy
+                        n_edge += 1
+                e += 1
+                ne_c += 1
+            # Jacobian blocks of row i: the diagonal and every edge, sorted by j
+            row = e - ne_c                 # this cell's edges are eidx[row:e]
+            # insertion sort of the cell's edges by neighbour (few per cell)
+            for k in range(row + 1, e):
+                tmpi = k
+                while tmpi > row and ej[tmpi - 1] > ej[tmpi]:
+                    ej[tmpi - 1], ej[tmpi] = ej[tmpi], ej[tmpi - 1]
+                    eidx[tmpi - 1], eidx[tmpi] = eidx[tmpi], eidx[tmpi - 1]
+                    for q in range(NEDGE):
+                        eout[NEDGE * (tmpi - 1) + q], eout[NEDGE * tmpi + q] = \
+                            eout[NEDGE * tmpi + q], eout[NEDGE * (tmpi - 1) + q]
+                    tmpi -= 1
+            pos = row + i                  # pairs before this row: i diagonals and `row` edges
+            ins = 0
+            for k in range(row, e + 1):
+                if ins == 0 and (k == e or ej[k] > i):
+                    # the diagonal: Σ_j of the edges' (q − p_i) terms, plus the area term for φ̃
+                    for q in range(2):
+                        for b_ in range(2):
+                            dm[q][b_] = 0.0
+                            for a_ in range(2):
+                                dM[q][a_][b_] = 0.0
+                    for kk in range(row, e):
+                        eo = eout + NEDGE * kk
+                        for q in range(2):
+                            for b_ in range(2):
+                                dm[q][b_] += eo[q * 12 + 2 + b_]
+                                for a_ in range(2):
+                                    dM[q][a_][b_] += eo[q * 12 + (1 + a_) * 4 + 2 + b_]
+                    for b_ in range(2):
+                        dm[1][b_] += acc[3 * (5 + b_)]
+                        for a_ in range(2):
+                            dM[1][a_][b_] += acc[3 * (5 + b_) + 1 + a_]
+                    pairs[pos, 0] = i
+                    pairs[pos, 1] = i
+                    for q in range(2):
+                        for a_ in range(2):
+                            for b_ in range(2):
+                                blocks[q, pos, a_, b_] = (dM[q][a_][b_] - cen[q][a_] * dm[q][b_]) / mass[q]
+                    pos += 1
+                    ins = 1
+                if k == e:
+                    break
+                eo = eout + NEDGE * k
+                pairs[pos, 0] = i
+                pairs[pos, 1] = ej[k]
+                for q in range(2):
+                    for a_ in range(2):
+                        for b_ in range(2):
+                            blocks[q, pos, a_, b_] = (eo[q * 12 + (1 + a_) * 4 + b_]
+                                                      - cen[q][a_] * eo[q * 12 + b_]) / mass[q]
+                pos += 1
+    free(tbuf); free(tl); free(whole); free(tri_d); free(tri_r); free(edg_d); free(edg_r); free(eout)
+    free(eidx); free(ej); free(ecell); free(msum); free(rbuf)
+    if fail:
+        raise MemoryError()
+    return sca_a, vec_a, pairs_a, blocks_a, n_area, n_edge
+
+
+cdef int _clip(double* pv, Py_ssize_t* lv, int k, double ax, double ay, double b, Py_ssize_t label,
+               double* ov, Py_ssize_t* ol, double* s) noexcept nogil:
+    """Sutherland–Hodgman, the arithmetic of maacc_mj.geometry._clip_py; returns the new count."""
+    cdef int e, e1, no = 0
+    cdef double smax = 0.0, smin = 0.0, sa, sb, tt, xa, ya, xb, yb
+    for e in range(k):
+        s[e] = ax * pv[2 * e] + ay * pv[2 * e + 1] - b
+        if e == 0 or s[e] > smax:
+            smax = s[e]
+        if e == 0 or s[e] < smin:
+            smin = s[e]
+    if smax <= 0.0:
+        for e in range(2 * k):
+            ov[e] = pv[e]
+        for e in range(k):
+            ol[e] = lv[e]
+        return k
+    if smin > 0.0:
+        return 0
+    for e in range(k):
+        e1 = e + 1 if e + 1 < k else 0
+        sa = s[e]
+        sb = s[e1]
+        if sa <= 0.0:
+            ov[2 * no] = pv[2 * e]
+            ov[2 * no + 1] = pv[2 * e + 1]
+            ol[no] = lv[e]
+            no += 1
+            if sb > 0.0:
+                tt = sa / (sa - sb)
+                xa = pv[2 * e]
+                ya = pv[2 * e + 1]
+                xb = pv[2 * e1]
+                yb = pv[2 * e1 + 1]
+                ov[2 * no] = xa + tt * (xb - xa)
+                ov[2 * no + 1] = ya + tt * (yb - ya)
+                ol[no] = label
+                no += 1
+        elif sb <= 0.0:
+            tt = sa / (sa - sb)
+            xa = pv[2 * e]
+            ya = pv[2 * e + 1]
+            xb = pv[2 * e1]
+            yb = pv[2 * e1 + 1]
+            ov[2 * no] = xa + tt * (xb - xa)
+            ov[2 * no + 1] = ya + tt * (yb - ya)
+            ol[no] = lv[e]
+            no += 1
+    return no
+
+
+def cells_all_pairs(const double[:, ::1] p, const double[:, ::1] W, double tol2, Py_ssize_t boundary):
+    """maacc_mj.geometry.voronoi_cells_clipped with every other generator as a candidate
+    (nearest first, ties by index), the same arithmetic: Ω (``W``, CCW) clipped by each
+    bisector, then vertices closer than √tol2 to the next merged and cells left with fewer
+    than 3 vertices emptied. Returns ``(vertices (K, 2), labels (K,), size (n,))``."""
+    cdef Py_ssize_t n = p.shape[0], kw = W.shape[0]
+    cdef Py_ssize_t cap = kw + n + 2
+    cdef double* bufv = <double*>malloc(4 * cap * sizeof(double))
+    cdef Py_ssize_t* bufl = <Py_ssize_t*>malloc(2 * cap * sizeof(Py_ssize_t))
+    cdef double* s = <double*>malloc(cap * sizeof(double))
+    cdef double* dd = <double*>malloc((n + 1) * sizeof(double))
+    cdef Py_ssize_t* cand = <Py_ssize_t*>malloc((n + 1) * sizeof(Py_ssize_t))
+    outv_a = np.empty((n * cap, 2))
+    outl_a = np.empty(n * cap, dtype=np.intp)
+    size_a = np.zeros(n, dtype=np.intp)
+    cdef double[:, ::1] outv = outv_a
+    cdef Py_ssize_t[::1] outl = outl_a
+    cdef Py_ssize_t[::1] osz = size_a
+    if bufv == NULL or bufl == NULL or s == NULL or dd == NULL or cand == NULL:
+        free(bufv); free(bufl); free(s); free(dd); free(cand)
+        raise MemoryError()
+    cdef double* pv
+    cdef double* qv
+    cdef Py_ssize_t* pl
+    cdef Py_ssize_t* ql
+    cdef double* tv
+    cdef Py_ssize_t* tlb
+    cdef Py_ssize_t i, j, c, nc, k, tot = 0, e, e1, kk
+    cdef double xi, yi, xj, yj, ni2, dx, dy, tmpd, x0, y0, x1, y1
+    cdef Py_ssize_t tmpc
+    cdef int cnt
+    with nogil:
+        for i in range(n):
+            xi = p[i, 0]
+            yi = p[i, 1]
+            nc = 0
+            for j in range(n):
+                if j == i:
+                    continue
+                dx = p[j, 0] - xi
+                dy = p[j, 1] - yi
+                tmpd = dx * dx + dy * dy
+                c = nc
+                while c > 0 and dd[c - 1] > tmpd:   # stable: ties keep index order
+                    dd[c] = dd[c - 1]
+                    cand[c] = cand[c - 1]
+                    c -= 1
+                dd[c] = tmpd
+                cand[c] = j
+                nc += 1
+            pv = bufv
+            pl = bufl
+            qv = bufv + 2 * cap
+            ql = bufl + cap
+            for k in range(kw):
+                pv[2 * k] = W[k, 0]
+                pv[2 * k + 1] = W[k, 1]
+                pl[k] = boundary
+            cnt = <int>kw
+            ni2 = xi * xi + yi * yi
+            for c in range(nc):
+                j = cand[c]
+                xj = p[j, 0]
+                yj = p[j, 1]
+                cnt = _clip(pv, pl, cnt, xj - xi, yj - yi, 0.5 * (xj * xj + yj * yj - ni2), j, qv, ql, s)
+                tv = pv
+                pv = qv
+                qv = tv
+                tlb = pl
+                pl = ql
+                ql = tlb
+                if cnt == 0:
+                    break
+            # merge short edges
+            kk = 0
+            for e in range(cnt):
+                e1 = e + 1 if e + 1 < cnt else 0
+                x0 = pv[2 * e]
+                y0 = pv[2 * e + 1]
+                x1 = pv[2 * e1]
+                y1 = pv[2 * e1 + 1]
+                if (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0) > tol2:
+                    outv[tot + kk, 0] = x0
+                    outv[tot + kk, 1] = y0
+                    outl[tot + kk] = pl[e]
+                    kk += 1
+            if kk < 3:
+                kk = 0
+            osz[i] = kk
+            tot += kk
+    free(bufv); free(bufl); free(s); free(dd); free(cand)
+    return outv_a[:tot], outl_a[:tot], size_a

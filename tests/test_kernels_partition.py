@@ -175,3 +175,15 @@ def test_kernel_switch(monkeypatch):
         resolve_kernel()
     with pytest.raises(ValueError, match="kernel"):
         compute_coverage(np.array([[1.0, 1.0]]), HARBOUR, *_density(HARBOUR, 0, 1), kernel="fast")  # type: ignore[arg-type]
+
+
+def test_kernel_exp_within_a_few_ulp():
+    """The kernel's table-driven e^x against NumPy's over the range the integrands use."""
+    from maacc_mj._kernels.coverage import exp_values
+
+    x = -np.concatenate([np.linspace(0.0, 760.0, 200001), np.random.default_rng(0).exponential(5.0, 200000)])
+    got, want = exp_values(x), np.exp(x)
+    normal = want > 1e-300
+    assert np.max(np.abs(got[normal] - want[normal]) / want[normal]) <= 4 * np.finfo(float).eps
+    assert np.max(np.abs(got[~normal] - want[~normal])) <= 1e-300   # underflow: both (nearly) zero
+    assert exp_values(np.array([0.0]))[0] == 1.0

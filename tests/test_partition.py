@@ -426,7 +426,7 @@ def test_stages_one_by_one_reproduce_compute_coverage():
     from maacc_mj import partition as pt
 
     p = _random_agents(3, 12)
-    s = compute_coverage(p, W, DENSITY3, SENS)
+    s = compute_coverage(p, W, DENSITY3, SENS, kernel="numpy")  # the stages are the NumPy path
     cells = pt.partition_cells(p, W)
     tris, edges = pt.fan_triangles(cells), pt.shared_edges(cells)
     area_q = pt.area_quadrature(tris, DENSITY3, SENS)

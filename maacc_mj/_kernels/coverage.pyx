@@ -307,10 +307,13 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
     cdef int m, order, si, sj, up, iu, iv, q, best_k, nk
     cdef double hs, as0, as1, e1s0, e1s1, e2s0, e2s1, wsub, u, v, st0, st1, w, rs, rt, qx, qy
     cdef double phi, dphi, fv, dx, dy, lf, lg
-    cdef double G[7]
+    cdef double g1, g2, g3, g4, g5, g6
+    cdef double a00, a10, a11, a12, a20, a21, a22, a30, a31, a32, a40, a41, a42, a50, a51, a52, a60, a61, a62
     cdef double acc[NACC]
     cdef double pxi, pyi, inv_d, wpe, wge, sx, sy, ccx, ccy, crad, vx_, vy_
-    cdef double Ug[4]
+    cdef double u0, u1, gg
+    cdef double b00, b01, b02, b03, b10, b11, b12, b13, b20, b21, b22, b23
+    cdef double c00, c01, c02, c03, c10, c11, c12, c13, c20, c21, c22, c23
     cdef double dm[2][2]
     cdef double dM[2][2][2]
     cdef double cen[2][2]
@@ -470,8 +473,8 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
             sz = size[i]
             pxi = p[i, 0]
             pyi = p[i, 1]
-            for k in range(NACC):
-                acc[k] = 0.0
+            a00 = a10 = a11 = a12 = a20 = a21 = a22 = a30 = a31 = a32 = a40 = a41 = a42 = 0.0
+            a50 = a51 = a52 = a60 = a61 = a62 = 0.0
             x0 = V[s0, 0]
             y0 = V[s0, 1]
             for l in range(1, sz - 1):
@@ -523,25 +526,60 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                         qx = e1x * rs + e2x * rt + x0
                         qy = e1y * rs + e2y * rt + y0
                         _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
-                        G[1] = w * phi
-                        G[3] = w * dphi
+                        g1 = w * phi
+                        g3 = w * dphi
                         lf = D.lam2 * fv
-                        G[2] = lf * G[1]
-                        G[4] = lf * G[3]
-                        lg = D.lam2 * G[2]
-                        G[5] = lg * dx
-                        G[6] = lg * dy
-                        acc[0] += w
-                        for q in range(1, 7):
-                            acc[3 * q] += G[q]
-                            acc[3 * q + 1] += G[q] * dx
-                            acc[3 * q + 2] += G[q] * dy
+                        g2 = lf * g1
+                        g4 = lf * g3
+                        lg = D.lam2 * g2
+                        g5 = lg * dx
+                        g6 = lg * dy
+                        a00 += w
+                        a10 += g1
+                        a11 += g1 * dx
+                        a12 += g1 * dy
+                        a20 += g2
+                        a21 += g2 * dx
+                        a22 += g2 * dy
+                        a30 += g3
+                        a31 += g3 * dx
+                        a32 += g3 * dy
+                        a40 += g4
+                        a41 += g4 * dx
+                        a42 += g4 * dy
+                        a50 += g5
+                        a51 += g5 * dx
+                        a52 += g5 * dy
+                        a60 += g6
+                        a61 += g6 * dx
+                        a62 += g6 * dy
                     n_area += kq
                 if fail:
                     break
                 t += 1
             if fail:
                 break
+            acc[0] = a00
+            acc[1] = 0.0
+            acc[2] = 0.0
+            acc[3] = a10
+            acc[4] = a11
+            acc[5] = a12
+            acc[6] = a20
+            acc[7] = a21
+            acc[8] = a22
+            acc[9] = a30
+            acc[10] = a31
+            acc[11] = a32
+            acc[12] = a40
+            acc[13] = a41
+            acc[14] = a42
+            acc[15] = a50
+            acc[16] = a51
+            acc[17] = a52
+            acc[18] = a60
+            acc[19] = a61
+            acc[20] = a62
             # cell values: area, m, m̃, ∂t m, ∂t m̃; c, c̃, ∂t c, ∂t c̃
             for q in range(5):
                 sca[q, i] = acc[3 * q]
@@ -560,8 +598,8 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                 j = ej[e]
                 nxt = ko + 1 if ko + 1 < s0 + sz else s0
                 eo = eout + NEDGE * e
-                for q in range(NEDGE):
-                    eo[q] = 0.0
+                b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = 0.0
+                c00 = c01 = c02 = c03 = c10 = c11 = c12 = c13 = c20 = c21 = c22 = c23 = 0.0
                 x1 = V[ko, 0]
                 y1 = V[ko, 1]
                 sx = V[nxt, 0] - x1
@@ -587,18 +625,66 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                         _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
                         wpe = w * phi * inv_d
                         wge = D.lam2 * fv * wpe
-                        Ug[0] = ddx - dx
-                        Ug[1] = ddy - dy
-                        Ug[2] = dx
-                        Ug[3] = dy
-                        for q in range(4):   # eo[(s * 3 + r) * 4 + u]
-                            eo[q] += Ug[q] * wpe
-                            eo[4 + q] += Ug[q] * wpe * dx
-                            eo[8 + q] += Ug[q] * wpe * dy
-                            eo[12 + q] += wge * Ug[q]
-                            eo[16 + q] += wge * Ug[q] * dx
-                            eo[20 + q] += wge * Ug[q] * dy
+                        u0 = ddx - dx
+                        u1 = ddy - dy
+                        # eo[(s * 3 + r) * 4 + u]: G[s, u] · (1, dx, dy)[r]
+                        gg = u0 * wpe
+                        b00 += gg
+                        b10 += gg * dx
+                        b20 += gg * dy
+                        gg = u1 * wpe
+                        b01 += gg
+                        b11 += gg * dx
+                        b21 += gg * dy
+                        gg = dx * wpe
+                        b02 += gg
+                        b12 += gg * dx
+                        b22 += gg * dy
+                        gg = dy * wpe
+                        b03 += gg
+                        b13 += gg * dx
+                        b23 += gg * dy
+                        gg = wge * u0
+                        c00 += gg
+                        c10 += gg * dx
+                        c20 += gg * dy
+                        gg = wge * u1
+                        c01 += gg
+                        c11 += gg * dx
+                        c21 += gg * dy
+                        gg = wge * dx
+                        c02 += gg
+                        c12 += gg * dx
+                        c22 += gg * dy
+                        gg = wge * dy
+                        c03 += gg
+                        c13 += gg * dx
+                        c23 += gg * dy
                         n_edge += 1
+                eo[0] = b00
+                eo[1] = b01
+                eo[2] = b02
+                eo[3] = b03
+                eo[4] = b10
+                eo[5] = b11
+                eo[6] = b12
+                eo[7] = b13
+                eo[8] = b20
+                eo[9] = b21
+                eo[10] = b22
+                eo[11] = b23
+                eo[12] = c00
+                eo[13] = c01
+                eo[14] = c02
+                eo[15] = c03
+                eo[16] = c10
+                eo[17] = c11
+                eo[18] = c12
+                eo[19] = c13
+                eo[20] = c20
+                eo[21] = c21
+                eo[22] = c22
+                eo[23] = c23
                 e += 1
                 ne_c += 1
             # Jacobian blocks of row i: the diagonal and every edge, sorted by j

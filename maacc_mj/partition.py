@@ -52,7 +52,7 @@ from .quadrature import (
     segment_quadrature_rows,
     triangle_quadrature_grouped,
 )
-from .voronoi import SMALL_N, FlatCells, bounded_voronoi, cut_at
+from .voronoi import INTERIOR_MARGIN, SMALL_N, FlatCells, _triangulate, bounded_voronoi, cut_at
 
 __all__ = [
     "compute_coverage", "CoverageState", "CentroidSet",
@@ -994,15 +994,32 @@ def _skip_reach(beta: tuple[float, float], cutoff: float) -> float:
 
 
 def _compiled_cells(p: np.ndarray, workspace: Workspace) -> Cells:
-    """:func:`partition_cells`, the all-pairs clipping of n ≤ SMALL_N compiled (the same
-    arithmetic as maacc_mj.geometry.voronoi_cells_clipped)."""
-    if p.shape[0] > SMALL_N:
-        return partition_cells(p, workspace)
-    from ._kernels.coverage import cells_all_pairs
+    """:func:`partition_cells` by maacc_mj._kernels.coverage: the all-pairs clipping for
+    n ≤ SMALL_N, the cells from Qhull's triangulation otherwise (the arithmetic of
+    maacc_mj.geometry.voronoi_cells_clipped and of maacc_mj.voronoi's passes); the NumPy
+    fallback where Qhull cannot triangulate (collinear generators)."""
+    from ._kernels import coverage as kc
 
-    p = check_generators(p, workspace)
-    V, L, size = cells_all_pairs(p, np.ascontiguousarray(workspace.vertices, dtype=np.float64),
-                                 (1e-10 * workspace.diameter_scale) ** 2, BOUNDARY)
+    tol2 = (1e-10 * workspace.diameter_scale) ** 2
+    W = np.ascontiguousarray(workspace.vertices, dtype=np.float64)
+    if p.shape[0] <= SMALL_N:
+        p = check_generators(p, workspace)
+        V, L, size = kc.cells_all_pairs(p, W, tol2, BOUNDARY)
+    else:
+        tri = _triangulate(p) if np.isfinite(p).all() else None
+        if tri is None:
+            return partition_cells(p, workspace)
+        nptr, nidx = tri.vertex_neighbor_vertices
+        A, b = workspace.halfplanes()
+        V, L, size, (d2, i, j) = kc.cells_delaunay(
+            p, np.ascontiguousarray(tri.simplices, dtype=np.intc), np.ascontiguousarray(tri.neighbors, dtype=np.intc),
+            np.ascontiguousarray(nptr, dtype=np.intc), np.ascontiguousarray(nidx, dtype=np.intc), W,
+            np.ascontiguousarray(A), np.ascontiguousarray(b), INTERIOR_MARGIN * max(1.0, workspace.diameter_scale),
+            tol2, BOUNDARY)
+        eps = 1e-12 * workspace.diameter_scale
+        if d2 <= eps * eps:
+            i, j = sorted((i, j))
+            raise ValueError(f"coincident generators {i} and {j} at {p[i].tolist()}")
     if size.min() < MIN_CELL_VERTICES:
         bad = int(np.argmax(size < MIN_CELL_VERTICES))
         raise ValueError(f"agent {bad} at {p[bad].tolist()} has an empty Voronoi cell (outside the workspace?)")

@@ -11,7 +11,7 @@ targets left out of an element are chosen per sub-element rather than per chunk 
 (every left-out term still below the same cut-off). Deterministic: the loops run in a fixed
 order and the module is built without FMA contraction.
 """
-from libc.math cimport exp, sqrt, fabs, ceil, hypot
+from libc.math cimport exp, sqrt, fabs, ceil, hypot, atan2
 from libc.stdlib cimport malloc, free, realloc
 
 import numpy as np
@@ -22,14 +22,48 @@ cdef enum:
     NEDGE = 24         # 2 densities x 3 moments x 4 factors
 
 
-# e^x by a table of 2^(j/32) and a degree-6 Taylor polynomial on |r| ≤ ln 2 / 64 (error
-# within a few ulp of the correctly rounded value; pure arithmetic, so the same bits on every
-# machine). Far faster than libm's exp here, which was the cost of every quadrature point.
-cdef double[32] _EXP2_TAB = [1.0, 1.0218971486541166, 1.0442737824274138, 1.0671404006768237, 1.0905077326652577, 1.1143867425958924, 1.1387886347566916, 1.1637248587775775, 1.189207115002721, 1.215247359980469, 1.241857812073484, 1.2690509571917332, 1.2968395546510096, 1.3252366431597413, 1.3542555469368927, 1.383909881963832, 1.4142135623730951, 1.4451808069770467, 1.4768261459394993, 1.5091644275934228, 1.5422108254079407, 1.5759808451078865, 1.6104903319492543, 1.645755478153965, 1.681792830507429, 1.718619298122478, 1.7562521603732995, 1.7947090750031072, 1.8340080864093424, 1.8741676341103, 1.9152065613971474, 1.9571441241754002]
-cdef double _INV_LN2_32 = 46.16624130844683      # 32 / ln 2
-cdef double _LN2_32_HI = 0.021660849392446835    # ln 2 / 32, 38 significant bits (k · HI exact)
-cdef double _LN2_32_LO = 5.145609244655338e-14
-cdef double _SHIFT = 6755399441055744.0          # 1.5 · 2^52: x + SHIFT − SHIFT rounds to an integer
+# e^x = 2^k · 2^(j/128) · e^r with |r| ≤ ln 2 / 256 and e^r a degree-5 Taylor polynomial in
+# Estrin's form (short dependency chains): within a few ulp of the correctly rounded value
+# (tests/test_kernels_partition.py measures it), pure arithmetic, so the same bits on every
+# machine; several times faster than libm's exp, the cost of every quadrature point.
+cdef double[128] _EXP2_TAB = [
+    1.0, 1.0054299011128027, 1.0108892860517005, 1.016378314910953,
+    1.0218971486541166, 1.0274459491187637, 1.0330248790212284, 1.0386341019613787,
+    1.0442737824274138, 1.0499440858006872, 1.0556451783605572, 1.061377227289262,
+    1.0671404006768237, 1.0729348675259756, 1.0787607977571199, 1.0846183622133092,
+    1.0905077326652577, 1.0964290818163769, 1.102382583307841, 1.1083684117236787,
+    1.1143867425958924, 1.1204377524096067, 1.1265216186082418, 1.1326385195987192,
+    1.1387886347566916, 1.1449721444318042, 1.1511892299529827, 1.1574400736337511,
+    1.1637248587775775, 1.1700437696832502, 1.1763969916502812, 1.182784710984341,
+    1.189207115002721, 1.1956643920398273, 1.202156731452703, 1.2086843236265816,
+    1.215247359980469, 1.2218460329727576, 1.22848053610687, 1.2351510639369334,
+    1.241857812073484, 1.2486009771892048, 1.255380757024691, 1.2621973503942507,
+    1.2690509571917332, 1.275941778396392, 1.2828700160787783, 1.2898358734066657,
+    1.2968395546510096, 1.3038812651919358, 1.3109612115247644, 1.318079601266064,
+    1.3252366431597413, 1.3324325470831615, 1.339667524053303, 1.3469417862329458,
+    1.3542555469368927, 1.3616090206382248, 1.3690024229745905, 1.3764359707545302,
+    1.383909881963832, 1.3914243757719262, 1.3989796725383112, 1.4065759938190154,
+    1.4142135623730951, 1.4218926021691656, 1.42961333839197, 1.4373759974489824,
+    1.4451808069770467, 1.4530279958490526, 1.460917794180647, 1.4688504333369818,
+    1.4768261459394993, 1.4848451658727524, 1.4929077282912648, 1.5010140696264256,
+    1.5091644275934228, 1.5173590411982147, 1.5255981507445384, 1.533881997840956,
+    1.5422108254079407, 1.550584877685, 1.559004400237837, 1.567469639965553,
+    1.5759808451078865, 1.5845382652524937, 1.593142151342267, 1.6017927556826934,
+    1.6104903319492543, 1.6192351351948637, 1.6280274218573478, 1.6368674497669644,
+    1.645755478153965, 1.6546917676561943, 1.6636765803267364, 1.6727101796415966,
+    1.681792830507429, 1.6909247992693053, 1.7001063537185235, 1.709337763100463,
+    1.718619298122478, 1.7279512309618377, 1.7373338352737062, 1.746767386199169,
+    1.7562521603732995, 1.7657884359332727, 1.7753764925265212, 1.785016611318935,
+    1.7947090750031072, 1.804454167806624, 1.8142521755003989, 1.8241033854070534,
+    1.8340080864093424, 1.843966568958626, 1.8539791250833855, 1.864046048397789,
+    1.8741676341103, 1.8843441790323345, 1.8945759815869656, 1.9048633418176741,
+    1.9152065613971474, 1.925605943636125, 1.9360617934922943, 1.9465744175792332,
+    1.9571441241754002, 1.9677712232331759, 1.978456026387951, 1.9891988469672663,
+]
+cdef double _INV_LN2_N = 184.6649652337873      # 128 / ln 2
+cdef double _LN2_N_HI = 0.005415212348111709    # ln 2 / 128 to 38 significant bits (k · HI is exact)
+cdef double _LN2_N_LO = 1.2864023111638346e-14
+cdef double _SHIFT = 6755399441055744.0          # 1.5 · 2^52: x + SHIFT − SHIFT rounds x to an integer
 
 
 cdef union _Bits:
@@ -40,14 +74,14 @@ cdef union _Bits:
 cdef inline double _exp(double x) noexcept nogil:
     if not (x > -700.0 and x < 700.0):
         return exp(x)
-    cdef double kf = x * _INV_LN2_32 + _SHIFT
+    cdef double kf = x * _INV_LN2_N + _SHIFT
     kf = kf - _SHIFT
     cdef long long ki = <long long>kf
-    cdef int j = <int>(ki & 31)
-    cdef long long k = (ki - j) // 32
-    cdef double r = (x - kf * _LN2_32_HI) - kf * _LN2_32_LO
-    cdef double p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0
-                                                                                       + r * (1.0 / 720.0))))))
+    cdef int j = <int>(ki & 127)
+    cdef long long k = (ki - j) // 128
+    cdef double r = (x - kf * _LN2_N_HI) - kf * _LN2_N_LO
+    cdef double r2 = r * r
+    cdef double p = (1.0 + r) + r2 * (0.5 + r * (1.0 / 6.0)) + (r2 * r2) * (1.0 / 24.0 + r * (1.0 / 120.0))
     cdef _Bits b
     b.i = (k + 1023) << 52
     return (_EXP2_TAB[j] * p) * b.d
@@ -279,10 +313,18 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
     cdef Py_ssize_t* ej = <Py_ssize_t*>malloc((E + 1) * sizeof(Py_ssize_t))
     cdef Py_ssize_t* ecell = <Py_ssize_t*>malloc((E + 1) * sizeof(Py_ssize_t))
     cdef long* msum = <long*>malloc((seg_reach.shape[0] + 1) * sizeof(long))
+    cdef Py_ssize_t* cfirst = <Py_ssize_t*>malloc((n + 2) * sizeof(Py_ssize_t))
+    cdef Py_ssize_t* ep_off = <Py_ssize_t*>malloc((E + 2) * sizeof(Py_ssize_t))
+    cdef Py_ssize_t* rev = <Py_ssize_t*>malloc((E + 1) * sizeof(Py_ssize_t))
+    cdef double* evals = NULL
+    cdef double* ev
+    cdef double* evr
+    cdef bint reuse
     if (tbuf == NULL or tl == NULL or whole == NULL or tri_d == NULL or tri_r == NULL or edg_d == NULL
-            or edg_r == NULL or eout == NULL or eidx == NULL or ej == NULL or ecell == NULL or msum == NULL):
+            or edg_r == NULL or eout == NULL or eidx == NULL or ej == NULL or ecell == NULL or msum == NULL
+            or cfirst == NULL or ep_off == NULL or rev == NULL):
         free(tbuf); free(tl); free(whole); free(tri_d); free(tri_r); free(edg_d); free(edg_r); free(eout)
-        free(eidx); free(ej); free(ecell); free(msum)
+        free(eidx); free(ej); free(ecell); free(msum); free(cfirst); free(ep_off); free(rev)
         raise MemoryError()
     cdef Density D
     D.phi0 = phi0
@@ -443,6 +485,27 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                 order = <int>seg_orders[best_k]
             edg_r[2 * e] = _levels(length, hh)
             edg_r[2 * e + 1] = order
+        # E_ij and E_ji share their points (reversed): φ, ∂tφ and f (‖q − p_i‖ = ‖q − p_j‖ on
+        # the bisector) are evaluated once, on the edge met first, and read back for the other
+        for i in range(n + 1):
+            cfirst[i] = 0
+        for e in range(E):
+            cfirst[ecell[e] + 1] += 1
+        for i in range(n):
+            cfirst[i + 1] += cfirst[i]
+        ep_off[0] = 0
+        for e in range(E):
+            ep_off[e + 1] = ep_off[e] + edg_r[2 * e] * edg_r[2 * e + 1]
+            rev[e] = -1
+            j = ej[e]
+            for kk in range(cfirst[j], cfirst[j + 1]):
+                if ej[kk] == ecell[e]:
+                    if edg_r[2 * kk] == edg_r[2 * e] and edg_r[2 * kk + 1] == edg_r[2 * e + 1]:
+                        rev[e] = kk
+                    break
+        evals = <double*>malloc((3 * ep_off[E] + 1) * sizeof(double))
+        if evals == NULL:
+            fail = 1
         # targets near every element: evaluated everywhere (density._phi_and_dphi_runs)
         nrest = 0
         for h in range(L):
@@ -468,7 +531,7 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
         # ---------------------------------------------------------------- pass 2: integrals
         t = 0
         e = 0
-        for i in range(n):
+        for i in range(n if not fail else 0):
             s0 = start[i]
             sz = size[i]
             pxi = p[i, 0]
@@ -610,19 +673,35 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                 inv_d = 1.0 / sqrt(ddx * ddx + ddy * ddy)
                 m = edg_r[2 * e]
                 order = edg_r[2 * e + 1]
+                reuse = rev[e] >= 0 and rev[e] < e
+                ev = evals + 3 * ep_off[e]
+                evr = evals + 3 * ep_off[rev[e]] if reuse else ev
                 for si in range(m):
-                    if m == 1:
-                        nt = _targets(&D, whole, tl, edg_d[4 * e], edg_d[4 * e + 1], edg_d[4 * e + 2])
-                    else:
-                        ccx = x1 + sx * ((si + 0.5) / m)
-                        ccy = y1 + sy * ((si + 0.5) / m)
-                        nt = _targets(&D, whole, tl, ccx, ccy, (0.5 * length / m) * (1.0 + 1e-12) + 1e-300)
+                    if not reuse:
+                        if m == 1:
+                            nt = _targets(&D, whole, tl, edg_d[4 * e], edg_d[4 * e + 1], edg_d[4 * e + 2])
+                        else:
+                            ccx = x1 + sx * ((si + 0.5) / m)
+                            ccy = y1 + sy * ((si + 0.5) / m)
+                            nt = _targets(&D, whole, tl, ccx, ccy, (0.5 * length / m) * (1.0 + 1e-12) + 1e-300)
                     for iu in range(order):
                         u = (si + glx[order, iu]) / m
                         w = length * (glw[order, iu] / m)
                         qx = sx * u + x1
                         qy = sy * u + y1
-                        _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
+                        if reuse:       # the same point of E_ji: piece m − 1 − si, node order − 1 − iu
+                            kk = 3 * ((m - 1 - si) * order + (order - 1 - iu))
+                            phi = evr[kk]
+                            dphi = evr[kk + 1]
+                            fv = evr[kk + 2]
+                            dx = qx - pxi
+                            dy = qy - pyi
+                        else:
+                            _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
+                            kk = 3 * (si * order + iu)
+                            ev[kk] = phi
+                            ev[kk + 1] = dphi
+                            ev[kk + 2] = fv
                         wpe = w * phi * inv_d
                         wge = D.lam2 * fv * wpe
                         u0 = ddx - dx
@@ -740,7 +819,8 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                                                       - cen[q][a_] * eo[q * 12 + b_]) / mass[q]
                 pos += 1
     free(tbuf); free(tl); free(whole); free(tri_d); free(tri_r); free(edg_d); free(edg_r); free(eout)
-    free(eidx); free(ej); free(ecell); free(msum); free(rbuf)
+    free(eidx); free(ej); free(ecell); free(msum); free(rbuf); free(cfirst); free(ep_off); free(rev)
+    free(evals)
     if fail:
         raise MemoryError()
     return sca_a, vec_a, pairs_a, blocks_a, n_area, n_edge
@@ -889,3 +969,226 @@ def cells_all_pairs(const double[:, ::1] p, const double[:, ::1] W, double tol2,
             tot += kk
     free(bufv); free(bufl); free(s); free(dd); free(cand)
     return outv_a[:tot], outl_a[:tot], size_a
+
+
+def cells_delaunay(const double[:, ::1] p, const int[:, ::1] simplices, const int[:, ::1] neighbors,
+                   const int[::1] nptr, const int[::1] nidx, const double[:, ::1] W, const double[:, ::1] A,
+                   const double[::1] bh, double margin, double tol2, Py_ssize_t boundary):
+    """maacc_mj.voronoi._delaunay_cells and _merge_short_edges with the same arithmetic, from
+    Qhull's triangulation (``simplices``, ``neighbors``, ``vertex_neighbor_vertices`` as
+    ``nptr``/``nidx``): interior cells as the circumcentres of their triangles by angle,
+    boundary cells as Ω (``W``; half-planes ``A`` q ≤ ``bh``) clipped by the Delaunay
+    neighbours nearest first (the NumPy passes' sort key). Returns ``(vertices (K, 2),
+    labels (K,), size (n,), (d2min, i, j))``, the last the closest pair along a Delaunay edge
+    (the caller's coincident-generator check)."""
+    cdef Py_ssize_t n = p.shape[0], T = simplices.shape[0], kw = W.shape[0], nh = A.shape[0]
+    cdef Py_ssize_t t, k, i, j, c, q, a0, a1, a2, tot = 0, cap, ncand, maxdeg = 0, nb = 0
+    cdef Py_ssize_t ci = 0, cj = 0
+    cdef double d2min = 1e308, d2, ax_, ay_, bx_, by_, cx_, cy_, b2, c2, dd, s, dmax = 0.0
+    for i in range(n):
+        if nptr[i + 1] - nptr[i] > maxdeg:
+            maxdeg = nptr[i + 1] - nptr[i]
+    cap = kw + maxdeg + 2
+    # output: interior cells have deg vertices (one per incident triangle), boundary ones ≤ cap
+    outv_a = np.empty((n * cap, 2))
+    outl_a = np.empty(n * cap, dtype=np.intp)
+    size_a = np.zeros(n, dtype=np.intp)
+    cdef double[:, ::1] outv = outv_a
+    cdef Py_ssize_t[::1] outl = outl_a
+    cdef Py_ssize_t[::1] osz = size_a
+    cdef int* S = <int*>malloc((3 * T + 1) * sizeof(int))
+    cdef double* C = <double*>malloc((2 * T + 1) * sizeof(double))
+    cdef unsigned char* tin = <unsigned char*>malloc(T + 1)
+    cdef unsigned char* interior = <unsigned char*>malloc(n + 1)
+    cdef Py_ssize_t* incp = <Py_ssize_t*>malloc((n + 2) * sizeof(Py_ssize_t))
+    cdef Py_ssize_t* inct = <Py_ssize_t*>malloc((3 * T + 1) * sizeof(Py_ssize_t))
+    cdef Py_ssize_t* incb = <Py_ssize_t*>malloc((3 * T + 1) * sizeof(Py_ssize_t))
+    cdef double* key = <double*>malloc((3 * T + maxdeg + 1) * sizeof(double))
+    cdef Py_ssize_t* cand = <Py_ssize_t*>malloc((maxdeg + 1) * sizeof(Py_ssize_t))
+    cdef double* bufv = <double*>malloc(4 * cap * sizeof(double))
+    cdef Py_ssize_t* bufl = <Py_ssize_t*>malloc(2 * cap * sizeof(Py_ssize_t))
+    cdef double* sb = <double*>malloc(cap * sizeof(double))
+    if (S == NULL or C == NULL or tin == NULL or interior == NULL or incp == NULL or inct == NULL
+            or incb == NULL or key == NULL or cand == NULL or bufv == NULL or bufl == NULL or sb == NULL):
+        free(S); free(C); free(tin); free(interior); free(incp); free(inct); free(incb); free(key)
+        free(cand); free(bufv); free(bufl); free(sb)
+        raise MemoryError()
+    cdef double* pv
+    cdef double* qv
+    cdef double* tv
+    cdef Py_ssize_t* pl
+    cdef Py_ssize_t* ql
+    cdef Py_ssize_t* tlb
+    cdef int cnt, tmp
+    cdef Py_ssize_t r, m, kk, e, e1, pos
+    cdef double xi, yi, xj, yj, ni2, gx, gy, tk, x0, y0, x1, y1
+    cdef Py_ssize_t tc, tb
+    with nogil:
+        # coincident generators along the Delaunay edges (voronoi._check_edges' order)
+        for t in range(T):
+            for k in range(3):
+                a0 = simplices[t, k]
+                a1 = simplices[t, (k + 1) % 3]
+                ax_ = p[a0, 0] - p[a1, 0]
+                ay_ = p[a0, 1] - p[a1, 1]
+                d2 = ax_ * ax_ + ay_ * ay_
+                if d2 < d2min:
+                    d2min = d2
+                    ci = a0
+                    cj = a1
+        # counter-clockwise simplices, circumcentres, strictly inside Ω
+        for i in range(n):
+            interior[i] = 1
+            incp[i] = 0
+        incp[n] = 0
+        for t in range(T):
+            a0 = simplices[t, 0]
+            a1 = simplices[t, 1]
+            a2 = simplices[t, 2]
+            if ((p[a1, 0] - p[a0, 0]) * (p[a2, 1] - p[a0, 1])
+                    - (p[a1, 1] - p[a0, 1]) * (p[a2, 0] - p[a0, 0]) < 0):
+                tmp = <int>a1
+                a1 = a2
+                a2 = tmp
+            S[3 * t] = <int>a0
+            S[3 * t + 1] = <int>a1
+            S[3 * t + 2] = <int>a2
+            ax_ = p[a0, 0]
+            ay_ = p[a0, 1]
+            bx_ = p[a1, 0] - ax_
+            by_ = p[a1, 1] - ay_
+            cx_ = p[a2, 0] - ax_
+            cy_ = p[a2, 1] - ay_
+            b2 = bx_ * bx_ + by_ * by_
+            c2 = cx_ * cx_ + cy_ * cy_
+            d2 = 2.0 * (bx_ * cy_ - by_ * cx_)
+            C[2 * t] = ax_ + (cy_ * b2 - by_ * c2) / d2
+            C[2 * t + 1] = ay_ + (bx_ * c2 - cx_ * b2) / d2
+            tin[t] = 1
+            for k in range(nh):
+                if not (A[k, 0] * C[2 * t] + A[k, 1] * C[2 * t + 1] - bh[k] < -margin):
+                    tin[t] = 0
+                    break
+            for k in range(3):
+                incp[S[3 * t + k] + 1] += 1
+                if neighbors[t, k] < 0:        # the facet opposite vertex k is on the hull
+                    interior[simplices[t, (k + 1) % 3]] = 0
+                    interior[simplices[t, (k + 2) % 3]] = 0
+        for i in range(n):
+            incp[i + 1] += incp[i]
+        # incidences (i, t) in triangle order, labelled by the vertex before i
+        for t in range(T):
+            for k in range(3):
+                i = S[3 * t + k]
+                q = incp[i]
+                inct[q] = t
+                incb[q] = S[3 * t + (k + 2) % 3]
+                incp[i] = q + 1
+                if not tin[t]:
+                    interior[i] = 0
+        for i in range(n, 0, -1):
+            incp[i] = incp[i - 1]
+        incp[0] = 0
+        # the sort key's scale: the largest squared distance to a candidate of a boundary cell
+        for i in range(n):
+            if interior[i]:
+                continue
+            for q in range(nptr[i], nptr[i + 1]):
+                j = nidx[q]
+                ax_ = p[j, 0] - p[i, 0]
+                ay_ = p[j, 1] - p[i, 1]
+                dd = ax_ * ax_ + ay_ * ay_
+                if dd > dmax:
+                    dmax = dd
+        for i in range(n):
+            if interior[i]:
+                # the circumcentres of the incident triangles by the angle of their centroids
+                m = incp[i + 1] - incp[i]
+                for q in range(incp[i], incp[i + 1]):
+                    t = inct[q]
+                    gx = (p[S[3 * t], 0] + p[S[3 * t + 1], 0] + p[S[3 * t + 2], 0]) / 3.0 - p[i, 0]
+                    gy = (p[S[3 * t], 1] + p[S[3 * t + 1], 1] + p[S[3 * t + 2], 1]) / 3.0 - p[i, 1]
+                    tk = atan2(gy, gx)
+                    tc = inct[q]
+                    tb = incb[q]
+                    c = q
+                    while c > incp[i] and key[c - 1] > tk:
+                        key[c] = key[c - 1]
+                        inct[c] = inct[c - 1]
+                        incb[c] = incb[c - 1]
+                        c -= 1
+                    key[c] = tk
+                    inct[c] = tc
+                    incb[c] = tb
+                pv = bufv
+                pl = bufl
+                cnt = 0
+                for q in range(incp[i], incp[i + 1]):
+                    pv[2 * cnt] = C[2 * inct[q]]
+                    pv[2 * cnt + 1] = C[2 * inct[q] + 1]
+                    pl[cnt] = incb[q]
+                    cnt += 1
+            else:
+                # Ω clipped by the Delaunay neighbours, nearest first (voronoi._nearest_first's key)
+                xi = p[i, 0]
+                yi = p[i, 1]
+                ncand = 0
+                for q in range(nptr[i], nptr[i + 1]):
+                    j = nidx[q]
+                    ax_ = p[j, 0] - xi
+                    ay_ = p[j, 1] - yi
+                    dd = ax_ * ax_ + ay_ * ay_
+                    dd = dd / (2.0 * dmax)
+                    dd = dd + <double>nb
+                    c = ncand
+                    while c > 0 and key[c - 1] > dd:
+                        key[c] = key[c - 1]
+                        cand[c] = cand[c - 1]
+                        c -= 1
+                    key[c] = dd
+                    cand[c] = j
+                    ncand += 1
+                nb += 1
+                pv = bufv
+                pl = bufl
+                qv = bufv + 2 * cap
+                ql = bufl + cap
+                for k in range(kw):
+                    pv[2 * k] = W[k, 0]
+                    pv[2 * k + 1] = W[k, 1]
+                    pl[k] = boundary
+                cnt = <int>kw
+                ni2 = xi * xi + yi * yi
+                for c in range(ncand):
+                    j = cand[c]
+                    xj = p[j, 0]
+                    yj = p[j, 1]
+                    cnt = _clip(pv, pl, cnt, xj - xi, yj - yi, 0.5 * (xj * xj + yj * yj - ni2), j, qv, ql, sb)
+                    tv = pv
+                    pv = qv
+                    qv = tv
+                    tlb = pl
+                    pl = ql
+                    ql = tlb
+                    if cnt == 0:
+                        break
+            # merge short edges (voronoi._merge_short_edges)
+            kk = 0
+            for e in range(cnt):
+                e1 = e + 1 if e + 1 < cnt else 0
+                x0 = pv[2 * e]
+                y0 = pv[2 * e + 1]
+                x1 = pv[2 * e1] - x0
+                y1 = pv[2 * e1 + 1] - y0
+                if x1 * x1 + y1 * y1 > tol2:
+                    outv[tot + kk, 0] = x0
+                    outv[tot + kk, 1] = y0
+                    outl[tot + kk] = pl[e]
+                    kk += 1
+            if kk < 3:
+                kk = 0
+            osz[i] = kk
+            tot += kk
+    free(S); free(C); free(tin); free(interior); free(incp); free(inct); free(incb); free(key)
+    free(cand); free(bufv); free(bufl); free(sb)
+    return outv_a[:tot], outl_a[:tot], size_a, (d2min, int(ci), int(cj))

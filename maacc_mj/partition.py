@@ -63,6 +63,7 @@ __all__ = [
     "edge_integrals", "EdgeIntegrals", "jacobian_pairs", "centroid_jacobians", "coverage_metric",
     "local_scale", "local_rule", "triangle_discs", "near_sigmas", "density_cutoff", "check_rtol",
     "DEFAULT_RTOL", "TIGHT_RTOL", "RTOL_RANGE", "coverage_errors", "KERNELS", "KERNEL_ENV", "resolve_kernel",
+    "compute_coverage_many",
 ]
 
 Kind = Literal["generalized", "plain"]
@@ -1061,3 +1062,42 @@ def _coverage_compiled(p: np.ndarray, workspace: Workspace, density: RiskDensity
         H=H, H_norm=H / (sensing.mu * total), total_mass=total, areas=_ro(sca[0]),
         mu=sensing.mu, lam=sensing.lam,
     )
+
+
+def compute_coverage_many(
+    positions: Sequence[np.ndarray],
+    workspace: Workspace | Sequence[Workspace],
+    density: RiskDensity | Sequence[RiskDensity],
+    sensing: Sensing | Sequence[Sensing] = Sensing(),  # noqa: B008 - a frozen value object, safe to share
+    t: float | Sequence[float] = 0.0,
+    *,
+    threads: int | None = None,
+    **kwargs,
+) -> list[CoverageState]:
+    """:func:`compute_coverage` of several independent configurations (e.g. the worlds of a
+    vector env), on up to ``threads`` threads (default: one per configuration, at most
+    ``os.cpu_count()``): the compiled kernel's loops run with the GIL released, so the
+    configurations overlap there. ``workspace``, ``density``, ``sensing`` and ``t`` are one
+    value for all or one per configuration; ``kwargs`` go to every call (``rtol``, ``kernel``,
+    …). Returns the states in input order, each bit for bit what its own call gives."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    k = len(positions)
+
+    def each(x, name: str) -> list:
+        if isinstance(x, (Workspace, RiskDensity, Sensing, int, float)):
+            return [x] * k
+        out = list(x)
+        if len(out) != k:
+            raise ValueError(f"{name}: {len(out)} values for {k} configurations")
+        return out
+
+    args = list(zip(positions, each(workspace, "workspace"), each(density, "density"), each(sensing, "sensing"),
+                    each(t, "t")))
+    workers = min(k, os.cpu_count() or 1) if threads is None else int(threads)
+    if workers < 1:
+        raise ValueError(f"threads must be >= 1, got {threads}")
+    if workers == 1 or k <= 1:
+        return [compute_coverage(*a, **kwargs) for a in args]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(lambda a: compute_coverage(*a, **kwargs), args))

@@ -187,3 +187,34 @@ def test_kernel_exp_within_a_few_ulp():
     assert np.max(np.abs(got[normal] - want[normal]) / want[normal]) <= 4 * np.finfo(float).eps
     assert np.max(np.abs(got[~normal] - want[~normal])) <= 1e-300   # underflow: both (nearly) zero
     assert exp_values(np.array([0.0]))[0] == 1.0
+
+
+def test_batched_entry_point_equals_single_calls():
+    from maacc_mj.partition import compute_coverage_many
+
+    configs = [(_uniform(ws, n, seed), ws, *_density(ws, seed, L))
+               for seed, (ws, n, L) in enumerate([(HARBOUR, 5, 3), (SQUARE, 200, 32), (HARBOUR, 40, 1),
+                                                  (SQUARE, 12, 0)])]
+    for threads in (None, 1, 2):
+        got = compute_coverage_many([c[0] for c in configs], [c[1] for c in configs], [c[2] for c in configs],
+                                    [c[3] for c in configs], t=1.5, threads=threads)
+        for c, s in zip(configs, got):
+            want = compute_coverage(*c, t=1.5)
+            for f in FIELDS + ("jac_pairs",):
+                assert getattr(s, f).tobytes() == getattr(want, f).tobytes(), f
+            assert s.t == 1.5 and s.H == want.H
+    same = compute_coverage_many([configs[0][0]] * 3, HARBOUR, configs[0][2], configs[0][3], kernel="numpy")
+    assert len(same) == 3 and all(s.H == same[0].H for s in same)
+    with pytest.raises(ValueError, match="density"):
+        compute_coverage_many([configs[0][0]] * 2, HARBOUR, [configs[0][2]] * 3)
+
+
+def test_errors_for_many_generators_match_numpy():
+    p = _uniform(HARBOUR, 20, 4)
+    dup = np.concatenate([p, p[7:8]])
+    far = np.concatenate([p, [[40.0, 40.0]]])
+    for kernel in ("numpy", "compiled"):
+        with pytest.raises(ValueError, match="coincident generators 7 and 20"):
+            compute_coverage(dup, HARBOUR, *_density(HARBOUR, 0, 1), kernel=kernel)
+        with pytest.raises(ValueError, match="agent 20 .* empty Voronoi cell"):
+            compute_coverage(far, HARBOUR, *_density(HARBOUR, 0, 1), kernel=kernel)

@@ -508,7 +508,7 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
             fail = 1
         # targets near every element: evaluated everywhere (density._phi_and_dphi_runs)
         nrest = 0
-        for h in range(L):
+        for h in range(L if L > few_targets else 0):     # (at most few_targets: all are whole)
             for t in range(T):
                 ddx = tri_d[4 * t] - tbuf[h]
                 ddy = tri_d[4 * t + 1] - tbuf[L + h]

@@ -366,6 +366,8 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
     cdef int cur_m = 0, cur_o = 0, nsub = 0, kq = 0, sub, fail = 0
     cdef Py_ssize_t rcap = 0
     cdef double* rbuf = NULL
+    cdef double* pbuf = NULL
+    cdef Py_ssize_t pcap = 0
     cdef double* tmpp
     cdef double* sb
     cdef double* rp
@@ -551,6 +553,13 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                 if m != cur_m or order != cur_o:
                     nsub = m * m
                     kq = order * order
+                    if kq > pcap:
+                        pcap = kq
+                        tmpp = <double*>realloc(pbuf, 5 * pcap * sizeof(double))
+                        if tmpp == NULL:
+                            fail = 1
+                            break
+                        pbuf = tmpp
                     if nsub * (3 * kq + 6) > rcap:
                         rcap = nsub * (3 * kq + 6)
                         tmpp = <double*>realloc(rbuf, rcap * sizeof(double))
@@ -582,13 +591,21 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                         crad = sqrt(crad if crad > d2c else d2c) * (1.0 + 1e-12) + 1e-300
                         nt = _targets(&D, whole, tl, ccx, ccy, crad)
                     rp = rbuf + 6 * nsub + 3 * kq * sub
+                    # the density first (no accumulator live across the calls), then the sums
                     for iu in range(kq):
                         rs = rp[3 * iu]
                         rt = rp[3 * iu + 1]
-                        w = area * rp[3 * iu + 2]
                         qx = e1x * rs + e2x * rt + x0
                         qy = e1y * rs + e2y * rt + y0
-                        _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
+                        _point(&D, tl, nt, qx, qy, pxi, pyi, pbuf + 5 * iu, pbuf + 5 * iu + 1, pbuf + 5 * iu + 2,
+                               pbuf + 5 * iu + 3, pbuf + 5 * iu + 4)
+                    for iu in range(kq):
+                        w = area * rp[3 * iu + 2]
+                        phi = pbuf[5 * iu]
+                        dphi = pbuf[5 * iu + 1]
+                        fv = pbuf[5 * iu + 2]
+                        dx = pbuf[5 * iu + 3]
+                        dy = pbuf[5 * iu + 4]
                         g1 = w * phi
                         g3 = w * dphi
                         lf = D.lam2 * fv
@@ -819,7 +836,7 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                                                       - cen[q][a_] * eo[q * 12 + b_]) / mass[q]
                 pos += 1
     free(tbuf); free(tl); free(whole); free(tri_d); free(tri_r); free(edg_d); free(edg_r); free(eout)
-    free(eidx); free(ej); free(ecell); free(msum); free(rbuf); free(cfirst); free(ep_off); free(rev)
+    free(eidx); free(ej); free(ecell); free(msum); free(rbuf); free(pbuf); free(cfirst); free(ep_off); free(rev)
     free(evals)
     if fail:
         raise MemoryError()

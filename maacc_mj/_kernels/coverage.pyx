@@ -693,14 +693,21 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                 reuse = rev[e] >= 0 and rev[e] < e
                 ev = evals + 3 * ep_off[e]
                 evr = evals + 3 * ep_off[rev[e]] if reuse else ev
-                for si in range(m):
-                    if not reuse:
+                if not reuse:   # the density at every point first (no accumulator live across the calls)
+                    for si in range(m):
                         if m == 1:
                             nt = _targets(&D, whole, tl, edg_d[4 * e], edg_d[4 * e + 1], edg_d[4 * e + 2])
                         else:
                             ccx = x1 + sx * ((si + 0.5) / m)
                             ccy = y1 + sy * ((si + 0.5) / m)
                             nt = _targets(&D, whole, tl, ccx, ccy, (0.5 * length / m) * (1.0 + 1e-12) + 1e-300)
+                        for iu in range(order):
+                            u = (si + glx[order, iu]) / m
+                            qx = sx * u + x1
+                            qy = sy * u + y1
+                            kk = 3 * (si * order + iu)
+                            _point(&D, tl, nt, qx, qy, pxi, pyi, ev + kk, ev + kk + 1, ev + kk + 2, &dx, &dy)
+                for si in range(m):
                     for iu in range(order):
                         u = (si + glx[order, iu]) / m
                         w = length * (glw[order, iu] / m)
@@ -708,17 +715,13 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                         qy = sy * u + y1
                         if reuse:       # the same point of E_ji: piece m − 1 − si, node order − 1 − iu
                             kk = 3 * ((m - 1 - si) * order + (order - 1 - iu))
-                            phi = evr[kk]
-                            dphi = evr[kk + 1]
-                            fv = evr[kk + 2]
-                            dx = qx - pxi
-                            dy = qy - pyi
                         else:
-                            _point(&D, tl, nt, qx, qy, pxi, pyi, &phi, &dphi, &fv, &dx, &dy)
                             kk = 3 * (si * order + iu)
-                            ev[kk] = phi
-                            ev[kk + 1] = dphi
-                            ev[kk + 2] = fv
+                        phi = evr[kk]
+                        dphi = evr[kk + 1]
+                        fv = evr[kk + 2]
+                        dx = qx - pxi
+                        dy = qy - pyi
                         wpe = w * phi * inv_d
                         wge = D.lam2 * fv * wpe
                         u0 = ddx - dx

@@ -6,7 +6,11 @@ One call, :func:`compute_coverage`, runs these stages, each a function of its ow
 Gauss and Gauss–Legendre rules, :mod:`maacc_mj.quadrature`) → :func:`evaluate_density` (every
 density value, cells and edges, in one vectorized call) → :func:`area_integrals` →
 :func:`centroids`, :func:`centroid_rates` → :func:`edge_integrals` → :func:`jacobian_pairs`,
-:func:`centroid_jacobians` → :func:`coverage_metric` → :class:`CoverageState`.
+:func:`centroid_jacobians` → :func:`coverage_metric` → :class:`CoverageState`. These NumPy
+stages are the reference (``kernel="numpy"``); by default the same rules, points and formulas
+run compiled, cell by cell in one pass (maacc_mj._kernels.coverage: the cells, then every
+integral and Jacobian block; ``kernel="compiled"``, :data:`KERNEL_ENV`), and
+:func:`compute_coverage_many` runs several configurations on threads.
 
 For a cell density ψ ∈ {φ, φ̃_i} (SPEC §2): m_i = ∫ψ, M_i = ∫qψ, c_i = M_i/m_i. The moments are
 computed about the generator, M'_i = ∫(q − p_i)ψ, so c_i = p_i + M'_i/m_i and the differences

@@ -955,7 +955,14 @@ def _compiled_rules(density: RiskDensity, sensing: Sensing, h_max: float | None,
                     edge_order: int | None, rtol: float) -> tuple:
     """The rule arguments of maacc_mj._kernels.coverage.integrate: what :func:`triangle_rules`
     and :func:`edge_rules` choose by, as tables."""
-    far = 1.0 / math.sqrt(2.0 * sensing.lam)
+    return _rule_args(density.beta, sensing.lam, None if h_max is None else float(h_max),
+                      None if order is None else int(order), None if edge_order is None else int(edge_order), rtol)
+
+
+@cache
+def _rule_args(beta: tuple[float, float], lam: float, h_max: float | None, order: int | None,
+               edge_order: int | None, rtol: float) -> tuple:
+    far = 1.0 / math.sqrt(2.0 * lam)
     if h_max is not None:
         h = float(h_max)
         if not h > 0.0:
@@ -968,8 +975,8 @@ def _compiled_rules(density: RiskDensity, sensing: Sensing, h_max: float | None,
                 *_gl_tables(max(o_tri, o_edge)))
     breaks, reach_of, order_of = _triangle_lookup(rtol, order)
     seg_orders, seg_reach = _candidates(rtol, True, edge_order)
-    near = 1.0 / math.sqrt(1.0 / density.length_scale ** 2 + 2.0 * sensing.lam)
-    reach_base = near_sigmas(rtol) * max(density.beta)
+    near = 1.0 / math.sqrt(1.0 / min(beta) ** 2 + 2.0 * lam)
+    reach_base = near_sigmas(rtol) * max(beta)
     return (False, 1.0, 1, 1.0, 1, breaks, reach_of, order_of, seg_reach, seg_orders, far, near, reach_base,
             *_gl_tables(max(TABLE_ORDERS)))
 
@@ -1007,9 +1014,14 @@ def _compiled_cells(p: np.ndarray, workspace: Workspace) -> Cells:
 
     tol2 = (1e-10 * workspace.diameter_scale) ** 2
     W = np.ascontiguousarray(workspace.vertices, dtype=np.float64)
-    if p.shape[0] <= SMALL_N:
-        p = check_generators(p, workspace)
-        V, L, size = kc.cells_all_pairs(p, W, tol2, BOUNDARY)
+    n = p.shape[0]
+    if n <= SMALL_N:
+        if n == 0 or not np.isfinite(p).all():
+            check_generators(p, workspace)   # raises its message
+        V, L, size, (d2, i, j) = kc.cells_all_pairs(p, W, tol2, BOUNDARY)
+        eps = 1e-12 * workspace.diameter_scale
+        if n > 1 and d2 <= eps * eps:
+            raise ValueError(f"coincident generators {i} and {j} at {p[i].tolist()}")
     else:
         tri = _triangulate(p) if np.isfinite(p).all() else None
         if tri is None:

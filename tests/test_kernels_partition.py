@@ -218,3 +218,20 @@ def test_errors_for_many_generators_match_numpy():
             compute_coverage(dup, HARBOUR, *_density(HARBOUR, 0, 1), kernel=kernel)
         with pytest.raises(ValueError, match="agent 20 .* empty Voronoi cell"):
             compute_coverage(far, HARBOUR, *_density(HARBOUR, 0, 1), kernel=kernel)
+
+
+@pytest.mark.parametrize("n", [3, 20])
+def test_non_finite_and_coincident_messages_match_numpy(n):
+    p = _uniform(HARBOUR, n, 6)
+    bad = p.copy()
+    bad[1, 0] = np.nan
+    dup = p.copy()
+    dup[2] = dup[0]
+    msgs = []
+    for kernel in ("numpy", "compiled"):
+        with pytest.raises(ValueError, match="finite"):
+            compute_coverage(bad, HARBOUR, *_density(HARBOUR, 0, 1), kernel=kernel)
+        with pytest.raises(ValueError, match="coincident generators 0 and 2") as e:
+            compute_coverage(dup, HARBOUR, *_density(HARBOUR, 0, 1), kernel=kernel)
+        msgs.append(str(e.value))
+    assert msgs[0] == msgs[1]

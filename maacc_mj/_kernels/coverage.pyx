@@ -901,7 +901,9 @@ def cells_all_pairs(const double[:, ::1] p, const double[:, ::1] W, double tol2,
     """maacc_mj.geometry.voronoi_cells_clipped with every other generator as a candidate
     (nearest first, ties by index), the same arithmetic: Ω (``W``, CCW) clipped by each
     bisector, then vertices closer than √tol2 to the next merged and cells left with fewer
-    than 3 vertices emptied. Returns ``(vertices (K, 2), labels (K,), size (n,))``."""
+    than 3 vertices emptied. Returns ``(vertices (K, 2), labels (K,), size (n,), (d2min, i, j))``,
+    the last the closest pair (first in (i, j > i) order; the caller's coincident-generator
+    check, maacc_mj.geometry.check_generators')."""
     cdef Py_ssize_t n = p.shape[0], kw = W.shape[0]
     cdef Py_ssize_t cap = kw + n + 2
     cdef double* bufv = <double*>malloc(4 * cap * sizeof(double))
@@ -926,9 +928,21 @@ def cells_all_pairs(const double[:, ::1] p, const double[:, ::1] W, double tol2,
     cdef Py_ssize_t* tlb
     cdef Py_ssize_t i, j, c, nc, k, tot = 0, e, e1, kk
     cdef double xi, yi, xj, yj, ni2, dx, dy, tmpd, x0, y0, x1, y1
-    cdef Py_ssize_t tmpc
+    cdef Py_ssize_t tmpc, bi = 0, bj = 0
     cdef int cnt
+    cdef double best = 1e308
     with nogil:
+        for i in range(n):
+            xi = p[i, 0]
+            yi = p[i, 1]
+            for j in range(i + 1, n):
+                dx = p[j, 0] - xi
+                dy = p[j, 1] - yi
+                tmpd = dx * dx + dy * dy
+                if tmpd < best:
+                    best = tmpd
+                    bi = i
+                    bj = j
         for i in range(n):
             xi = p[i, 0]
             yi = p[i, 1]
@@ -988,7 +1002,7 @@ def cells_all_pairs(const double[:, ::1] p, const double[:, ::1] W, double tol2,
             osz[i] = kk
             tot += kk
     free(bufv); free(bufl); free(s); free(dd); free(cand)
-    return outv_a[:tot], outl_a[:tot], size_a
+    return outv_a[:tot], outl_a[:tot], size_a, (best, int(bi), int(bj))
 
 
 def cells_delaunay(const double[:, ::1] p, const int[:, ::1] simplices, const int[:, ::1] neighbors,

@@ -81,14 +81,51 @@ def alternated(fns, reps: int) -> list[float]:
     return best
 
 
+FRESH = """
+import time
+import numpy as np
+import maacc_mj
+t0 = time.perf_counter()
+import maacc_mj._kernels.coverage
+t1 = time.perf_counter()
+from maacc_mj.density import RiskDensity, Sensing
+from maacc_mj.geometry import Workspace
+from maacc_mj.partition import compute_coverage
+ws = Workspace({harbour!r})
+d = RiskDensity(0.05, (0.4, 0.5), [(1.1, 0.1)])
+p = np.array([(0.20, 2.20), (0.80, 1.78), (0.70, 1.35), (0.50, 0.93), (0.30, 0.50)])
+t2 = time.perf_counter()
+compute_coverage(p, ws, d, Sensing(), kernel="{kernel}")
+t3 = time.perf_counter()
+compute_coverage(p, ws, d, Sensing(), kernel="{kernel}")
+t4 = time.perf_counter()
+print(t1 - t0, t3 - t2, t4 - t3)
+"""
+
+
+def fresh_process_costs(runs: int = 3) -> str:
+    """The compiled module's import time (NumPy and the package already imported) and
+    compute_coverage's first and second call (n = 5, the partition module's own import not
+    counted) in fresh processes, best of ``runs``, both kernels."""
+    import subprocess
+
+    out = []
+    for kernel in ("compiled", "numpy"):
+        best = [math.inf] * 3
+        for _ in range(runs):
+            r = subprocess.run([sys.executable, "-c", FRESH.format(harbour=HARBOUR, kernel=kernel)],
+                               capture_output=True, text=True, check=True)
+            best = [min(b, float(x)) for b, x in zip(best, r.stdout.split())]
+        out.append(f"{kernel}: first call {fmt(best[1])}, second {fmt(best[2])}")
+    return (f"fresh process (best of {runs}): import maacc_mj._kernels.coverage {fmt(best[0])}; "
+            + "; ".join(out))
+
+
 def kernel_table(reps_scale: float = 1.0) -> None:
     """compute_coverage, numpy against compiled, and the ratio to Qhull's triangulation."""
     from scipy.spatial import Delaunay
 
-    t0 = time.perf_counter()
-    import maacc_mj._kernels.coverage  # noqa: F401
-    t_import = time.perf_counter() - t0
-    print(f"compiled module import: {fmt(t_import)}")
+    print(fresh_process_costs())
     print()
     print("| workspace | n | numpy | compiled | speed-up | Delaunay | numpy / Delaunay | compiled / Delaunay |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")

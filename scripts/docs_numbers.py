@@ -1333,6 +1333,13 @@ def differences(a: Any, b: Any, rtol: float, atol: float, path: str = "") -> lis
             if k in b:
                 out += differences(a[k], b[k], rtol, atol, f"{path}/{k}")
         return out
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        if len(a) != len(b):
+            return [f"{path}: {len(a)} values → {len(b)}"]
+        out = []
+        for k, (x, y) in enumerate(zip(a, b)):
+            out += differences(x, y, rtol, atol, f"{path}[{k}]")
+        return out
     if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None:
         return [] if a == b else [f"{path}: {a!r} → {b!r}"]
     if isinstance(a, (int, float)) and isinstance(b, (int, float)):

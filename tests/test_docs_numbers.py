@@ -52,6 +52,10 @@ def test_differences_honours_the_tolerance():
     assert dn.differences({"a": 1.0}, {"a": 1.002}, 1e-3, 0.0) == ["/a: 1.0 → 1.002"]
     assert dn.differences({"a": None}, {"a": 3.0}, 1e-3, 1.0) == ["/a: None → 3.0"]
     assert dn.differences({"a": {"b": 2}}, {"a": {}}, 0, 0) == ["/a/b: missing"]
+    # lists element by element, with the figure's tolerance (round-off in a list is no move)
+    assert dn.differences({"a": [1.0, 2.0]}, {"a": [1.0005, 2.0]}, 1e-3, 0.0) == []
+    assert dn.differences({"a": [1.0, 2.0]}, {"a": [1.0, 2.01]}, 1e-3, 0.0) == ["/a[1]: 2.0 → 2.01"]
+    assert dn.differences({"a": [1.0, 2.0]}, {"a": [1.0]}, 1e-3, 0.0) == ["/a: 2 values → 1"]
 
 
 def test_a_stale_number_is_caught(tmp_path, monkeypatch):

@@ -539,7 +539,7 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
             pxi = p[i, 0]
             pyi = p[i, 1]
             a00 = a10 = a11 = a12 = a20 = a21 = a22 = a30 = a31 = a32 = a40 = a41 = a42 = 0.0
-            a50 = a51 = a52 = a60 = a61 = a62 = 0.0
+            a51 = a52 = a62 = 0.0
             x0 = V[s0, 0]
             y0 = V[s0, 1]
             for l in range(1, sz - 1):
@@ -611,27 +611,24 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                         lf = D.lam2 * fv
                         g2 = lf * g1
                         g4 = lf * g3
-                        lg = D.lam2 * g2
-                        g5 = lg * dx
-                        g6 = lg * dy
                         a00 += w
                         a10 += g1
                         a11 += g1 * dx
                         a12 += g1 * dy
                         a20 += g2
-                        a21 += g2 * dx
-                        a22 += g2 * dy
+                        g5 = g2 * dx
+                        g6 = g2 * dy
+                        a21 += g5
+                        a22 += g6
                         a30 += g3
                         a31 += g3 * dx
                         a32 += g3 * dy
                         a40 += g4
                         a41 += g4 * dx
                         a42 += g4 * dy
-                        a50 += g5
+                        # the area terms Σ 2λ φ̃ (q − p_i)_a (q − p_i)_b: the second moments of φ̃
                         a51 += g5 * dx
                         a52 += g5 * dy
-                        a60 += g6
-                        a61 += g6 * dx
                         a62 += g6 * dy
                     n_area += kq
                 if fail:
@@ -654,12 +651,13 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
             acc[12] = a40
             acc[13] = a41
             acc[14] = a42
-            acc[15] = a50
-            acc[16] = a51
-            acc[17] = a52
-            acc[18] = a60
-            acc[19] = a61
-            acc[20] = a62
+            # rows 5, 6 of the area integrands, w 2λ φ̃ (q − p_i)_x and _y, times (1, dx, dy)
+            acc[15] = D.lam2 * a21
+            acc[16] = D.lam2 * a51
+            acc[17] = D.lam2 * a52
+            acc[18] = D.lam2 * a22
+            acc[19] = D.lam2 * a52
+            acc[20] = D.lam2 * a62
             # cell values: area, m, m̃, ∂t m, ∂t m̃; c, c̃, ∂t c, ∂t c̃
             for q in range(5):
                 sca[q, i] = acc[3 * q]
@@ -678,8 +676,8 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                 j = ej[e]
                 nxt = ko + 1 if ko + 1 < s0 + sz else s0
                 eo = eout + NEDGE * e
-                b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = 0.0
-                c00 = c01 = c02 = c03 = c10 = c11 = c12 = c13 = c20 = c21 = c22 = c23 = 0.0
+                b00 = b01 = b02 = b03 = b10 = b11 = 0.0
+                c00 = c01 = c02 = c03 = c10 = c11 = 0.0
                 x1 = V[ko, 0]
                 y1 = V[ko, 1]
                 sx = V[nxt, 0] - x1
@@ -724,66 +722,48 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
                         dy = qy - pyi
                         wpe = w * phi * inv_d
                         wge = D.lam2 * fv * wpe
-                        u0 = ddx - dx
-                        u1 = ddy - dy
-                        # eo[(s * 3 + r) * 4 + u]: G[s, u] · (1, dx, dy)[r]
-                        gg = u0 * wpe
-                        b00 += gg
-                        b10 += gg * dx
-                        b20 += gg * dy
-                        gg = u1 * wpe
+                        # the moments (1, dx, dy, dx², dx dy, dy²) of w ψ / d_ij, ψ = φ, φ̃_i
+                        gg = wpe * dx
+                        b00 += wpe
                         b01 += gg
-                        b11 += gg * dx
-                        b21 += gg * dy
-                        gg = dx * wpe
-                        b02 += gg
-                        b12 += gg * dx
-                        b22 += gg * dy
-                        gg = dy * wpe
-                        b03 += gg
-                        b13 += gg * dx
-                        b23 += gg * dy
-                        gg = wge * u0
-                        c00 += gg
-                        c10 += gg * dx
-                        c20 += gg * dy
-                        gg = wge * u1
-                        c01 += gg
-                        c11 += gg * dx
-                        c21 += gg * dy
+                        b02 += wpe * dy
+                        b03 += gg * dx
+                        b10 += gg * dy
+                        b11 += wpe * dy * dy
                         gg = wge * dx
-                        c02 += gg
-                        c12 += gg * dx
-                        c22 += gg * dy
-                        gg = wge * dy
-                        c03 += gg
-                        c13 += gg * dx
-                        c23 += gg * dy
+                        c00 += wge
+                        c01 += gg
+                        c02 += wge * dy
+                        c03 += gg * dx
+                        c10 += gg * dy
+                        c11 += wge * dy * dy
                         n_edge += 1
-                eo[0] = b00
-                eo[1] = b01
-                eo[2] = b02
-                eo[3] = b03
-                eo[4] = b10
-                eo[5] = b11
-                eo[6] = b12
-                eo[7] = b13
-                eo[8] = b20
-                eo[9] = b21
-                eo[10] = b22
-                eo[11] = b23
-                eo[12] = c00
-                eo[13] = c01
-                eo[14] = c02
-                eo[15] = c03
-                eo[16] = c10
-                eo[17] = c11
-                eo[18] = c12
-                eo[19] = c13
-                eo[20] = c20
-                eo[21] = c21
-                eo[22] = c22
-                eo[23] = c23
+                # eo[(s · 3 + r) · 4 + u] = Σ w ψ U_u R_r / d_ij, U = (p_j − q, q − p_i), R = (1, q − p_i),
+                # with p_j − q = (p_j − p_i) − (q − p_i): from the moments above
+                eo[0] = ddx * b00 - b01
+                eo[1] = ddy * b00 - b02
+                eo[2] = b01
+                eo[3] = b02
+                eo[4] = ddx * b01 - b03
+                eo[5] = ddy * b01 - b10
+                eo[6] = b03
+                eo[7] = b10
+                eo[8] = ddx * b02 - b10
+                eo[9] = ddy * b02 - b11
+                eo[10] = b10
+                eo[11] = b11
+                eo[12] = ddx * c00 - c01
+                eo[13] = ddy * c00 - c02
+                eo[14] = c01
+                eo[15] = c02
+                eo[16] = ddx * c01 - c03
+                eo[17] = ddy * c01 - c10
+                eo[18] = c03
+                eo[19] = c10
+                eo[20] = ddx * c02 - c10
+                eo[21] = ddy * c02 - c11
+                eo[22] = c10
+                eo[23] = c11
                 e += 1
                 ne_c += 1
             # Jacobian blocks of row i: the diagonal and every edge, sorted by j

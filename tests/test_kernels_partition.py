@@ -235,3 +235,28 @@ def test_non_finite_and_coincident_messages_match_numpy(n):
             compute_coverage(dup, HARBOUR, *_density(HARBOUR, 0, 1), kernel=kernel)
         msgs.append(str(e.value))
     assert msgs[0] == msgs[1]
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-6, TIGHT_RTOL])
+def test_the_kernel_places_the_numpy_rules_points(rtol):
+    """The same rule per element: the kernel's area and edge point counts are the NumPy
+    stages' (area_quadrature / edge_quadrature), adaptive, capped and fixed."""
+    from maacc_mj import partition as pt
+    from maacc_mj._kernels.coverage import integrate
+
+    for ws, n, L in ((HARBOUR, 30, 3), (SQUARE, 60, 32), (SQUARE, 9, 0)):
+        p = _uniform(ws, n, 8)
+        dens, sens = _density(ws, 8, L)
+        for kw in ({}, {"order": 4, "edge_order": 5}, {"h_max": 0.2 if ws is HARBOUR else 90.0}):
+            cells = pt.partition_cells(p, ws)
+            want_a = pt.area_quadrature(pt.fan_triangles(cells), dens, sens, kw.get("h_max"), kw.get("order"),
+                                        rtol).weights.size
+            want_e = pt.edge_quadrature(pt.shared_edges(cells), dens, sens, kw.get("h_max"), kw.get("edge_order"),
+                                        rtol).weights.size
+            cut = pt.density_cutoff(dens, rtol)
+            out = integrate(cells.vertices, cells.labels, cells.size, cells.start, p, dens.phi0, dens.beta[0],
+                            dens.beta[1], dens.target_positions, dens.target_velocities, cut,
+                            pt._skip_reach(dens.beta, cut), sens.mu, sens.lam, pt.FEW_TARGETS,
+                            *pt._compiled_rules(dens, sens, kw.get("h_max"), kw.get("order"), kw.get("edge_order"),
+                                                rtol))
+            assert (out[4], out[5]) == (want_a, want_e), (ws, n, kw)

@@ -73,6 +73,7 @@ def test_make_install_says_what_it_is_doing(tmp_path):
         pytest.skip("no make")
     shutil.copy(ROOT / "Makefile", tmp_path / "Makefile")
     (tmp_path / "pyproject.toml").write_text("")
+    (tmp_path / "setup.py").write_text("")   # the install stamp depends on it (the compiled kernels)
     out = subprocess.run(["make", "-n", "demo"], cwd=tmp_path, capture_output=True, text=True, check=True).stdout
     steps = [ln for ln in out.splitlines() if ln.startswith("echo")]
     assert len(steps) >= 5, out

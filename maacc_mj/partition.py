@@ -880,8 +880,10 @@ def compute_coverage(
     kernel: "compiled" (maacc_mj._kernels.coverage: the same rules, points and formulas, cell
         by cell in one compiled pass) or "numpy" (the stages of this module, the reference);
         default: the environment variable :data:`KERNEL_ENV`, else "compiled"
-        (:func:`resolve_kernel`). The two agree to round-off where no target is left out of an
-        element, and within the ``rtol`` cut-off otherwise (the compiled pass leaves targets out
+        (:func:`resolve_kernel`; if the extension is not built, the default falls back to
+        "numpy" with one RuntimeWarning, and an explicit "compiled" raises ImportError). The
+        two agree to round-off where no target is left out of an element, and within the
+        ``rtol`` cut-off otherwise (the compiled pass leaves targets out
         per sub-element, the NumPy one per chunk of elements; docs/benchmarks.md, "Compiled
         partition kernel").
 
@@ -890,7 +892,7 @@ def compute_coverage(
     """
     rtol = check_rtol(rtol)
     p = _as_positions(positions)
-    if resolve_kernel(kernel) == "compiled":
+    if resolve_kernel(kernel) == "compiled" and _compiled_available(explicit=kernel == "compiled"):
         return _coverage_compiled(p, workspace, density, sensing, t, h_max, order, edge_order, rtol)
     cells = partition_cells(p, workspace)
     tris, edges = fan_triangles(cells), shared_edges(cells)
@@ -933,6 +935,39 @@ def resolve_kernel(kernel: str | None = None) -> str:
         src = "kernel" if kernel is not None else KERNEL_ENV
         raise ValueError(f"{src} must be one of {', '.join(KERNELS)}, got {k!r}")
     return k
+
+
+_BUILD_HINT = "build it with `python setup.py build_ext --inplace` (or `pip install -e .`)"
+
+
+@cache
+def _kernel_import_error() -> str | None:
+    try:
+        from ._kernels import coverage  # noqa: F401
+    except ImportError as e:
+        return str(e)
+    return None
+
+
+def _compiled_available(explicit: bool) -> bool:
+    """Whether maacc_mj._kernels.coverage is built. Asked for by name (``kernel="compiled"``)
+    and missing: ImportError; by default and missing (a source tree never built): one
+    RuntimeWarning, and the NumPy path."""
+    err = _kernel_import_error()
+    if err is None:
+        return True
+    if explicit:
+        raise ImportError(f"maacc_mj._kernels.coverage is not built ({err}); {_BUILD_HINT}")
+    _warn_not_built(err)
+    return False
+
+
+@cache
+def _warn_not_built(err: str) -> None:
+    import warnings
+
+    warnings.warn(f"maacc_mj._kernels.coverage is not built ({err}): compute_coverage runs the NumPy path; "
+                  f"{_BUILD_HINT}", RuntimeWarning, stacklevel=4)
 
 
 @cache

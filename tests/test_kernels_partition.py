@@ -260,3 +260,19 @@ def test_the_kernel_places_the_numpy_rules_points(rtol):
                             *pt._compiled_rules(dens, sens, kw.get("h_max"), kw.get("order"), kw.get("edge_order"),
                                                 rtol))
             assert (out[4], out[5]) == (want_a, want_e), (ws, n, kw)
+
+
+def test_an_unbuilt_kernel_falls_back_by_default_and_fails_by_name(monkeypatch):
+    from maacc_mj import partition as pt
+
+    monkeypatch.delenv(KERNEL_ENV, raising=False)
+    monkeypatch.setattr(pt, "_kernel_import_error", lambda: "No module named 'maacc_mj._kernels.coverage'")
+    pt._warn_not_built.cache_clear()
+    p = _uniform(HARBOUR, 6, 1)
+    dens, sens = _density(HARBOUR, 1, 2)
+    with pytest.warns(RuntimeWarning, match="not built"):
+        s = compute_coverage(p, HARBOUR, dens, sens)
+    assert s.H == compute_coverage(p, HARBOUR, dens, sens, kernel="numpy").H
+    with pytest.raises(ImportError, match="build_ext"):
+        compute_coverage(p, HARBOUR, dens, sens, kernel="compiled")
+    pt._warn_not_built.cache_clear()

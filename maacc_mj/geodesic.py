@@ -44,10 +44,11 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
+from ._kernels import _geodesic as _kgeo
 from .density import RiskDensity, Sensing
 from .partition import CentroidSet, CoverageState, compute_coverage, local_rule, local_scale, triangle_discs
 from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
-from .water import Sources, StarSet, Water, nearest_labels
+from .water import Sources, StarSet, Water, nearest_labels_compiled
 
 #: what :class:`GeodesicCoverageState` provides of a controller's ``requires``
 #: (:data:`maacc_mj.runner.REQUIREMENTS`): the centroid term, its ∂t terms (analytic) and the
@@ -191,7 +192,7 @@ def _label_codes(water: Water, S: Sources, stars: StarSet, Q: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, code) of the nearest source at each point; code −1 where no source
     reaches the point."""
-    i, a, d = nearest_labels(water, S, Q, stars)
+    i, a, d = nearest_labels_compiled(water, S, Q, stars)
     k = water.reflex_vertices.shape[0]
     ok = np.isfinite(d)
     code = np.where(ok, i * (k + 1) + a + 1, -1)
@@ -218,7 +219,7 @@ def _is_ancestor(pred: np.ndarray, i: np.ndarray, x: np.ndarray, y: np.ndarray) 
 
 
 def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarray, B: np.ndarray,
-           shadow: np.ndarray, pred: np.ndarray) -> np.ndarray:
+           shadow: np.ndarray, pred: np.ndarray, compiled: bool = True) -> np.ndarray:
     """r* on each ray X + r D (R, 2) where label A's region ends and B's begins (see module
     doc); NaN where the ray has no such crossing in [0, 1]."""
     R = X.shape[0]
@@ -246,59 +247,75 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
         oa = np.where(aa < 0, 0.0, ag.off[ia, np.maximum(aa, 0)] if C.shape[0] else 0.0)
         ob = np.where(ab < 0, 0.0, ag.off[ib, np.maximum(ab, 0)] if C.shape[0] else 0.0)
 
-        def h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            # t (R, c): c parameters per ray at once
-            q = Xr[:, None, :] + t[..., None] * Dr[:, None, :]
-            va, vb = q - xa[:, None, :], q - xb[:, None, :]
-            la, lb = np.hypot(va[..., 0], va[..., 1]), np.hypot(vb[..., 0], vb[..., 1])
-            val = la + oa[:, None] - lb - ob[:, None]
-            da = (va[..., 0] * Dr[:, None, 0] + va[..., 1] * Dr[:, None, 1]) / np.maximum(la, 1e-300)
-            db = (vb[..., 0] * Dr[:, None, 0] + vb[..., 1] * Dr[:, None, 1]) / np.maximum(lb, 1e-300)
-            return val, da - db
-
-        # |q − x_a| − |q − x_b| = c on q = X + r D: squaring once leaves
-        # L(r) = |q − x_a|² − |q − x_b|² − c² = α + β r = 2c |q − x_b|, squaring again a
-        # quadratic in r (a line if c = 0); then two Newton steps polish the root
-        c = ob - oa
-        wv = Xr - xb
-        al = (2.0 * (Xr * (xb - xa)).sum(1) + (xa * xa).sum(1) - (xb * xb).sum(1)) - c * c
-        be = 2.0 * (Dr * (xb - xa)).sum(1)
-        c4 = 4.0 * c * c
-        qa_ = be * be - c4 * (Dr * Dr).sum(1)
-        qb_ = 2.0 * (al * be - c4 * (wv * Dr).sum(1))
-        qc_ = al * al - c4 * (wv * wv).sum(1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            disc = np.sqrt(np.maximum(qb_ * qb_ - 4.0 * qa_ * qc_, 0.0))
-            sq = -0.5 * (qb_ + np.copysign(disc, qb_))
-            r1 = sq / qa_
-            r2 = qc_ / sq
-            lin = -al / be
-        cands = np.stack([r1, r2, lin], 1)
-        cands = np.where(np.isfinite(cands), cands, np.nan)
-        inb = (cands >= -1e-9) & (cands <= 1 + 1e-9)
-        tk = np.clip(np.nan_to_num(cands, nan=0.5), 0.0, 1.0)
-        # the three candidates and the ends r = 0, 1 in one evaluation
-        v5, _ = h(np.concatenate([tk, np.zeros((rt.size, 1)), np.ones((rt.size, 1))], axis=1))
-        v3 = np.where(inb, np.abs(v5[:, :3]), np.inf)
-        h0, h1 = v5[:, 3], v5[:, 4]
-        best = np.full(rt.size, np.nan)
-        bestv = np.full(rt.size, np.inf)
-        for kk in range(3):                      # the first smallest |h| (as a strict running min)
-            take = v3[:, kk] < bestv
-            best = np.where(take, tk[:, kk], best)
-            bestv = np.where(take, v3[:, kk], bestv)
-        t = np.nan_to_num(best, nan=0.5)
-        for _ in range(2):
-            v, dv = h(t[:, None])
-            v, dv = v[:, 0], dv[:, 0]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tn = t - v / dv
-            t = np.where(np.isfinite(tn) & (np.abs(tn - t) < 1e-3), tn, t)
-        v = h(t[:, None])[0][:, 0]
-        scl = np.hypot(Dr[:, 0], Dr[:, 1])
-        good = (h0 <= 0) & (h1 >= 0) & (np.abs(v) <= 1e-9 * np.maximum(scl, 1e-300)) & (t >= 0) & (t <= 1)
-        r[rt] = np.where(good, t, np.nan)
+        if compiled:
+            out = np.empty(rt.size)
+            _kgeo.roots(np.ascontiguousarray(Xr), np.ascontiguousarray(Dr), np.ascontiguousarray(xa),
+                        np.ascontiguousarray(xb), np.ascontiguousarray(oa, dtype=np.float64),
+                        np.ascontiguousarray(ob, dtype=np.float64), out)
+            r[rt] = out
+        else:
+            r[rt] = _roots_numpy(Xr, Dr, xa, xb, oa, ob)
     return r
+
+
+def _roots_numpy(Xr: np.ndarray, Dr: np.ndarray, xa: np.ndarray, xb: np.ndarray, oa: np.ndarray,
+                 ob: np.ndarray) -> np.ndarray:
+    """The non-shadow branch of :func:`_roots` in NumPy: the reference of the compiled
+    :func:`maacc_mj._kernels._geodesic.roots` (tests)."""
+    R = Xr.shape[0]
+
+    def h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # t (R, c): c parameters per ray at once
+        q = Xr[:, None, :] + t[..., None] * Dr[:, None, :]
+        va, vb = q - xa[:, None, :], q - xb[:, None, :]
+        la, lb = np.hypot(va[..., 0], va[..., 1]), np.hypot(vb[..., 0], vb[..., 1])
+        val = la + oa[:, None] - lb - ob[:, None]
+        da = (va[..., 0] * Dr[:, None, 0] + va[..., 1] * Dr[:, None, 1]) / np.maximum(la, 1e-300)
+        db = (vb[..., 0] * Dr[:, None, 0] + vb[..., 1] * Dr[:, None, 1]) / np.maximum(lb, 1e-300)
+        return val, da - db
+
+    # |q − x_a| − |q − x_b| = c on q = X + r D: squaring once leaves
+    # L(r) = |q − x_a|² − |q − x_b|² − c² = α + β r = 2c |q − x_b|, squaring again a
+    # quadratic in r (a line if c = 0); then two Newton steps polish the root
+    c = ob - oa
+    wv = Xr - xb
+    al = (2.0 * (Xr * (xb - xa)).sum(1) + (xa * xa).sum(1) - (xb * xb).sum(1)) - c * c
+    be = 2.0 * (Dr * (xb - xa)).sum(1)
+    c4 = 4.0 * c * c
+    qa_ = be * be - c4 * (Dr * Dr).sum(1)
+    qb_ = 2.0 * (al * be - c4 * (wv * Dr).sum(1))
+    qc_ = al * al - c4 * (wv * wv).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = np.sqrt(np.maximum(qb_ * qb_ - 4.0 * qa_ * qc_, 0.0))
+        sq = -0.5 * (qb_ + np.copysign(disc, qb_))
+        r1 = sq / qa_
+        r2 = qc_ / sq
+        lin = -al / be
+    cands = np.stack([r1, r2, lin], 1)
+    cands = np.where(np.isfinite(cands), cands, np.nan)
+    inb = (cands >= -1e-9) & (cands <= 1 + 1e-9)
+    tk = np.clip(np.nan_to_num(cands, nan=0.5), 0.0, 1.0)
+    # the three candidates and the ends r = 0, 1 in one evaluation
+    v5, _ = h(np.concatenate([tk, np.zeros((R, 1)), np.ones((R, 1))], axis=1))
+    v3 = np.where(inb, np.abs(v5[:, :3]), np.inf)
+    h0, h1 = v5[:, 3], v5[:, 4]
+    best = np.full(R, np.nan)
+    bestv = np.full(R, np.inf)
+    for kk in range(3):                      # the first smallest |h| (as a strict running min)
+        take = v3[:, kk] < bestv
+        best = np.where(take, tk[:, kk], best)
+        bestv = np.where(take, v3[:, kk], bestv)
+    t = np.nan_to_num(best, nan=0.5)
+    for _ in range(2):
+        v, dv = h(t[:, None])
+        v, dv = v[:, 0], dv[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tn = t - v / dv
+        t = np.where(np.isfinite(tn) & (np.abs(tn - t) < 1e-3), tn, t)
+    v = h(t[:, None])[0][:, 0]
+    scl = np.hypot(Dr[:, 0], Dr[:, 1])
+    good = (h0 <= 0) & (h1 >= 0) & (np.abs(v) <= 1e-9 * np.maximum(scl, 1e-300)) & (t >= 0) & (t <= 1)
+    return np.asarray(np.where(good, t, np.nan))
 
 
 def _duffy(tri: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
@@ -662,7 +679,7 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
     good = np.isfinite(rs) & (rs > 0) & (rs < 1)
     if S is not None and stars is not None:
         q = Xr + np.nan_to_num(rs)[:, None] * Dv
-        _, _, dmin = nearest_labels(water, S, q, stars)
+        _, _, dmin = nearest_labels_compiled(water, S, q, stars)
         A = part.bA[rep]
         dA = _g(q, ag, C, A[:, 0], A[:, 1])
         good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)

@@ -884,3 +884,47 @@ def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star
         agent[c0 + qq] = np.where(fin, aa[sel], 0)
         anchor[c0 + qq] = np.where(fin, na[sel], -1)
     return agent, anchor, best
+
+
+_StarArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _star_arrays(ss: StarSet) -> _StarArrays:
+    """A :class:`StarSet`'s arrays in the kernel's layouts (C-contiguous, uint8 flags)."""
+    return (np.ascontiguousarray(ss.src, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(ss.start, dtype=np.float64),
+            np.ascontiguousarray(ss.full, dtype=np.uint8),
+            np.ascontiguousarray(ss.lo, dtype=np.intp), np.ascontiguousarray(ss.size, dtype=np.intp),
+            np.ascontiguousarray(ss.rel, dtype=np.float64),
+            np.ascontiguousarray(ss.hits, dtype=np.float64).reshape(-1, 2))
+
+
+def nearest_labels_compiled(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star] | StarSet
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`nearest_labels` (K = 1) by the compiled kernel
+    (:func:`maacc_mj._kernels._geodesic.nearest_labels`): the same pruning and the same
+    arithmetic point by point; the star test's search is the exact per-star one. The NumPy
+    function stays the reference (tests)."""
+    from ._kernels import _geodesic
+
+    ss = stars if isinstance(stars, StarSet) else StarSet.of(stars)
+    q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, 2)
+    m, n = q.shape[0], S.P.shape[0]
+    agent = np.zeros(m, dtype=np.intp)
+    anchor = np.full(m, -1, dtype=np.intp)
+    best = np.full(m, np.inf)
+    if m == 0 or n == 0:
+        return agent, anchor, best
+    C = np.ascontiguousarray(water.reflex_vertices, dtype=np.float64).reshape(-1, 2)
+    k = C.shape[0]
+    cs = water.corner_star_set if k else StarSet.of([])
+    cache = water._cache
+    key = "corner_star_arrays"
+    if key not in cache:
+        cache[key] = _star_arrays(cs)
+    carr: _StarArrays = cache[key]
+    D = np.ascontiguousarray(S.D, dtype=np.float64).reshape(n, k)
+    _geodesic.nearest_labels(q, np.ascontiguousarray(S.P, dtype=np.float64), D, C, *_star_arrays(ss),
+                             *carr, float(water.tol), agent, anchor, best,
+                             np.empty(n), np.empty(n, dtype=np.uint8), np.empty(max(k, 1)))
+    return agent, anchor, best

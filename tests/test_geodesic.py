@@ -158,3 +158,39 @@ def test_state_is_a_coverage_state_duck_type(harbour):
     d.sort(axis=0)
     # known: a few sampled points (6 of ≈ 5000 here, on obstacle edges) are not equidistant
     assert np.mean(np.abs(d[0] - d[1]) < 1e-9) > 0.99
+
+
+def test_compiled_roots_equal_the_numpy_reference(harbour):
+    """The compiled boundary solver (maacc_mj/_kernels/_geodesic.pyx ``roots``) against the NumPy
+    branch of geodesic._roots, bit for bit (NaN where no crossing): on the Gauss rays and random
+    rays of a state's boundary elements (cell boundaries with equal offsets: the linear case;
+    cut loci through corners: the quadratic) and on rays with no crossing."""
+    from maacc_mj import geodesic as g
+
+    s = compute_geodesic_coverage(P5, harbour, moving(), SENS, rtol=1e-6)
+    part = s.partition
+    water = part.water
+    C = water.reflex_vertices
+    ag = g._agents(np.asarray(s.positions), part.first, C, water.corner_graph[0])
+    rng = np.random.default_rng(3)
+    e = np.flatnonzero(~part.bshadow)
+    e = np.repeat(e, 8)
+    u = rng.uniform(-0.2, 1.2, e.size)
+    tri = part.btri[e]
+    P = tri[:, 1] + u[:, None] * (tri[:, 2] - tri[:, 1])
+    X, D = tri[:, 0], P - tri[:, 0]
+    A, B = part.bA[e], part.bB[e]
+    xa, xb = g._anchor_pos(ag, C, A[:, 0], A[:, 1]), g._anchor_pos(ag, C, B[:, 0], B[:, 1])
+    oa = np.where(A[:, 1] < 0, 0.0, ag.off[A[:, 0], np.maximum(A[:, 1], 0)])
+    ob = np.where(B[:, 1] < 0, 0.0, ag.off[B[:, 0], np.maximum(B[:, 1], 0)])
+    assert (oa != ob).any() and (oa == ob).any()
+    want = g._roots_numpy(X, D, xa, xb, oa, ob)
+    got = np.empty(e.size)
+    g._kgeo.roots(np.ascontiguousarray(X), np.ascontiguousarray(D), np.ascontiguousarray(xa),
+                  np.ascontiguousarray(xb), oa, ob, got)
+    assert np.isnan(want).any() and np.isfinite(want).mean() > 0.5
+    assert np.array_equal(got, want, equal_nan=True)
+    # the whole of _roots (shadow lines included) both ways
+    full = g._roots(X, D, ag, C, A, B, part.bshadow[e], part.pred)
+    ref = g._roots(X, D, ag, C, A, B, part.bshadow[e], part.pred, compiled=False)
+    assert np.array_equal(full, ref, equal_nan=True)

@@ -149,3 +149,24 @@ def test_nearest_labels_and_star_set_equal_the_per_source_computation(n_sources)
         got = stars_contain(ss, sid, Q, w.tol)
         want = np.array([w.star_contains(group[s], Q[t:t + 1])[0] for t, s in enumerate(sid.tolist())])
         assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("n_sources", [1, 4, 20])
+def test_compiled_labelling_equals_the_numpy_reference(n_sources):
+    """The compiled kernel of the partition's labelling (maacc_mj/_kernels/_geodesic.pyx)
+    against water.nearest_labels, bit for bit: agent, anchor and distance of points in the water
+    and on land (unreachable: inf), for one source, a few, and more than the k-d tree's 8."""
+    from maacc_mj.water import StarSet, nearest_labels, nearest_labels_compiled
+
+    w = Water.from_polygons(PIER_OUTER, [HULL, ISLAND])
+    rng = np.random.default_rng(7)
+    pts = rng.uniform([0.05, 0.05], [3.0, 3.0], (6000, 2))
+    src = pts[w.contains(pts)][:n_sources]
+    Q = rng.uniform([0.0, 0.0], [3.0, 3.0], (20000, 2))
+    S = w.sources(src)
+    ss = StarSet.of([w.star(p) for p in src])
+    want = nearest_labels(w, S, Q, ss)
+    got = nearest_labels_compiled(w, S, Q, ss)
+    assert (~np.isfinite(want[2])).any() and np.isfinite(want[2]).any()
+    for g, r in zip(got, want):
+        assert np.array_equal(g, r)

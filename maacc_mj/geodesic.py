@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -48,7 +48,7 @@ from ._kernels import _geodesic as _kgeo
 from .density import RiskDensity, Sensing
 from .partition import CentroidSet, CoverageState, compute_coverage, local_rule, local_scale, triangle_discs
 from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
-from .water import Sources, StarSet, Water, nearest_labels_compiled
+from .water import Sources, StarSet, Water, labeller_args, nearest_labels, nearest_labels_compiled
 
 #: what :class:`GeodesicCoverageState` provides of a controller's ``requires``
 #: (:data:`maacc_mj.runner.REQUIREMENTS`): the centroid term, its ∂t terms (analytic) and the
@@ -188,11 +188,11 @@ class GeodesicPartition:
     leaf_agent: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
 
-def _label_codes(water: Water, S: Sources, stars: StarSet, Q: np.ndarray
+def _label_codes(water: Water, S: Sources, stars: StarSet, Q: np.ndarray, compiled: bool = True
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, code) of the nearest source at each point; code −1 where no source
     reaches the point."""
-    i, a, d = nearest_labels_compiled(water, S, Q, stars)
+    i, a, d = (nearest_labels_compiled if compiled else nearest_labels)(water, S, Q, stars)
     k = water.reflex_vertices.shape[0]
     ok = np.isfinite(d)
     code = np.where(ok, i * (k + 1) + a + 1, -1)
@@ -218,10 +218,59 @@ def _is_ancestor(pred: np.ndarray, i: np.ndarray, x: np.ndarray, y: np.ndarray) 
     return hit
 
 
+def _c(a: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
+class _Curves(NamedTuple):
+    """Per row, the curve the compiled kernels solve on its rays: a shadow line through xa and
+    xb (``shadow``: the shallower anchor and the deeper corner), else
+    |q − xa| + oa = |q − xb| + ob (the two labels' anchors and offsets)."""
+
+    shadow: np.ndarray    # (R,) uint8
+    xa: np.ndarray        # (R, 2)
+    xb: np.ndarray
+    oa: np.ndarray        # (R,)
+    ob: np.ndarray
+
+
+def _offset(ag: _Agents, C: np.ndarray, i: np.ndarray, a: np.ndarray) -> np.ndarray:
+    return np.where(a < 0, 0.0, ag.off[i, np.maximum(a, 0)] if C.shape[0] else 0.0)
+
+
+def _curves(ag: _Agents, C: np.ndarray, A: np.ndarray, B: np.ndarray, shadow: np.ndarray, pred: np.ndarray
+            ) -> _Curves:
+    xa, xb = _anchor_pos(ag, C, A[:, 0], A[:, 1]), _anchor_pos(ag, C, B[:, 0], B[:, 1])
+    oa, ob = _offset(ag, C, A[:, 0], A[:, 1]), _offset(ag, C, B[:, 0], B[:, 1])
+    sh = np.flatnonzero(shadow)
+    if sh.size:
+        i = A[sh, 0]
+        a, b = A[sh, 1], B[sh, 1]
+        deep = np.where(_is_ancestor(pred, i, b, a), b, a)     # the deeper anchor v, its predecessor
+        shallow = np.where(deep == b, a, b)
+        xa, xb = np.array(xa), np.array(xb)
+        xa[sh] = _anchor_pos(ag, C, i, shallow)
+        xb[sh] = C[deep]
+    return _Curves(_c(shadow, np.uint8), _c(xa), _c(xb), _c(np.broadcast_to(oa, A.shape[:1])),
+                   _c(np.broadcast_to(ob, A.shape[:1])))
+
+
 def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarray, B: np.ndarray,
            shadow: np.ndarray, pred: np.ndarray, compiled: bool = True) -> np.ndarray:
     """r* on each ray X + r D (R, 2) where label A's region ends and B's begins (see module
-    doc); NaN where the ray has no such crossing in [0, 1]."""
+    doc); NaN where the ray has no such crossing in [0, 1]. The compiled kernel
+    (:func:`maacc_mj._kernels._geodesic.element_roots`), or the NumPy reference."""
+    if not compiled:
+        return _roots_reference(X, D, ag, C, A, B, shadow, pred)
+    out = np.empty(X.shape[0])
+    if X.shape[0]:
+        _kgeo.element_roots(_c(X), _c(D), *_curves(ag, C, A, B, shadow, pred), out)
+    return out
+
+
+def _roots_reference(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarray,
+                     B: np.ndarray, shadow: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """:func:`_roots` in NumPy (the reference of the compiled kernel, tests)."""
     R = X.shape[0]
     r = np.full(R, np.nan)
     sh = np.flatnonzero(shadow)
@@ -247,14 +296,7 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
         oa = np.where(aa < 0, 0.0, ag.off[ia, np.maximum(aa, 0)] if C.shape[0] else 0.0)
         ob = np.where(ab < 0, 0.0, ag.off[ib, np.maximum(ab, 0)] if C.shape[0] else 0.0)
 
-        if compiled:
-            out = np.empty(rt.size)
-            _kgeo.roots(np.ascontiguousarray(Xr), np.ascontiguousarray(Dr), np.ascontiguousarray(xa),
-                        np.ascontiguousarray(xb), np.ascontiguousarray(oa, dtype=np.float64),
-                        np.ascontiguousarray(ob, dtype=np.float64), out)
-            r[rt] = out
-        else:
-            r[rt] = _roots_numpy(Xr, Dr, xa, xb, oa, ob)
+        r[rt] = _roots_numpy(Xr, Dr, xa, xb, oa, ob)
     return r
 
 
@@ -332,7 +374,7 @@ def _duffy(tri: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     return Q, A2[:, None] * wt[None, :]
 
 
-def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | None = None
+def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | None = None, compiled: bool = True
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Points of the boundary elements at positions ``ag`` (with r* re-solved):
     (Q, W, agent, anchor, ok) — ok False if some ray lost its crossing."""
@@ -359,7 +401,7 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
     if groups:
         rep = np.concatenate(reps)
         rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, part.bA[rep], part.bB[rep],
-                        part.bshadow[rep], part.pred)
+                        part.bshadow[rep], part.pred, compiled)
     at = 0
     for o, e, tri, x, w, X, Y, Z, Dv in groups:
         T = tri.shape[0]
@@ -391,8 +433,9 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
 
 
 def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: Sensing,
-                    rtol: float = DEFAULT_RTOL) -> GeodesicPartition:
-    """Triangulate, refine and classify (see the module docstring)."""
+                    rtol: float = DEFAULT_RTOL, compiled: bool = True) -> GeodesicPartition:
+    """Triangulate, refine and classify (see the module docstring); ``compiled=False`` runs
+    the NumPy reference of every compiled stage (tests: the same partition)."""
     C = water.reflex_vertices
     G, _ = water.corner_graph
     S = water.sources(p)
@@ -446,7 +489,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         chk = np.concatenate([tri + NUDGE * (ctr[:, None, :] - tri),
                               0.5 * (tri + np.roll(tri, -1, axis=1)) * (1 - NUDGE) + NUDGE * ctr[:, None, :],
                               ctr[:, None, :]], axis=1)   # (T, 7, 2)
-        ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2))
+        ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2), compiled)
         ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
         # a triangle holding an agent must be small against that agent's spacing
         holds = np.zeros(T, dtype=bool)
@@ -508,7 +551,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                     trial = GeodesicPartition(water, S.first, S.pred, np.zeros((0, 2)), np.zeros(0),
                                               np.zeros(0, np.intp), np.zeros(0, np.intp), rolled[g_idx],
                                               Ai[g_idx], Bi[g_idx], shadow[g_idx], order[cand][g_idx], 0, 0)
-                    okr = _rays_ok(trial, ag, S, stars)
+                    okr = _rays_ok(trial, ag, S, stars, compiled)
                     g_idx = g_idx[okr]
                     if g_idx.size:
                         b_tri.append(rolled[g_idx])
@@ -566,7 +609,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
             m = fo == o
             Qp, Wp = _duffy(ft[m], o)
             Qp = Qp.reshape(-1, 2)
-            li, la, lc = _label_codes(water, S, stars, Qp)
+            li, la, lc = _label_codes(water, S, stars, Qp, compiled)
             leaf_t.append(ft[m])
             leaf_a.append(np.array([np.bincount(r).argmax() for r in li.reshape(-1, o * o)], dtype=np.intp))
             keep = lc >= 0
@@ -580,7 +623,8 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
 
     if b_tri:
         ft, fA, fB, fs, fo = _fan_split(water, ag, S.pred, np.concatenate(b_tri), np.concatenate(b_A),
-                                        np.concatenate(b_B), np.concatenate(b_sh), np.concatenate(b_o), rtol)
+                                        np.concatenate(b_B), np.concatenate(b_sh), np.concatenate(b_o), rtol,
+                                        compiled)
         b_tri, b_A, b_B, b_sh, b_o = [ft], [fA], [fB], [fs], [fo]
         n_leaves += ft.shape[0]
 
@@ -598,7 +642,7 @@ MAX_FAN_SPLITS = 16
 
 
 def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: np.ndarray, B: np.ndarray,
-               shadow: np.ndarray, order: np.ndarray, rtol: float
+               shadow: np.ndarray, order: np.ndarray, rtol: float, compiled: bool = True
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Split boundary elements (apex X = vertex 0) into fans (X, Y, M), (X, M, Z) until the
     boundary's polar description r*(s) is resolved by the element's Gauss order."""
@@ -607,29 +651,10 @@ def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: 
     for _ in range(MAX_FAN_SPLITS):
         if tri.shape[0] == 0:
             break
-        err = np.zeros(tri.shape[0])
-        groups = []
-        Xs, Ds, reps = [], [], []
-        for o in np.unique(order).tolist():
-            e = np.flatnonzero(order == o)
-            X, Y, Z = tri[e, 0], tri[e, 1], tri[e, 2]
-            for oo in (o, 2 * o):
-                x, w = gauss_legendre_01(oo)
-                P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]
-                Ds.append((P - X[:, None, :]).reshape(-1, 2))
-                Xs.append(np.repeat(X, oo, axis=0))
-                reps.append(np.repeat(e, oo))
-                groups.append((e, oo, w))
-        rep = np.concatenate(reps)
-        rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, A[rep], B[rep], shadow[rep], pred)
-        at = 0
-        for g_ in range(0, len(groups), 2):
-            vals = []
-            for e, oo, w in groups[g_:g_ + 2]:
-                rs = rs_all[at:at + e.size * oo].reshape(e.size, oo)
-                at += e.size * oo
-                vals.append((np.nan_to_num(rs) ** 2) @ w)
-            err[groups[g_][0]] = np.abs(vals[0] - vals[1])
+        if compiled:
+            err = _fan_errors(ag, C, pred, tri, A, B, shadow, order)
+        else:
+            err = _fan_errors_reference(ag, C, pred, tri, A, B, shadow, order)
         ok = err <= FAN_SAFETY * rtol
         done.append((tri[ok], A[ok], B[ok], shadow[ok], order[ok]))
         bad = ~ok
@@ -644,17 +669,110 @@ def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: 
     return tuple(np.concatenate([d[k] for d in done]) for k in range(5))  # type: ignore[return-value]
 
 
+@lru_cache(maxsize=8)
+def _gauss_table(omax: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [0, 1] of every order m ≤ omax: gx[m, :m], gw[m, :m]."""
+    gx, gw = np.zeros((omax + 1, max(omax, 1))), np.zeros((omax + 1, max(omax, 1)))
+    for m in range(1, omax + 1):
+        x, w = gauss_legendre_01(m)
+        gx[m, :m], gw[m, :m] = x, w
+    gx.setflags(write=False)
+    gw.setflags(write=False)
+    return gx, gw
+
+
+def _fan_errors(ag: _Agents, C: np.ndarray, pred: np.ndarray, tri: np.ndarray, A: np.ndarray, B: np.ndarray,
+                shadow: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """|∫ r*² ds at order o − at 2o| per boundary element (the compiled kernel)."""
+    err = np.empty(tri.shape[0])
+    gx, gw = _gauss_table(2 * int(order.max()))
+    _kgeo.fan_errors(_c(tri), _c(order, np.intp), *_curves(ag, C, A, B, shadow, pred), gx, gw, err)
+    return err
+
+
+def _fan_errors_reference(ag: _Agents, C: np.ndarray, pred: np.ndarray, tri: np.ndarray, A: np.ndarray,
+                          B: np.ndarray, shadow: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """:func:`_fan_errors` in NumPy (the reference, tests)."""
+    err = np.zeros(tri.shape[0])
+    groups = []
+    Xs, Ds, reps = [], [], []
+    for o in np.unique(order).tolist():
+        e = np.flatnonzero(order == o)
+        X, Y, Z = tri[e, 0], tri[e, 1], tri[e, 2]
+        for oo in (o, 2 * o):
+            x, w = gauss_legendre_01(oo)
+            P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]
+            Ds.append((P - X[:, None, :]).reshape(-1, 2))
+            Xs.append(np.repeat(X, oo, axis=0))
+            reps.append(np.repeat(e, oo))
+            groups.append((e, oo, w))
+    rep = np.concatenate(reps)
+    rs_all = _roots_reference(np.concatenate(Xs), np.concatenate(Ds), ag, C, A[rep], B[rep], shadow[rep],
+                              pred)
+    at = 0
+    for g_ in range(0, len(groups), 2):
+        vals = []
+        for e, oo, w in groups[g_:g_ + 2]:
+            rs = rs_all[at:at + e.size * oo].reshape(e.size, oo)
+            at += e.size * oo
+            vals.append((np.nan_to_num(rs) ** 2) @ w)
+        err[groups[g_][0]] = np.abs(vals[0] - vals[1])
+    return err
+
+
 def _roll_rows(a: np.ndarray, shift: np.ndarray) -> np.ndarray:
     """Row t of (T, 3, ...) rolled so that element shift[t] comes first."""
     idx = (np.arange(3)[None, :] + shift[:, None]) % 3
     return np.take_along_axis(a, idx.reshape(idx.shape + (1,) * (a.ndim - 2)), axis=1)
 
 
+def _ray_fractions(order: int) -> np.ndarray:
+    """The s of the rays :func:`_rays_ok` checks: the edges, the Gauss rays, and half-way between."""
+    x, _ = gauss_legendre_01(order)
+    s0 = np.concatenate([[0.0], x, [1.0]])
+    return np.sort(np.concatenate([s0, 0.5 * (s0[1:] + s0[:-1])]))
+
+
+@lru_cache(maxsize=8)
+def _ray_table(omax: int) -> tuple[np.ndarray, np.ndarray]:
+    sv = np.zeros((omax + 1, 2 * omax + 3))
+    sl = np.zeros(omax + 1, dtype=np.intp)
+    for o in range(1, omax + 1):
+        s = _ray_fractions(o)
+        sv[o, :s.size], sl[o] = s, s.size
+    sv.setflags(write=False)
+    sl.setflags(write=False)
+    return sv, sl
+
+
 def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
-             stars: StarSet | None = None) -> np.ndarray:
+             stars: StarSet | None = None, compiled: bool = True) -> np.ndarray:
     """Per boundary element: every Gauss ray, the two edges and the rays half-way between
     cross the boundary once in (0, 1), as the element's labels require, and (given the
-    sources) no third label is nearer than the two at those crossing points."""
+    sources) no third label is nearer than the two at those crossing points. The compiled
+    kernel (:func:`maacc_mj._kernels._geodesic.rays_ok`, given the sources), or the NumPy
+    reference."""
+    if not compiled or S is None or stars is None:
+        return _rays_ok_reference(part, ag, S, stars)
+    water = part.water
+    C = water.reflex_vertices
+    Bn = part.btri.shape[0]
+    if Bn == 0:
+        return np.ones(0, dtype=bool)
+    cv = _curves(ag, C, part.bA, part.bB, part.bshadow, part.pred)
+    ga = _c(_anchor_pos(ag, C, part.bA[:, 0], part.bA[:, 1]))
+    go = _c(np.broadcast_to(_offset(ag, C, part.bA[:, 0], part.bA[:, 1]), (Bn,)))
+    sv, sl = _ray_table(int(part.border.max()))
+    lab = labeller_args(water, S, stars)
+    out = np.empty(Bn, dtype=np.uint8)
+    _kgeo.rays_ok(_c(part.btri), _c(part.border, np.intp), cv.shadow, cv.xa, cv.xb, cv.oa, cv.ob, ga, go, sv, sl,
+                  *lab[:18], 1e-9 * max(water.diameter, 1.0), *lab[18:], out)
+    return out.astype(bool)
+
+
+def _rays_ok_reference(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
+                       stars: StarSet | None = None) -> np.ndarray:
+    """:func:`_rays_ok` in NumPy (the reference, tests)."""
     water = part.water
     C = water.reflex_vertices
     B = part.btri.shape[0]
@@ -675,11 +793,11 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
         Xs.append(np.repeat(X, s.size, axis=0))
         es.append(np.repeat(e, s.size))
     Xr, Dv, rep = np.concatenate(Xs), np.concatenate(Ds), np.concatenate(es)
-    rs = _roots(Xr, Dv, ag, C, part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred)
+    rs = _roots_reference(Xr, Dv, ag, C, part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred)
     good = np.isfinite(rs) & (rs > 0) & (rs < 1)
     if S is not None and stars is not None:
         q = Xr + np.nan_to_num(rs)[:, None] * Dv
-        _, _, dmin = nearest_labels_compiled(water, S, q, stars)
+        _, _, dmin = nearest_labels(water, S, q, stars)
         A = part.bA[rep]
         dA = _g(q, ag, C, A[:, 0], A[:, 1])
         good &= dmin >= dA - 1e-9 * max(water.diameter, 1.0)
@@ -693,15 +811,18 @@ N_ROWS = 13
 
 
 def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sensing: Sensing,
-              fixed: np.ndarray | None = None, boundary: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+              fixed: np.ndarray | None = None, boundary: np.ndarray | None = None, compiled: bool = True
+              ) -> tuple[np.ndarray, bool]:
     """Per-agent sums (N_ROWS, n) on the frozen partition at positions ``p`` (the fixed
-    points ``fixed`` and boundary elements ``boundary`` only, if given); du = d_g u_i."""
+    points ``fixed`` and boundary elements ``boundary`` only, if given); du = d_g u_i.
+    ``compiled``: d_g u_i and the sums by the compiled kernels (the density stays NumPy), else
+    the NumPy reference (the same sums, bit for bit: tests)."""
     water = part.water
     C = water.reflex_vertices
     G, _ = water.corner_graph
     n = p.shape[0]
     ag = _agents(p, part.first, C, G)
-    Qb, Wb, ib, ab, ok = _boundary_points(part, ag, boundary)
+    Qb, Wb, ib, ab, ok = _boundary_points(part, ag, boundary, compiled)
     if fixed is None:
         Qf, Wf, i_f, a_f = part.Q, part.W, part.qi, part.qa
     else:
@@ -710,6 +831,15 @@ def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sens
     W = np.concatenate([Wf, Wb])
     ii = np.concatenate([i_f, ib]).astype(np.intp)
     aa = np.concatenate([a_f, ab]).astype(np.intp)
+    if compiled:
+        du = np.empty((Q.shape[0], 2))
+        d2 = np.empty(Q.shape[0])
+        _kgeo.geodesic_du(_c(Q), ii, aa, _c(p), _c(C).reshape(-1, 2), _c(ag.off), _c(ag.hop_u), du, d2)
+        phi, dphi = density.phi_and_dphi(Q)
+        lf = (2.0 * sensing.lam) * sensing.f(d2)
+        out = np.zeros((N_ROWS, n))
+        _kgeo.accumulate(_c(W), _c(phi), _c(dphi), _c(lf), du, ii, out)
+        return out, bool(ok)
     direct = aa < 0
     du = Q - p[ii]
     if C.shape[0]:

@@ -899,6 +899,30 @@ def _star_arrays(ss: StarSet) -> _StarArrays:
             np.ascontiguousarray(ss.hits, dtype=np.float64).reshape(-1, 2))
 
 
+_A = np.ndarray
+#: sources, corner distances, corners (3), the sources' star arrays (7), the corners' (7), tol, scratch (3)
+LabellerArgs = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, float, _A, _A, _A]
+
+
+def labeller_args(water: Water, S: Sources, stars: Sequence[Star] | StarSet) -> LabellerArgs:
+    """The arguments the compiled kernels' point labelling takes after the points (sources,
+    corner distances, corners, the sources' and the corners' star arrays, tolerance, scratch)."""
+    ss = stars if isinstance(stars, StarSet) else StarSet.of(stars)
+    n = S.P.shape[0]
+    C = np.ascontiguousarray(water.reflex_vertices, dtype=np.float64).reshape(-1, 2)
+    k = C.shape[0]
+    cache = water._cache
+    key = "corner_star_arrays"
+    if key not in cache:
+        cache[key] = _star_arrays(water.corner_star_set if k else StarSet.of([]))
+    carr: _StarArrays = cache[key]
+    D = np.ascontiguousarray(S.D, dtype=np.float64).reshape(n, k)
+    a = _star_arrays(ss)
+    return (np.ascontiguousarray(S.P, dtype=np.float64), D, C, a[0], a[1], a[2], a[3], a[4], a[5], a[6],
+            carr[0], carr[1], carr[2], carr[3], carr[4], carr[5], carr[6], float(water.tol),
+            np.empty(max(n, 1)), np.empty(max(n, 1), dtype=np.uint8), np.empty(max(k, 1)))
+
+
 def nearest_labels_compiled(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star] | StarSet
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`nearest_labels` (K = 1) by the compiled kernel
@@ -907,7 +931,6 @@ def nearest_labels_compiled(water: Water, S: Sources, Q: np.ndarray, stars: Sequ
     function stays the reference (tests)."""
     from ._kernels import _geodesic
 
-    ss = stars if isinstance(stars, StarSet) else StarSet.of(stars)
     q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, 2)
     m, n = q.shape[0], S.P.shape[0]
     agent = np.zeros(m, dtype=np.intp)
@@ -915,16 +938,6 @@ def nearest_labels_compiled(water: Water, S: Sources, Q: np.ndarray, stars: Sequ
     best = np.full(m, np.inf)
     if m == 0 or n == 0:
         return agent, anchor, best
-    C = np.ascontiguousarray(water.reflex_vertices, dtype=np.float64).reshape(-1, 2)
-    k = C.shape[0]
-    cs = water.corner_star_set if k else StarSet.of([])
-    cache = water._cache
-    key = "corner_star_arrays"
-    if key not in cache:
-        cache[key] = _star_arrays(cs)
-    carr: _StarArrays = cache[key]
-    D = np.ascontiguousarray(S.D, dtype=np.float64).reshape(n, k)
-    _geodesic.nearest_labels(q, np.ascontiguousarray(S.P, dtype=np.float64), D, C, *_star_arrays(ss),
-                             *carr, float(water.tol), agent, anchor, best,
-                             np.empty(n), np.empty(n, dtype=np.uint8), np.empty(max(k, 1)))
+    a = labeller_args(water, S, stars)
+    _geodesic.nearest_labels(q, *a[:18], agent, anchor, best, *a[18:])
     return agent, anchor, best

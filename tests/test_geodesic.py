@@ -160,37 +160,56 @@ def test_state_is_a_coverage_state_duck_type(harbour):
     assert np.mean(np.abs(d[0] - d[1]) < 1e-9) > 0.99
 
 
-def test_compiled_roots_equal_the_numpy_reference(harbour):
-    """The compiled boundary solver (maacc_mj/_kernels/_geodesic.pyx ``roots``) against the NumPy
-    branch of geodesic._roots, bit for bit (NaN where no crossing): on the Gauss rays and random
-    rays of a state's boundary elements (cell boundaries with equal offsets: the linear case;
-    cut loci through corners: the quadratic) and on rays with no crossing."""
+def _element_rays(s, rng, per=8, lo=-0.2, hi=1.2):
     from maacc_mj import geodesic as g
 
-    s = compute_geodesic_coverage(P5, harbour, moving(), SENS, rtol=1e-6)
     part = s.partition
     water = part.water
     C = water.reflex_vertices
     ag = g._agents(np.asarray(s.positions), part.first, C, water.corner_graph[0])
-    rng = np.random.default_rng(3)
-    e = np.flatnonzero(~part.bshadow)
-    e = np.repeat(e, 8)
-    u = rng.uniform(-0.2, 1.2, e.size)
+    e = np.repeat(np.arange(part.btri.shape[0]), per)
+    u = rng.uniform(lo, hi, e.size)
     tri = part.btri[e]
     P = tri[:, 1] + u[:, None] * (tri[:, 2] - tri[:, 1])
-    X, D = tri[:, 0], P - tri[:, 0]
-    A, B = part.bA[e], part.bB[e]
-    xa, xb = g._anchor_pos(ag, C, A[:, 0], A[:, 1]), g._anchor_pos(ag, C, B[:, 0], B[:, 1])
-    oa = np.where(A[:, 1] < 0, 0.0, ag.off[A[:, 0], np.maximum(A[:, 1], 0)])
-    ob = np.where(B[:, 1] < 0, 0.0, ag.off[B[:, 0], np.maximum(B[:, 1], 0)])
-    assert (oa != ob).any() and (oa == ob).any()
-    want = g._roots_numpy(X, D, xa, xb, oa, ob)
-    got = np.empty(e.size)
-    g._kgeo.roots(np.ascontiguousarray(X), np.ascontiguousarray(D), np.ascontiguousarray(xa),
-                  np.ascontiguousarray(xb), oa, ob, got)
-    assert np.isnan(want).any() and np.isfinite(want).mean() > 0.5
+    return ag, C, e, tri[:, 0], P - tri[:, 0]
+
+
+def test_compiled_roots_equal_the_numpy_reference(harbour):
+    """The compiled boundary solver (maacc_mj/_kernels/_geodesic.pyx ``element_roots``) against
+    the NumPy geodesic._roots, bit for bit (NaN where no crossing): on random rays of a state's
+    boundary elements (cell boundaries with equal offsets: the linear case; cut loci through
+    corners: the quadratic; shadow lines), rays beyond the element included (no crossing)."""
+    from maacc_mj import geodesic as g
+
+    s = compute_geodesic_coverage(P5, harbour, moving(), SENS, rtol=1e-6)
+    part = s.partition
+    ag, C, e, X, D = _element_rays(s, np.random.default_rng(3))
+    A, B, sh = part.bA[e], part.bB[e], part.bshadow[e]
+    cv = g._curves(ag, C, A, B, sh, part.pred)
+    assert sh.any() and (cv.oa[~sh] != cv.ob[~sh]).any() and (cv.oa[~sh] == cv.ob[~sh]).any()
+    got = g._roots(X, D, ag, C, A, B, sh, part.pred)
+    want = g._roots(X, D, ag, C, A, B, sh, part.pred, compiled=False)
+    assert np.isnan(want).any() and np.isfinite(want).mean() > 0.5 and np.isfinite(want[sh]).any()
     assert np.array_equal(got, want, equal_nan=True)
-    # the whole of _roots (shadow lines included) both ways
-    full = g._roots(X, D, ag, C, A, B, part.bshadow[e], part.pred)
-    ref = g._roots(X, D, ag, C, A, B, part.bshadow[e], part.pred, compiled=False)
-    assert np.array_equal(full, ref, equal_nan=True)
+
+
+@pytest.mark.parametrize("rtol", [1e-3, 1e-6])
+def test_compiled_partition_and_integrals_equal_the_numpy_reference(harbour, rtol):
+    """build_partition and integrate with the compiled stages (labelling, ray checks, fan
+    splitting, the boundary solver, d_g u and the sums) against their NumPy references
+    (``compiled=False``): the same partition (every array) and the same sums, bit for bit."""
+    from maacc_mj import geodesic as g
+
+    dens = moving()
+    fast = g.build_partition(P5, harbour, dens, SENS, rtol)
+    ref = g.build_partition(P5, harbour, dens, SENS, rtol, compiled=False)
+    for name in ("first", "pred", "Q", "W", "qi", "qa", "btri", "bA", "bB", "bshadow", "border", "leaf_tri",
+                 "leaf_agent"):
+        assert np.array_equal(getattr(fast, name), getattr(ref, name)), name
+    assert (fast.n_leaves, fast.n_fallback) == (ref.n_leaves, ref.n_fallback)
+    assert fast.btri.shape[0] > 100 and fast.bshadow.any()
+    p = P5 + 1e-3                                  # moved: the curves re-solved on the frozen partition
+    Sf, okf = g.integrate(fast, p, dens, SENS)
+    Sr, okr = g.integrate(fast, p, dens, SENS, compiled=False)
+    assert okf == okr and np.array_equal(Sf, Sr)
+    assert np.all(Sf[0] > 0)

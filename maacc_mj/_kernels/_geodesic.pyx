@@ -10,9 +10,12 @@ compare these with):
   only when an evaluated source is hidden from it; on a tie the Euclidean-nearer source wins).
   The star test is :meth:`maacc_mj.water.Water.star_contains` with the exact per-star binary
   search.
-* :func:`roots` — the non-shadow branch of :func:`maacc_mj.geodesic._roots`: where
-  |q − x_a| + o_a = |q − x_b| + o_b on each ray X + r D (the quadratic's candidates, the
-  first smallest |h| among those in [0, 1], two Newton steps, the sign and residual checks).
+* :func:`element_roots`, :func:`rays_ok`, :func:`fan_errors` — :func:`maacc_mj.geodesic._roots`
+  and the stages built on it: where |q − x_a| + o_a = |q − x_b| + o_b on each ray X + r D
+  (the quadratic's candidates, the first smallest |h| among those in [0, 1], two Newton
+  steps, the sign and residual checks), or where the ray crosses a shadow line.
+* :func:`geodesic_du`, :func:`accumulate` — the arithmetic of :func:`maacc_mj.geodesic.integrate`
+  around the density (which stays NumPy): d_g u_i per point, and the per-agent sums.
 
 The heavy loops run without the GIL.
 """
@@ -32,18 +35,44 @@ cdef inline double _npmod(double a, double b) noexcept nogil:
     return m
 
 
-cdef inline bint _star_contains(double qx, double qy, Py_ssize_t s, const double[:, ::1] src,
-                                const double[::1] start, const unsigned char[::1] full,
-                                const Py_ssize_t[::1] lo, const Py_ssize_t[::1] size,
-                                const double[::1] rel, const double[:, ::1] hits, double tol) noexcept nogil:
-    cdef double dx = qx - src[s, 0]
-    cdef double dy = qy - src[s, 1]
+cdef struct Labeller:
+    # the sources (n) and their stars, the corners (k) and their stars (StarSet arrays)
+    Py_ssize_t n, k
+    const double* P          # (n, 2)
+    const double* D          # (n, k)
+    const double* C          # (k, 2)
+    const double* a_src
+    const double* a_start
+    const unsigned char* a_full
+    const Py_ssize_t* a_lo
+    const Py_ssize_t* a_size
+    const double* a_rel
+    const double* a_hits
+    const double* c_src
+    const double* c_start
+    const unsigned char* c_full
+    const Py_ssize_t* c_lo
+    const Py_ssize_t* c_size
+    const double* c_rel
+    const double* c_hits
+    double tol
+    double* de               # (n,) scratch
+    unsigned char* done      # (n,) scratch
+    double* eq               # (k,) scratch
+
+
+cdef inline bint _star_in(double qx, double qy, Py_ssize_t s, const double* src, const double* start,
+                          const unsigned char* full, const Py_ssize_t* lo, const Py_ssize_t* size,
+                          const double* rel, const double* hits, double tol) noexcept nogil:
+    """:meth:`Water.star_contains` of star s at q (the exact per-star search)."""
+    cdef double sx = src[2 * s], sy = src[2 * s + 1]
+    cdef double dx = qx - sx
+    cdef double dy = qy - sy
     cdef double r = _npmod(atan2(dy, dx) - start[s], TWO_PI)
     cdef Py_ssize_t l0 = lo[s], sz = size[s], a, b, mid, k
     if full[s] and r < rel[l0]:
         r = r + TWO_PI
-    # searchsorted side="right" in rel[l0:l0+sz]
-    a = 0
+    a = 0                                   # searchsorted side="right" in rel[l0:l0+sz]
     b = sz
     while a < b:
         mid = (a + b) >> 1
@@ -57,15 +86,123 @@ cdef inline bint _star_contains(double qx, double qy, Py_ssize_t s, const double
         k = 1
     if k > sz - 1:
         k = sz - 1
-    cdef double h0x = hits[l0 + k - 1, 0], h0y = hits[l0 + k - 1, 1]
-    cdef double ex = hits[l0 + k, 0] - h0x, ey = hits[l0 + k, 1] - h0y
+    cdef double h0x = hits[2 * (l0 + k - 1)], h0y = hits[2 * (l0 + k - 1) + 1]
+    cdef double ex = hits[2 * (l0 + k)] - h0x, ey = hits[2 * (l0 + k) + 1] - h0y
     cdef double cq = ex * (qy - h0y) - ey * (qx - h0x)
-    cdef double cs = ex * (src[s, 1] - h0y) - ey * (src[s, 0] - h0x)
+    cdef double cs = ex * (sy - h0y) - ey * (sx - h0x)
     cdef double sg = 1.0 if cs > 0 else (-1.0 if cs < 0 else (0.0 if cs == 0 else cs))
     cdef bint vis = inside and (cq * sg >= -tol * hypot(ex, ey))
     if dx * dx + dy * dy <= 0.0:
         vis = True
     return vis
+
+
+cdef double _nearest(Labeller* L, double qx, double qy, Py_ssize_t* agent, Py_ssize_t* anchor) noexcept nogil:
+    """d_g of the nearest source at q; its index and anchor into agent[0], anchor[0]."""
+    cdef Py_ssize_t n = L.n, k = L.k, j, v, jbest, cnt, bi = -1, ba = -1, av
+    cdef double bd = INFINITY, dmin, dg, x, dx, dy
+    cdef bint have_eq = False
+    for j in range(n):
+        dx = qx - L.P[2 * j]
+        dy = qy - L.P[2 * j + 1]
+        L.de[j] = dx * dx + dy * dy
+        L.done[j] = 0
+    for cnt in range(n):
+        # the Euclidean-nearest source not yet evaluated (squared distances select; the
+        # exact distance decides, as in the reference)
+        jbest = -1
+        dmin = INFINITY
+        for j in range(n):
+            if not L.done[j] and (jbest < 0 or L.de[j] < dmin):
+                jbest = j
+                dmin = L.de[j]
+        if jbest < 0:
+            break
+        dmin = hypot(qx - L.P[2 * jbest], qy - L.P[2 * jbest + 1])
+        if not (dmin < bd):
+            # d_g ≥ the Euclidean distance: no source left can be strictly nearer; sources
+            # within rounding of this squared distance are still looked at
+            if L.de[jbest] > bd * bd * (1.0 + 1e-12):
+                break
+            L.done[jbest] = 1
+            continue
+        L.done[jbest] = 1
+        if _star_in(qx, qy, jbest, L.a_src, L.a_start, L.a_full, L.a_lo, L.a_size, L.a_rel, L.a_hits, L.tol):
+            dg = dmin
+            av = -1
+        else:
+            dg = INFINITY
+            av = -1
+            if k:
+                if not have_eq:
+                    for v in range(k):
+                        if _star_in(qx, qy, v, L.c_src, L.c_start, L.c_full, L.c_lo, L.c_size, L.c_rel,
+                                    L.c_hits, L.tol):
+                            L.eq[v] = hypot(qx - L.C[2 * v], qy - L.C[2 * v + 1])
+                        else:
+                            L.eq[v] = INFINITY
+                    have_eq = True
+                for v in range(k):                    # the first smallest (np.argmin)
+                    x = L.eq[v] + L.D[jbest * k + v]
+                    if v == 0 or x < dg:
+                        dg = x
+                        av = v
+                if not isfinite(dg):
+                    av = -1
+        if bi < 0 or dg < bd:                         # a tie: the Euclidean-nearer (earlier) one stays
+            bd = dg
+            bi = jbest
+            ba = av
+    if isfinite(bd):
+        agent[0] = bi
+        anchor[0] = ba
+    else:
+        agent[0] = 0
+        anchor[0] = -1
+    return bd
+
+
+cdef Labeller _labeller(const double[:, ::1] P, const double[:, ::1] D, const double[:, ::1] C,
+                        const double[:, ::1] a_src, const double[::1] a_start, const unsigned char[::1] a_full,
+                        const Py_ssize_t[::1] a_lo, const Py_ssize_t[::1] a_size, const double[::1] a_rel,
+                        const double[:, ::1] a_hits,
+                        const double[:, ::1] c_src, const double[::1] c_start, const unsigned char[::1] c_full,
+                        const Py_ssize_t[::1] c_lo, const Py_ssize_t[::1] c_size, const double[::1] c_rel,
+                        const double[:, ::1] c_hits, double tol,
+                        double[::1] de, unsigned char[::1] done, double[::1] eq):
+    cdef Labeller L
+    L.c_src = NULL
+    L.c_start = NULL
+    L.c_full = NULL
+    L.c_lo = NULL
+    L.c_size = NULL
+    L.c_rel = NULL
+    L.c_hits = NULL
+    L.n = P.shape[0]
+    L.k = C.shape[0]
+    L.P = &P[0, 0]
+    L.D = &D[0, 0] if D.shape[0] * D.shape[1] else NULL
+    L.C = &C[0, 0] if L.k else NULL
+    L.a_src = &a_src[0, 0]
+    L.a_start = &a_start[0]
+    L.a_full = &a_full[0]
+    L.a_lo = &a_lo[0]
+    L.a_size = &a_size[0]
+    L.a_rel = &a_rel[0]
+    L.a_hits = &a_hits[0, 0]
+    if L.k:
+        L.c_src = &c_src[0, 0]
+        L.c_start = &c_start[0]
+        L.c_full = &c_full[0]
+        L.c_lo = &c_lo[0]
+        L.c_size = &c_size[0]
+        L.c_rel = &c_rel[0]
+        L.c_hits = &c_hits[0, 0]
+    L.tol = tol
+    L.de = &de[0]
+    L.done = &done[0]
+    L.eq = &eq[0]
+    return L
 
 
 def nearest_labels(const double[:, ::1] Q, const double[:, ::1] P, const double[:, ::1] D,
@@ -82,65 +219,12 @@ def nearest_labels(const double[:, ::1] Q, const double[:, ::1] P, const double[
     written into ``agent``, ``anchor``, ``best`` (m,); D (n, k) the sources' corner distances,
     C (k, 2) the corners, ``a_*`` the sources' stars and ``c_*`` the corners' stars (a
     :class:`~maacc_mj.water.StarSet` each); ``de`` (n,), ``done`` (n,), ``eq`` (k,) scratch."""
-    cdef Py_ssize_t m = Q.shape[0], n = P.shape[0], k = C.shape[0]
-    cdef Py_ssize_t t, j, v, jbest, cnt, bi, ba, av
-    cdef double qx, qy, bd, dj, dmin, dg, x
-    cdef bint have_eq
+    cdef Labeller L = _labeller(P, D, C, a_src, a_start, a_full, a_lo, a_size, a_rel, a_hits, c_src, c_start,
+                                c_full, c_lo, c_size, c_rel, c_hits, tol, de, done, eq)
+    cdef Py_ssize_t m = Q.shape[0], t
     with nogil:
         for t in range(m):
-            qx = Q[t, 0]
-            qy = Q[t, 1]
-            for j in range(n):
-                de[j] = hypot(qx - P[j, 0], qy - P[j, 1])
-                done[j] = 0
-            bd = INFINITY
-            bi = -1
-            ba = -1
-            have_eq = False
-            for cnt in range(n):
-                # the Euclidean-nearest source not yet evaluated
-                jbest = -1
-                dmin = INFINITY
-                for j in range(n):
-                    if not done[j] and (jbest < 0 or de[j] < dmin):
-                        jbest = j
-                        dmin = de[j]
-                if jbest < 0 or not (dmin < bd):
-                    break                       # d_g ≥ the Euclidean distance: none can be nearer
-                done[jbest] = 1
-                if _star_contains(qx, qy, jbest, a_src, a_start, a_full, a_lo, a_size, a_rel, a_hits, tol):
-                    dg = dmin
-                    av = -1
-                else:
-                    dg = INFINITY
-                    av = -1
-                    if k:
-                        if not have_eq:
-                            for v in range(k):
-                                if _star_contains(qx, qy, v, c_src, c_start, c_full, c_lo, c_size, c_rel,
-                                                  c_hits, tol):
-                                    eq[v] = hypot(qx - C[v, 0], qy - C[v, 1])
-                                else:
-                                    eq[v] = INFINITY
-                            have_eq = True
-                        for v in range(k):            # the first smallest (np.argmin)
-                            x = eq[v] + D[jbest, v]
-                            if v == 0 or x < dg:
-                                dg = x
-                                av = v
-                        if not isfinite(dg):
-                            av = -1
-                if bi < 0 or dg < bd:           # a tie: the Euclidean-nearer (earlier) one stays
-                    bd = dg
-                    bi = jbest
-                    ba = av
-            if isfinite(bd):
-                agent[t] = bi
-                anchor[t] = ba
-            else:
-                agent[t] = 0
-                anchor[t] = -1
-            best[t] = bd
+            best[t] = _nearest(&L, Q[t, 0], Q[t, 1], &agent[t], &anchor[t])
 
 
 cdef inline void _h(double X0, double X1, double D0, double D1, double xa0, double xa1, double xb0,
@@ -154,74 +238,207 @@ cdef inline void _h(double X0, double X1, double D0, double D1, double xa0, doub
     dv[0] = da - db
 
 
-def roots(const double[:, ::1] X, const double[:, ::1] D, const double[:, ::1] xa, const double[:, ::1] xb,
-          const double[::1] oa, const double[::1] ob, double[::1] out):
-    """r* on each ray X + r D (R, 2) where |q − xa| + oa = |q − xb| + ob with h(0) ≤ 0 ≤ h(1)
-    (NaN if none) into ``out`` (R,): the non-shadow branch of :func:`maacc_mj.geodesic._roots`."""
-    cdef Py_ssize_t R = X.shape[0], i, kk, it
+cdef inline double _root1(double X0, double X1, double D0, double D1, bint shadow, double a0, double a1,
+                          double b0, double b1, double o_a, double o_b) noexcept nogil:
+    """r* of one ray (NaN if none): a shadow line through (a0, a1) and (b0, b1), else the
+    curve |q − x_a| + o_a = |q − x_b| + o_b (the arithmetic of :func:`roots`)."""
+    cdef double e0, e1, den, num, rs
     cdef double c, wv0, wv1, al, be, c4, qa_, qb_, qc_, disc, sq, t, v, dv, tn, h0, h1, vk, bestv, best, scl
     cdef double cands[3]
-    cdef double X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b
+    cdef Py_ssize_t kk, it
     cdef bint inb
+    if shadow:
+        e0 = b0 - a0
+        e1 = b1 - a1
+        den = e0 * D1 - e1 * D0
+        num = e0 * (a1 - X1) - e1 * (a0 - X0)
+        rs = num / den
+        if (rs >= 0) and (rs <= 1):
+            return rs
+        return NAN
+    c = o_b - o_a
+    wv0 = X0 - b0
+    wv1 = X1 - b1
+    al = (2.0 * (X0 * (b0 - a0) + X1 * (b1 - a1)) + (a0 * a0 + a1 * a1) - (b0 * b0 + b1 * b1)) - c * c
+    be = 2.0 * (D0 * (b0 - a0) + D1 * (b1 - a1))
+    c4 = 4.0 * c * c
+    qa_ = be * be - c4 * (D0 * D0 + D1 * D1)
+    qb_ = 2.0 * (al * be - c4 * (wv0 * D0 + wv1 * D1))
+    qc_ = al * al - c4 * (wv0 * wv0 + wv1 * wv1)
+    disc = qb_ * qb_ - 4.0 * qa_ * qc_
+    if disc < 0.0:                      # np.maximum(disc, 0): NaN stays NaN
+        disc = 0.0
+    disc = sqrt(disc)
+    sq = -0.5 * (qb_ + copysign(disc, qb_))
+    cands[0] = sq / qa_
+    cands[1] = qc_ / sq
+    cands[2] = -al / be
+    best = NAN
+    bestv = INFINITY
+    for kk in range(3):
+        vk = cands[kk]
+        if not isfinite(vk):
+            vk = NAN
+        inb = (vk >= -1e-9) and (vk <= 1 + 1e-9)
+        if vk != vk:
+            vk = 0.5
+        if vk < 0.0:
+            vk = 0.0
+        elif vk > 1.0:
+            vk = 1.0
+        _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, vk, &v, &dv)
+        v = fabs(v) if inb else INFINITY
+        if v < bestv:
+            best = vk
+            bestv = v
+    _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 0.0, &h0, &dv)
+    _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 1.0, &h1, &dv)
+    t = 0.5 if best != best else best
+    for it in range(2):
+        _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, t, &v, &dv)
+        tn = t - v / dv
+        if isfinite(tn) and fabs(tn - t) < 1e-3:
+            t = tn
+    _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, t, &v, &dv)
+    scl = hypot(D0, D1)
+    if (h0 <= 0) and (h1 >= 0) and (fabs(v) <= 1e-9 * (scl if scl > 1e-300 else 1e-300)) and (t >= 0) and (t <= 1):
+        return t
+    return NAN
+
+
+def element_roots(const double[:, ::1] X, const double[:, ::1] D, const unsigned char[::1] shadow,
+                  const double[:, ::1] xa, const double[:, ::1] xb, const double[::1] oa, const double[::1] ob,
+                  double[::1] out):
+    """r* of rays X + r D (R, 2), each with its element's curve: a shadow line through xa, xb
+    (``shadow``) or |q − xa| + oa = |q − xb| + ob; NaN where none in [0, 1] (:func:`maacc_mj.geodesic._roots`)."""
+    cdef Py_ssize_t R = X.shape[0], i
     with nogil:
         for i in range(R):
-            X0 = X[i, 0]
-            X1 = X[i, 1]
-            D0 = D[i, 0]
-            D1 = D[i, 1]
-            a0 = xa[i, 0]
-            a1 = xa[i, 1]
-            b0 = xb[i, 0]
-            b1 = xb[i, 1]
-            o_a = oa[i]
-            o_b = ob[i]
-            c = o_b - o_a
-            wv0 = X0 - b0
-            wv1 = X1 - b1
-            al = (2.0 * (X0 * (b0 - a0) + X1 * (b1 - a1)) + (a0 * a0 + a1 * a1) - (b0 * b0 + b1 * b1)) - c * c
-            be = 2.0 * (D0 * (b0 - a0) + D1 * (b1 - a1))
-            c4 = 4.0 * c * c
-            qa_ = be * be - c4 * (D0 * D0 + D1 * D1)
-            qb_ = 2.0 * (al * be - c4 * (wv0 * D0 + wv1 * D1))
-            qc_ = al * al - c4 * (wv0 * wv0 + wv1 * wv1)
-            disc = qb_ * qb_ - 4.0 * qa_ * qc_
-            if disc < 0.0:                      # np.maximum(disc, 0): NaN stays NaN
-                disc = 0.0
-            disc = sqrt(disc)
-            sq = -0.5 * (qb_ + copysign(disc, qb_))
-            cands[0] = sq / qa_
-            cands[1] = qc_ / sq
-            cands[2] = -al / be
-            best = NAN
-            bestv = INFINITY
-            for kk in range(3):
-                vk = cands[kk]
-                if not isfinite(vk):
-                    vk = NAN
-                inb = (vk >= -1e-9) and (vk <= 1 + 1e-9)
-                if vk != vk:
-                    vk = 0.5
-                if vk < 0.0:
-                    vk = 0.0
-                elif vk > 1.0:
-                    vk = 1.0
-                _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, vk, &v, &dv)
-                v = fabs(v) if inb else INFINITY
-                if v < bestv:
-                    best = vk
-                    bestv = v
-            _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 0.0, &h0, &dv)
-            _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 1.0, &h1, &dv)
-            t = 0.5 if best != best else best
-            for it in range(2):
-                _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, t, &v, &dv)
-                tn = t - v / dv
-                if isfinite(tn) and fabs(tn - t) < 1e-3:
-                    t = tn
-            _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, t, &v, &dv)
-            scl = hypot(D0, D1)
-            if (h0 <= 0) and (h1 >= 0) and (fabs(v) <= 1e-9 * (scl if scl > 1e-300 else 1e-300)) \
-                    and (t >= 0) and (t <= 1):
-                out[i] = t
+            out[i] = _root1(X[i, 0], X[i, 1], D[i, 0], D[i, 1], shadow[i], xa[i, 0], xa[i, 1], xb[i, 0], xb[i, 1],
+                            oa[i], ob[i])
+
+
+def rays_ok(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const unsigned char[::1] shadow,
+            const double[:, ::1] xa, const double[:, ::1] xb, const double[::1] oa, const double[::1] ob,
+            const double[:, ::1] ga, const double[::1] go, const double[:, ::1] svals, const Py_ssize_t[::1] slen,
+            const double[:, ::1] P, const double[:, ::1] D, const double[:, ::1] C,
+            const double[:, ::1] a_src, const double[::1] a_start, const unsigned char[::1] a_full,
+            const Py_ssize_t[::1] a_lo, const Py_ssize_t[::1] a_size, const double[::1] a_rel,
+            const double[:, ::1] a_hits,
+            const double[:, ::1] c_src, const double[::1] c_start, const unsigned char[::1] c_full,
+            const Py_ssize_t[::1] c_lo, const Py_ssize_t[::1] c_size, const double[::1] c_rel,
+            const double[:, ::1] c_hits, double tol, double dtol,
+            double[::1] de, unsigned char[::1] done, double[::1] eq, unsigned char[::1] out):
+    """Per boundary element (apex tri[:, 0]): every ray to Y + s (Z − Y), s in svals[order]
+    (its first slen[order] entries), crosses its curve once in (0, 1), and no source is nearer
+    there than d_A − dtol, d_A = |q − ga| + go (label A's own distance):
+    :func:`maacc_mj.geodesic._rays_ok`, an element given up at its first failing ray."""
+    cdef Labeller L = _labeller(P, D, C, a_src, a_start, a_full, a_lo, a_size, a_rel, a_hits, c_src, c_start,
+                                c_full, c_lo, c_size, c_rel, c_hits, tol, de, done, eq)
+    cdef Py_ssize_t B = tri.shape[0], e, j, o, ns, ag_, an_
+    cdef double X0, X1, Y0, Y1, Z0, Z1, sv, D0, D1, r, q0, q1, dmin, dA
+    cdef bint good
+    with nogil:
+        for e in range(B):
+            X0 = tri[e, 0, 0]
+            X1 = tri[e, 0, 1]
+            Y0 = tri[e, 1, 0]
+            Y1 = tri[e, 1, 1]
+            Z0 = tri[e, 2, 0]
+            Z1 = tri[e, 2, 1]
+            o = order[e]
+            ns = slen[o]
+            good = True
+            for j in range(ns):
+                sv = svals[o, j]
+                D0 = (Y0 + sv * (Z0 - Y0)) - X0
+                D1 = (Y1 + sv * (Z1 - Y1)) - X1
+                r = _root1(X0, X1, D0, D1, shadow[e], xa[e, 0], xa[e, 1], xb[e, 0], xb[e, 1], oa[e], ob[e])
+                if not (isfinite(r) and r > 0 and r < 1):
+                    good = False
+                    break
+                q0 = X0 + r * D0
+                q1 = X1 + r * D1
+                dmin = _nearest(&L, q0, q1, &ag_, &an_)
+                dA = hypot(q0 - ga[e, 0], q1 - ga[e, 1]) + go[e]
+                if not (dmin >= dA - dtol):
+                    good = False
+                    break
+            out[e] = good
+
+
+def fan_errors(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const unsigned char[::1] shadow,
+               const double[:, ::1] xa, const double[:, ::1] xb, const double[::1] oa, const double[::1] ob,
+               const double[:, ::1] gx, const double[:, ::1] gw, double[::1] out):
+    """|Σ_k r*(x_k)² w_k at order o − the same at 2o| per boundary element (o = order[e];
+    Gauss nodes/weights of order m in gx[m, :m], gw[m, :m]; a ray without a crossing counts 0):
+    the fan-splitting criterion of :func:`maacc_mj.geodesic._fan_split`."""
+    cdef Py_ssize_t B = tri.shape[0], e, j, o, oo, pas
+    cdef double X0, X1, Y0, Y1, Z0, Z1, sv, D0, D1, r, acc
+    cdef double vals[2]
+    with nogil:
+        for e in range(B):
+            X0 = tri[e, 0, 0]
+            X1 = tri[e, 0, 1]
+            Y0 = tri[e, 1, 0]
+            Y1 = tri[e, 1, 1]
+            Z0 = tri[e, 2, 0]
+            Z1 = tri[e, 2, 1]
+            o = order[e]
+            for pas in range(2):
+                oo = o if pas == 0 else 2 * o
+                acc = 0.0
+                for j in range(oo):
+                    sv = gx[oo, j]
+                    D0 = (Y0 + sv * (Z0 - Y0)) - X0
+                    D1 = (Y1 + sv * (Z1 - Y1)) - X1
+                    r = _root1(X0, X1, D0, D1, shadow[e], xa[e, 0], xa[e, 1], xb[e, 0], xb[e, 1], oa[e], ob[e])
+                    if r != r:
+                        r = 0.0
+                    acc = acc + (r * r) * gw[oo, j]
+                vals[pas] = acc
+            out[e] = fabs(vals[0] - vals[1])
+
+
+def geodesic_du(const double[:, ::1] Q, const Py_ssize_t[::1] ii, const Py_ssize_t[::1] aa,
+                const double[:, ::1] P, const double[:, ::1] C, const double[:, ::1] off,
+                const double[:, :, ::1] hop_u, double[:, ::1] du, double[::1] d2):
+    """d_g u_i at each point (du (N, 2)) and its square norm (d2): q − p_i where the label is
+    direct (aa < 0), else (|q − C_a| + off[i, a]) · hop_u[i, a] (:func:`maacc_mj.geodesic.integrate`)."""
+    cdef Py_ssize_t N = Q.shape[0], t, i, a
+    cdef double dist, u0, u1
+    with nogil:
+        for t in range(N):
+            i = ii[t]
+            a = aa[t]
+            if a < 0:
+                u0 = Q[t, 0] - P[i, 0]
+                u1 = Q[t, 1] - P[i, 1]
             else:
-                out[i] = NAN
+                dist = hypot(Q[t, 0] - C[a, 0], Q[t, 1] - C[a, 1]) + off[i, a]
+                u0 = dist * hop_u[i, a, 0]
+                u1 = dist * hop_u[i, a, 1]
+            du[t, 0] = u0
+            du[t, 1] = u1
+            d2[t] = u0 * u0 + u1 * u1
+
+
+def accumulate(const double[::1] W, const double[::1] phi, const double[::1] dphi, const double[::1] lf,
+               const double[:, ::1] du, const Py_ssize_t[::1] ii, double[:, ::1] out):
+    """The per-agent sums of :func:`maacc_mj.geodesic.integrate` (out (13, n), zeroed by the
+    caller), point by point in order (the same sums as its bincounts)."""
+    cdef Py_ssize_t N = W.shape[0], t, i, b
+    cdef double r[13]
+    with nogil:
+        for t in range(N):
+            i = ii[t]
+            r[0] = W[t]
+            r[1] = W[t] * phi[t]
+            r[4] = W[t] * dphi[t]
+            r[7] = lf[t] * r[1]
+            r[10] = lf[t] * r[4]
+            for b in range(1, 13, 3):
+                r[b + 1] = r[b] * du[t, 0]
+                r[b + 2] = r[b] * du[t, 1]
+            for b in range(13):
+                out[b, i] += r[b]

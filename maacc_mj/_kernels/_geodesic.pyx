@@ -238,10 +238,17 @@ cdef inline void _h(double X0, double X1, double D0, double D1, double xa0, doub
     dv[0] = da - db
 
 
+cdef inline double _hv(double X0, double X1, double D0, double D1, double xa0, double xa1, double xb0,
+                       double xb1, double oa, double ob, double t) noexcept nogil:
+    """The value part of :func:`_h`."""
+    cdef double q0 = X0 + t * D0, q1 = X1 + t * D1
+    return ((hypot(q0 - xa0, q1 - xa1) + oa) - hypot(q0 - xb0, q1 - xb1)) - ob
+
+
 cdef inline double _root1(double X0, double X1, double D0, double D1, bint shadow, double a0, double a1,
                           double b0, double b1, double o_a, double o_b) noexcept nogil:
     """r* of one ray (NaN if none): a shadow line through (a0, a1) and (b0, b1), else the
-    curve |q − x_a| + o_a = |q − x_b| + o_b (the arithmetic of :func:`roots`)."""
+    curve |q − x_a| + o_a = |q − x_b| + o_b (the arithmetic of :func:`maacc_mj.geodesic._roots`)."""
     cdef double e0, e1, den, num, rs
     cdef double c, wv0, wv1, al, be, c4, qa_, qb_, qc_, disc, sq, t, v, dv, tn, h0, h1, vk, bestv, best, scl
     cdef double cands[3]
@@ -273,35 +280,39 @@ cdef inline double _root1(double X0, double X1, double D0, double D1, bint shado
     cands[0] = sq / qa_
     cands[1] = qc_ / sq
     cands[2] = -al / be
+    # the first smallest |h| among the candidates in [0, 1] (as the reference's strict running
+    # min; a candidate outside counts +inf there, so it is not evaluated here)
     best = NAN
     bestv = INFINITY
     for kk in range(3):
         vk = cands[kk]
-        if not isfinite(vk):
-            vk = NAN
-        inb = (vk >= -1e-9) and (vk <= 1 + 1e-9)
-        if vk != vk:
-            vk = 0.5
+        inb = isfinite(vk) and (vk >= -1e-9) and (vk <= 1 + 1e-9)
+        if not inb:
+            continue
         if vk < 0.0:
             vk = 0.0
         elif vk > 1.0:
             vk = 1.0
-        _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, vk, &v, &dv)
-        v = fabs(v) if inb else INFINITY
+        v = fabs(_hv(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, vk))
         if v < bestv:
             best = vk
             bestv = v
-    _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 0.0, &h0, &dv)
-    _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 1.0, &h1, &dv)
+    # the sign change the crossing needs (checked first: the same verdict, fewer evaluations)
+    h0 = _hv(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 0.0)
+    if not (h0 <= 0):
+        return NAN
+    h1 = _hv(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 1.0)
+    if not (h1 >= 0):
+        return NAN
     t = 0.5 if best != best else best
     for it in range(2):
         _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, t, &v, &dv)
         tn = t - v / dv
         if isfinite(tn) and fabs(tn - t) < 1e-3:
             t = tn
-    _h(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, t, &v, &dv)
+    v = _hv(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, t)
     scl = hypot(D0, D1)
-    if (h0 <= 0) and (h1 >= 0) and (fabs(v) <= 1e-9 * (scl if scl > 1e-300 else 1e-300)) and (t >= 0) and (t <= 1):
+    if (fabs(v) <= 1e-9 * (scl if scl > 1e-300 else 1e-300)) and (t >= 0) and (t <= 1):
         return t
     return NAN
 

@@ -377,10 +377,27 @@ def _duffy(tri: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
 def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | None = None, compiled: bool = True
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Points of the boundary elements at positions ``ag`` (with r* re-solved):
-    (Q, W, agent, anchor, ok) — ok False if some ray lost its crossing."""
+    (Q, W, agent, anchor, ok) — ok False if some ray lost its crossing. The compiled kernel
+    (:func:`maacc_mj._kernels._geodesic.boundary_points`: the same points in the same order),
+    or the NumPy reference."""
     water = part.water
     C = water.reflex_vertices
     sel = np.arange(part.btri.shape[0]) if idx is None else idx
+    if compiled and sel.size:
+        orders = part.border[sel]
+        uo = np.unique(orders)
+        groups_e = [sel[orders == o] for o in uo.tolist()]
+        es = _c(np.concatenate(groups_e), np.intp)
+        gstart = _c(np.concatenate([[0], np.cumsum([g_.size for g_ in groups_e])]), np.intp)
+        N = int(sum(2 * g_.size * o * o for g_, o in zip(groups_e, uo.tolist())))
+        cv = _curves(ag, C, part.bA[es], part.bB[es], part.bshadow[es], part.pred)
+        gx, gw = _gauss_table(int(uo.max()))
+        Q, W = np.empty((N, 2)), np.empty(N)
+        qi, qa = np.empty(N, dtype=np.intp), np.empty(N, dtype=np.intp)
+        okk = _kgeo.boundary_points(_c(part.btri), es, gstart, _c(uo, np.intp), cv.shadow, cv.xa, cv.xb, cv.oa,
+                                    cv.ob, _c(part.bA, np.intp), _c(part.bB, np.intp), gx, gw,
+                                    np.empty((es.size, int(uo.max()))), Q, W, qi, qa)
+        return Q, W, qi, qa, np.array(bool(okk))
     outs_Q, outs_W, outs_i, outs_a = [], [], [], []
     ok = True
     orders = part.border[sel]

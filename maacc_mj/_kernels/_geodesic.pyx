@@ -453,3 +453,72 @@ def accumulate(const double[::1] W, const double[::1] phi, const double[::1] dph
                 r[b + 2] = r[b] * du[t, 1]
             for b in range(13):
                 out[b, i] += r[b]
+
+
+def boundary_points(const double[:, :, ::1] tri, const Py_ssize_t[::1] elems, const Py_ssize_t[::1] gstart,
+                    const Py_ssize_t[::1] gorder, const unsigned char[::1] shadow, const double[:, ::1] xa,
+                    const double[:, ::1] xb, const double[::1] oa, const double[::1] ob,
+                    const Py_ssize_t[:, ::1] bA, const Py_ssize_t[:, ::1] bB,
+                    const double[:, ::1] gx, const double[:, ::1] gw, double[:, ::1] rs,
+                    double[:, ::1] Q, double[::1] W, Py_ssize_t[::1] qi, Py_ssize_t[::1] qa):
+    """The quadrature points of boundary elements (:func:`maacc_mj.geodesic._boundary_points`):
+    elements ``elems`` (their curves xa, xb, oa, ob, shadow row by row), in groups of one Gauss
+    order (group g: rows gstart[g]:gstart[g+1], order gorder[g]); per group the apex side (label
+    bA) of every element, then the other side (bB), each o × o points (ray, then along the ray),
+    in that order; ``rs`` (rows, max order) scratch for r*. Returns False if some ray has no
+    crossing (r* = 0.5 used there)."""
+    cdef Py_ssize_t G = gorder.shape[0], g, o, row, e, js, jr, side, at = 0
+    cdef double X0, X1, Y0, Y1, Z0, Z1, sv, D0, D1, r, A2, r0, L, rr, ws
+    cdef bint ok = True
+    with nogil:
+        for g in range(G):
+            o = gorder[g]
+            for row in range(gstart[g], gstart[g + 1]):
+                e = elems[row]
+                X0 = tri[e, 0, 0]
+                X1 = tri[e, 0, 1]
+                for js in range(o):
+                    sv = gx[o, js]
+                    D0 = (tri[e, 1, 0] + sv * (tri[e, 2, 0] - tri[e, 1, 0])) - X0
+                    D1 = (tri[e, 1, 1] + sv * (tri[e, 2, 1] - tri[e, 1, 1])) - X1
+                    r = _root1(X0, X1, D0, D1, shadow[row], xa[row, 0], xa[row, 1], xb[row, 0], xb[row, 1],
+                               oa[row], ob[row])
+                    if not isfinite(r):
+                        ok = False
+                        r = 0.5
+                    rs[row, js] = r
+            for side in range(2):
+                for row in range(gstart[g], gstart[g + 1]):
+                    e = elems[row]
+                    X0 = tri[e, 0, 0]
+                    X1 = tri[e, 0, 1]
+                    Y0 = tri[e, 1, 0]
+                    Y1 = tri[e, 1, 1]
+                    Z0 = tri[e, 2, 0]
+                    Z1 = tri[e, 2, 1]
+                    A2 = fabs((Y0 - X0) * (Z1 - X1) - (Y1 - X1) * (Z0 - X0))
+                    for js in range(o):
+                        sv = gx[o, js]
+                        D0 = (Y0 + sv * (Z0 - Y0)) - X0
+                        D1 = (Y1 + sv * (Z1 - Y1)) - X1
+                        r = rs[row, js]
+                        if side == 0:
+                            r0 = 0.0
+                            L = r
+                        else:
+                            r0 = r
+                            L = 1.0 - r
+                        ws = A2 * gw[o, js]
+                        for jr in range(o):
+                            rr = r0 + L * gx[o, jr]
+                            Q[at, 0] = X0 + rr * D0
+                            Q[at, 1] = X1 + rr * D1
+                            W[at] = (ws * (L * gw[o, jr])) * rr
+                            if side == 0:
+                                qi[at] = bA[e, 0]
+                                qa[at] = bA[e, 1]
+                            else:
+                                qi[at] = bB[e, 0]
+                                qa[at] = bB[e, 1]
+                            at += 1
+    return ok

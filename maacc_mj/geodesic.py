@@ -471,6 +471,11 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
     else:
         spacing = np.full(n, np.inf)
     tri, vc = _triangulate(water)
+    if compiled:
+        lab = labeller_args(water, S, stars)
+        offs = _c(ag.off)
+        preds = _c(S.pred, np.intp).reshape(n, C.shape[0])
+        dtol = 1e-9 * max(water.diameter, 1.0)
 
     fixQ: list[np.ndarray] = []
     fixW: list[np.ndarray] = []
@@ -508,6 +513,33 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                               ctr[:, None, :]], axis=1)   # (T, 7, 2)
         ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2), compiled)
         ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
+        if compiled:
+            status = np.empty(T, dtype=np.int8)
+            rolled = np.empty((T, 3, 2))
+            LA, LB = np.empty((T, 2), dtype=np.intp), np.empty((T, 2), dtype=np.intp)
+            lsh = np.empty(T, dtype=np.uint8)
+            sv, sl = _ray_table(int(order.max()))
+            _kgeo.classify(_c(tri), _c(vc, np.intp), _c(size), _c(hq), _c(order, np.intp), _c(ci, np.intp),
+                           _c(ca, np.intp), _c(code, np.intp), _c(spacing), float(hcheck), float(hmin), offs, preds,
+                           sv, sl, *lab[:18], dtol, *lab[18:], status, rolled, LA, LB, lsh)
+            u = np.flatnonzero(status == 0)
+            if u.size:
+                uni.append((tri[u], vc[u], ci[u, 0], ca[u, 0]))
+            g_ = np.flatnonzero(status == 1)
+            if g_.size:
+                b_tri.append(rolled[g_])
+                b_A.append(LA[g_])
+                b_B.append(LB[g_])
+                b_sh.append(lsh[g_].astype(bool))
+                b_o.append(order[g_])
+            small = np.flatnonzero(status == 2)
+            if small.size:
+                fb_tri.append(tri[small])
+                fb_o.append(order[small])
+                n_fb += small.size
+            split = np.flatnonzero(status == 3)
+            tri, vc = _split4(tri[split], vc[split])
+            continue
         # a triangle holding an agent must be small against that agent's spacing
         holds = np.zeros(T, dtype=bool)
         step = max(1, (1 << 20) // max(T, 1))

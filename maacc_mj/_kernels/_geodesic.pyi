@@ -28,3 +28,13 @@ def boundary_points(tri: np.ndarray, elems: np.ndarray, gstart: np.ndarray, gord
                     shadow: np.ndarray, xa: np.ndarray, xb: np.ndarray, oa: np.ndarray, ob: np.ndarray,
                     bA: np.ndarray, bB: np.ndarray, gx: np.ndarray, gw: np.ndarray, rs: np.ndarray,
                     Q: np.ndarray, W: np.ndarray, qi: np.ndarray, qa: np.ndarray) -> bool: ...
+def classify(tri: np.ndarray, vc: np.ndarray, size: np.ndarray, hq: np.ndarray, order: np.ndarray,
+             ci: np.ndarray, ca: np.ndarray, code: np.ndarray, spacing: np.ndarray, hcheck: float, hmin: float,
+             off: np.ndarray, pred: np.ndarray, svals: np.ndarray, slen: np.ndarray,
+             P: np.ndarray, D: np.ndarray, C: np.ndarray,
+             a_src: np.ndarray, a_start: np.ndarray, a_full: np.ndarray, a_lo: np.ndarray,
+             a_size: np.ndarray, a_rel: np.ndarray, a_hits: np.ndarray,
+             c_src: np.ndarray, c_start: np.ndarray, c_full: np.ndarray, c_lo: np.ndarray,
+             c_size: np.ndarray, c_rel: np.ndarray, c_hits: np.ndarray, tol: float, dtol: float,
+             de: np.ndarray, done: np.ndarray, eq: np.ndarray, status: np.ndarray, rolled: np.ndarray,
+             A: np.ndarray, B: np.ndarray, shadow: np.ndarray) -> None: ...

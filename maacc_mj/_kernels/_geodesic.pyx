@@ -522,3 +522,190 @@ def boundary_points(const double[:, :, ::1] tri, const Py_ssize_t[::1] elems, co
                                 qa[at] = bB[e, 1]
                             at += 1
     return ok
+
+
+cdef inline bint _ancestor(const Py_ssize_t* pred, Py_ssize_t k, Py_ssize_t i, Py_ssize_t x, Py_ssize_t y) noexcept nogil:
+    """Anchor y (−1: the agent) lies on agent i's path to the corner x before x
+    (:func:`maacc_mj.geodesic._is_ancestor`)."""
+    cdef Py_ssize_t cur, it
+    if k == 0 or x < 0:
+        return False
+    cur = pred[i * k + x]
+    for it in range(k + 1):
+        if cur == y:
+            return True
+        if cur < 0:
+            return False
+        cur = pred[i * k + cur]
+    return False
+
+
+cdef inline void _anchor(const double* P, const double* C, const double* off, Py_ssize_t k, Py_ssize_t i,
+                         Py_ssize_t a, double* x, double* o) noexcept nogil:
+    if a < 0 or k == 0:
+        x[0] = P[2 * i]
+        x[1] = P[2 * i + 1]
+        o[0] = 0.0
+    else:
+        x[0] = C[2 * a]
+        x[1] = C[2 * a + 1]
+        o[0] = off[i * k + a]
+
+
+def classify(const double[:, :, ::1] tri, const Py_ssize_t[:, ::1] vc, const double[::1] size,
+             const double[::1] hq, const Py_ssize_t[::1] order, const Py_ssize_t[:, ::1] ci,
+             const Py_ssize_t[:, ::1] ca, const Py_ssize_t[:, ::1] code, const double[::1] spacing,
+             double hcheck, double hmin, const double[:, ::1] off, const Py_ssize_t[:, ::1] pred,
+             const double[:, ::1] svals, const Py_ssize_t[::1] slen,
+             const double[:, ::1] P, const double[:, ::1] D, const double[:, ::1] C,
+             const double[:, ::1] a_src, const double[::1] a_start, const unsigned char[::1] a_full,
+             const Py_ssize_t[::1] a_lo, const Py_ssize_t[::1] a_size, const double[::1] a_rel,
+             const double[:, ::1] a_hits,
+             const double[:, ::1] c_src, const double[::1] c_start, const unsigned char[::1] c_full,
+             const Py_ssize_t[::1] c_lo, const Py_ssize_t[::1] c_size, const double[::1] c_rel,
+             const double[:, ::1] c_hits, double tol, double dtol,
+             double[::1] de, unsigned char[::1] done, double[::1] eq,
+             signed char[::1] status, double[:, :, ::1] rolled, Py_ssize_t[:, ::1] A, Py_ssize_t[:, ::1] B,
+             unsigned char[::1] shadow):
+    """One refinement level of :func:`maacc_mj.geodesic.build_partition` after the labelling of
+    the 7 check points (ci, ca, code (T, 7)): status[t] = 0 one label (a leaf), 1 a two-label
+    boundary element (its triangle rolled to the lone vertex, labels A (apex side) and B, shadow
+    flag), 2 neither and at the minimum size (per-point labels), 3 neither (split) — the
+    reference's tests in its order: trusted (size ≤ hcheck, no agent inside a triangle larger
+    than a quarter of its spacing), one label, or a lone vertex whose edge midpoints and centroid
+    agree, no label corner at a vertex but the apex (unless at the minimum size), and every ray
+    crossing once with no third label nearer (:func:`rays_ok`)."""
+    cdef Labeller L = _labeller(P, D, C, a_src, a_start, a_full, a_lo, a_size, a_rel, a_hits, c_src, c_start,
+                                c_full, c_lo, c_size, c_rel, c_hits, tol, de, done, eq)
+    cdef Py_ssize_t T = tri.shape[0], n = P.shape[0], k = C.shape[0], t, j, x, y, z, lone, v, s_, vtx, o, ns
+    cdef Py_ssize_t cA, cB, ia, aa, ib, ab, deep, shallow, ag_, an_
+    cdef double x0x, x0y, x1x, x1y, x2x, x2y, px, py, c0, c1, c2, sv, D0, D1, r, q0, q1, dmin, dA
+    cdef double X0, X1, Y0, Y1, Z0, Z1
+    cdef double xa[2]
+    cdef double xb[2]
+    cdef double ga[2]
+    cdef double oa, ob, go, tmp
+    cdef bint holds, trusted, valid, uniform, good, sh, bad
+    cdef const Py_ssize_t* predp = &pred[0, 0] if pred.shape[0] * pred.shape[1] else NULL
+    cdef const double* offp = &off[0, 0] if off.shape[0] * off.shape[1] else NULL
+    cdef const double* Pp = &P[0, 0]
+    cdef const double* Cp = &C[0, 0] if k else NULL
+    with nogil:
+        for t in range(T):
+            # a triangle holding an agent must be small against that agent's spacing
+            holds = False
+            x0x = tri[t, 0, 0]
+            x0y = tri[t, 0, 1]
+            x1x = tri[t, 1, 0]
+            x1y = tri[t, 1, 1]
+            x2x = tri[t, 2, 0]
+            x2y = tri[t, 2, 1]
+            for j in range(n):
+                px = P[j, 0]
+                py = P[j, 1]
+                c0 = (x1x - x0x) * (py - x0y) - (x1y - x0y) * (px - x0x)
+                c1 = (x2x - x1x) * (py - x1y) - (x2y - x1y) * (px - x1x)
+                c2 = (x0x - x2x) * (py - x2y) - (x0y - x2y) * (px - x2x)
+                if c0 >= 0 and c1 >= 0 and c2 >= 0 and size[t] > 0.25 * spacing[j]:
+                    holds = True
+                    break
+            trusted = (size[t] <= hcheck) and not holds
+            valid = True
+            uniform = True
+            for j in range(7):
+                if code[t, j] < 0:
+                    valid = False
+                if code[t, j] != code[t, 0]:
+                    uniform = False
+            if valid and uniform and trusted:
+                status[t] = 0
+                continue
+            status[t] = 2 if size[t] <= hmin else 3
+            if not (valid and trusted and size[t] <= hq[t]):
+                continue
+            lone = -1
+            for x in range(3):
+                y = (x + 1) % 3
+                z = (x + 2) % 3
+                if code[t, y] == code[t, z] and code[t, x] != code[t, y]:
+                    lone = x
+                    break
+            if lone < 0:
+                continue
+            cA = code[t, lone]
+            cB = code[t, (lone + 1) % 3]
+            good = code[t, 3 + (lone + 1) % 3] == cB
+            for j in range(3):                      # the other midpoints and the centroid
+                v = 3 + lone if j == 0 else (3 + (lone + 2) % 3 if j == 1 else 6)
+                if code[t, v] != cA and code[t, v] != cB:
+                    good = False
+            if not good:
+                continue
+            ia = ci[t, lone]
+            aa = ca[t, lone]
+            ib = ci[t, (lone + 1) % 3]
+            ab = ca[t, (lone + 1) % 3]
+            sh = (ia == ib) and (_ancestor(predp, k, ia, ab, aa) or _ancestor(predp, k, ia, aa, ab))
+            # corners of the labels on the element other than an apex anchor: not smooth
+            bad = False
+            for s_ in range(2):
+                v = aa if s_ == 0 else ab
+                if v < 0:
+                    continue
+                for vtx in range(3):
+                    if s_ == 0 and vtx == 0:
+                        continue
+                    if vc[t, (vtx + lone) % 3] == v:
+                        bad = True
+            if bad and not (size[t] <= hmin):
+                continue
+            # the element's curve and label A's own distance
+            _anchor(Pp, Cp, offp, k, ia, aa, ga, &go)
+            if sh:
+                deep = ab if _ancestor(predp, k, ia, ab, aa) else aa
+                shallow = aa if deep == ab else ab
+                _anchor(Pp, Cp, offp, k, ia, shallow, xa, &tmp)
+                xb[0] = C[deep, 0]
+                xb[1] = C[deep, 1]
+                oa = 0.0                            # (a line: no offsets)
+                ob = 0.0
+            else:
+                _anchor(Pp, Cp, offp, k, ia, aa, xa, &oa)
+                _anchor(Pp, Cp, offp, k, ib, ab, xb, &ob)
+            X0 = tri[t, lone, 0]
+            X1 = tri[t, lone, 1]
+            Y0 = tri[t, (lone + 1) % 3, 0]
+            Y1 = tri[t, (lone + 1) % 3, 1]
+            Z0 = tri[t, (lone + 2) % 3, 0]
+            Z1 = tri[t, (lone + 2) % 3, 1]
+            o = order[t]
+            ns = slen[o]
+            for j in range(ns):
+                sv = svals[o, j]
+                D0 = (Y0 + sv * (Z0 - Y0)) - X0
+                D1 = (Y1 + sv * (Z1 - Y1)) - X1
+                r = _root1(X0, X1, D0, D1, sh, xa[0], xa[1], xb[0], xb[1], oa, ob)
+                if not (isfinite(r) and r > 0 and r < 1):
+                    good = False
+                    break
+                q0 = X0 + r * D0
+                q1 = X1 + r * D1
+                dmin = _nearest(&L, q0, q1, &ag_, &an_)
+                dA = hypot(q0 - ga[0], q1 - ga[1]) + go
+                if not (dmin >= dA - dtol):
+                    good = False
+                    break
+            if not good:
+                continue
+            status[t] = 1
+            rolled[t, 0, 0] = X0
+            rolled[t, 0, 1] = X1
+            rolled[t, 1, 0] = Y0
+            rolled[t, 1, 1] = Y1
+            rolled[t, 2, 0] = Z0
+            rolled[t, 2, 1] = Z1
+            A[t, 0] = ia
+            A[t, 1] = aa
+            B[t, 0] = ib
+            B[t, 1] = ab
+            shadow[t] = sh

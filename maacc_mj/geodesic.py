@@ -89,9 +89,15 @@ def _longest(tri: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.maximum((e0 * e0).sum(1), (e1 * e1).sum(1)), (e2 * e2).sum(1)))
 
 
-def _split4(tri: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _split4(tri: np.ndarray, vc: np.ndarray, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Each triangle (T, 3, 2) into 4 (orientation kept); ``vc`` the corner index of each
-    vertex (−1: none), midpoints −1."""
+    vertex (−1: none), midpoints −1. The compiled kernel, or the NumPy reference."""
+    if compiled:
+        out = np.empty((4 * tri.shape[0], 3, 2))
+        ovc = np.empty((4 * tri.shape[0], 3), dtype=np.intp)
+        if tri.shape[0]:
+            _kgeo.split4(_c(tri), _c(vc, np.intp), out, ovc)
+        return out, ovc
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
     out = np.stack([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1),
@@ -360,9 +366,14 @@ def _roots_numpy(Xr: np.ndarray, Dr: np.ndarray, xa: np.ndarray, xb: np.ndarray,
     return np.asarray(np.where(good, t, np.nan))
 
 
-def _duffy(tri: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+def _duffy(tri: np.ndarray, order: int, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Collapsed Gauss points of triangles (T, 3, 2) with the apex at vertex 0:
-    (points (T, K, 2), weights (T, K)), K = order²."""
+    (points (T, K, 2), weights (T, K)), K = order². The compiled kernel, or the NumPy reference."""
+    if compiled:
+        Qc, Wc = np.empty((tri.shape[0], order * order, 2)), np.empty((tri.shape[0], order * order))
+        gx, gw = _gauss_table(order)
+        _kgeo.duffy(_c(tri), order, gx, gw, Qc, Wc)
+        return Qc, Wc
     x, w = gauss_legendre_01(order)
     r = np.repeat(x, order)
     s = np.tile(x, order)
@@ -617,7 +628,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
             fb_o.append(order[small])
             n_fb += small.size
         split = left[size[left] > hmin]
-        tri, vc = _split4(tri[split], vc[split])
+        tri, vc = _split4(tri[split], vc[split], compiled)
     else:
         if tri.shape[0]:
             fb_tri.append(tri)
@@ -625,6 +636,20 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
             n_fb += tri.shape[0]
 
     # uniform leaves: split to the rule's size (label inherited), apex at the anchor corner
+    if compiled and uni:
+        lt, li_, la_, lo_, draw = _uniform_leaves(uni, rule)
+        gx, gw = _gauss_table(int(lo_.max()) if lo_.size else 1)
+        npts = lo_ * lo_
+        Qu, Wu = np.empty((int(npts.sum()), 2)), np.empty(int(npts.sum()))
+        _kgeo.duffy_var(_c(lt), _c(lo_, np.intp), gx, gw, Qu, Wu)
+        fixQ.append(Qu)
+        fixW.append(Wu)
+        fixi.append(np.repeat(li_, npts))
+        fixa.append(np.repeat(la_, npts))
+        n_leaves += lt.shape[0]
+        uni = []
+        leaf_t.append(lt[draw])
+        leaf_a.append(li_[draw])
     for t_, v_, i_, a_ in uni:
         while t_.shape[0]:
             hq, order = rule(t_)
@@ -642,21 +667,21 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                 leaf_a.append(idn)
                 for o in np.unique(od).tolist():
                     m = od == o
-                    Qp, Wp = _duffy(td[m], o)
+                    Qp, Wp = _duffy(td[m], o, compiled)
                     fixQ.append(Qp.reshape(-1, 2))
                     fixW.append(Wp.reshape(-1))
                     fixi.append(np.repeat(idn[m], o * o))
                     fixa.append(np.repeat(adn[m], o * o))
                 n_leaves += int(done.sum())
             nd = ~done
-            t4, v4 = _split4(t_[nd], v_[nd])
+            t4, v4 = _split4(t_[nd], v_[nd], compiled)
             t_, v_, i_, a_ = t4, v4, np.repeat(i_[nd], 4), np.repeat(a_[nd], 4)
     # fallback: per-point labels
     if fb_tri:
         ft, fo = np.concatenate(fb_tri), np.concatenate(fb_o)
         for o in np.unique(fo).tolist():
             m = fo == o
-            Qp, Wp = _duffy(ft[m], o)
+            Qp, Wp = _duffy(ft[m], o, compiled)
             Qp = Qp.reshape(-1, 2)
             li, la, lc = _label_codes(water, S, stars, Qp, compiled)
             leaf_t.append(ft[m])
@@ -682,6 +707,43 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         cat(fixa, (0,), np.intp), cat(b_tri, (0, 3, 2)), cat(b_A, (0, 2), np.intp), cat(b_B, (0, 2), np.intp),
         cat(b_sh, (0,), bool), cat(b_o, (0,), np.intp), n_leaves, n_fb, cat(leaf_t, (0, 3, 2)),
         cat(leaf_a, (0,), np.intp))
+
+
+def _uniform_leaves(uni: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], rule: Any
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The one-label triangles of every level (``uni``: batches of (tri, vc, agent, anchor))
+    split to their rule's size, all batches in one pass per round (fewer, larger calls than one
+    loop per batch; the rule is per triangle): (leaves (L, 3, 2) with the anchor corner rolled to
+    vertex 0, agent, anchor, order) in the reference loop's point order (batch, round, order),
+    and the permutation of them into its drawing order (batch, round)."""
+    t_ = np.concatenate([u[0] for u in uni])
+    v_ = np.concatenate([u[1] for u in uni])
+    i_ = np.concatenate([u[2] for u in uni])
+    a_ = np.concatenate([u[3] for u in uni])
+    b_ = np.repeat(np.arange(len(uni)), [u[0].shape[0] for u in uni])
+    out: list[tuple[np.ndarray, ...]] = []
+    rnd = 0
+    while t_.shape[0]:
+        hq, order = rule(t_)
+        size = _longest(t_)
+        done = size <= hq * (1 + 1e-12)
+        if done.any():
+            td, vd, idn, adn = t_[done], v_[done], i_[done], a_[done]
+            shift = np.zeros(td.shape[0], dtype=np.intp)
+            for x in range(3):
+                shift = np.where((adn >= 0) & (vd[:, x] == adn), x, shift)
+            out.append((_roll_rows(td, shift), idn, adn, np.asarray(order[done], dtype=np.intp), b_[done],
+                        np.full(td.shape[0], rnd)))
+        nd = ~done
+        t_, v_ = _split4(t_[nd], v_[nd])
+        i_, a_, b_ = np.repeat(i_[nd], 4), np.repeat(a_[nd], 4), np.repeat(b_[nd], 4)
+        rnd += 1
+    lt, li, la, lo, lb, lr = (np.concatenate([o_[k] for o_ in out]) for k in range(6))
+    pts = np.lexsort((lo, lr, lb))            # stable: within a key the reference's order
+    draw_ref = np.lexsort((lr, lb))           # the reference's leaf order, as positions in lt
+    inv = np.empty(pts.size, dtype=np.intp)
+    inv[pts] = np.arange(pts.size)
+    return lt[pts], li[pts], la[pts], lo[pts], inv[draw_ref]
 
 
 #: a boundary element's fan is halved (in s) until Gauss orders o and 2o agree on ∫ r*² ds to

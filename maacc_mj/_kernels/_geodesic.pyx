@@ -709,3 +709,99 @@ def classify(const double[:, :, ::1] tri, const Py_ssize_t[:, ::1] vc, const dou
             B[t, 0] = ib
             B[t, 1] = ab
             shadow[t] = sh
+
+
+def split4(const double[:, :, ::1] tri, const Py_ssize_t[:, ::1] vc, double[:, :, ::1] out,
+           Py_ssize_t[:, ::1] ovc):
+    """Each triangle (a, b, c) into (a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca) (4T rows,
+    child by child; midpoints 0.5 (x + y)), the corner index of each child vertex (−1 at a
+    midpoint): :func:`maacc_mj.geodesic._split4`."""
+    cdef Py_ssize_t T = tri.shape[0], t, d, o
+    cdef double m[3][2]
+    with nogil:
+        for t in range(T):
+            for d in range(2):
+                m[0][d] = 0.5 * (tri[t, 0, d] + tri[t, 1, d])     # ab
+                m[1][d] = 0.5 * (tri[t, 1, d] + tri[t, 2, d])     # bc
+                m[2][d] = 0.5 * (tri[t, 2, d] + tri[t, 0, d])     # ca
+            o = 4 * t
+            for d in range(2):
+                out[o, 0, d] = tri[t, 0, d]
+                out[o, 1, d] = m[0][d]
+                out[o, 2, d] = m[2][d]
+                out[o + 1, 0, d] = m[0][d]
+                out[o + 1, 1, d] = tri[t, 1, d]
+                out[o + 1, 2, d] = m[1][d]
+                out[o + 2, 0, d] = m[2][d]
+                out[o + 2, 1, d] = m[1][d]
+                out[o + 2, 2, d] = tri[t, 2, d]
+                out[o + 3, 0, d] = m[0][d]
+                out[o + 3, 1, d] = m[1][d]
+                out[o + 3, 2, d] = m[2][d]
+            ovc[o, 0] = vc[t, 0]
+            ovc[o, 1] = -1
+            ovc[o, 2] = -1
+            ovc[o + 1, 0] = -1
+            ovc[o + 1, 1] = vc[t, 1]
+            ovc[o + 1, 2] = -1
+            ovc[o + 2, 0] = -1
+            ovc[o + 2, 1] = -1
+            ovc[o + 2, 2] = vc[t, 2]
+            ovc[o + 3, 0] = -1
+            ovc[o + 3, 1] = -1
+            ovc[o + 3, 2] = -1
+
+
+def duffy(const double[:, :, ::1] tri, Py_ssize_t o, const double[:, ::1] gx, const double[:, ::1] gw,
+          double[:, :, ::1] Q, double[:, ::1] W):
+    """Collapsed Gauss points of order o of triangles with the apex at vertex 0 (Q (T, o², 2),
+    W (T, o²); point k at r = x[k // o] towards s = x[k % o]): :func:`maacc_mj.geodesic._duffy`."""
+    cdef Py_ssize_t T = tri.shape[0], t, a, b, kk
+    cdef double X0, X1, Y0, Y1, Z0, Z1, A2, r, s, P0, P1
+    with nogil:
+        for t in range(T):
+            X0 = tri[t, 0, 0]
+            X1 = tri[t, 0, 1]
+            Y0 = tri[t, 1, 0]
+            Y1 = tri[t, 1, 1]
+            Z0 = tri[t, 2, 0]
+            Z1 = tri[t, 2, 1]
+            A2 = fabs((Y0 - X0) * (Z1 - X1) - (Y1 - X1) * (Z0 - X0))
+            for a in range(o):
+                r = gx[o, a]
+                for b in range(o):
+                    kk = a * o + b
+                    s = gx[o, b]
+                    P0 = Y0 + s * (Z0 - Y0)
+                    P1 = Y1 + s * (Z1 - Y1)
+                    Q[t, kk, 0] = X0 + r * (P0 - X0)
+                    Q[t, kk, 1] = X1 + r * (P1 - X1)
+                    W[t, kk] = A2 * ((gw[o, a] * gw[o, b]) * r)
+
+
+def duffy_var(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const double[:, ::1] gx,
+              const double[:, ::1] gw, double[:, ::1] Q, double[::1] W):
+    """:func:`duffy` with an order per triangle, the triangles' points one after another
+    (Q (Σ o², 2), W (Σ o²))."""
+    cdef Py_ssize_t T = tri.shape[0], t, a, b, at = 0, o
+    cdef double X0, X1, Y0, Y1, Z0, Z1, A2, r, s, P0, P1
+    with nogil:
+        for t in range(T):
+            o = order[t]
+            X0 = tri[t, 0, 0]
+            X1 = tri[t, 0, 1]
+            Y0 = tri[t, 1, 0]
+            Y1 = tri[t, 1, 1]
+            Z0 = tri[t, 2, 0]
+            Z1 = tri[t, 2, 1]
+            A2 = fabs((Y0 - X0) * (Z1 - X1) - (Y1 - X1) * (Z0 - X0))
+            for a in range(o):
+                r = gx[o, a]
+                for b in range(o):
+                    s = gx[o, b]
+                    P0 = Y0 + s * (Z0 - Y0)
+                    P1 = Y1 + s * (Z1 - Y1)
+                    Q[at, 0] = X0 + r * (P0 - X0)
+                    Q[at, 1] = X1 + r * (P1 - X1)
+                    W[at] = A2 * ((gw[o, a] * gw[o, b]) * r)
+                    at += 1

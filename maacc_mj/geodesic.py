@@ -759,11 +759,14 @@ def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: 
     boundary's polar description r*(s) is resolved by the element's Gauss order."""
     C = water.reflex_vertices
     done: list[tuple[np.ndarray, ...]] = []
+    cv = _curves(ag, C, A, B, shadow, pred) if compiled and tri.shape[0] else None
     for _ in range(MAX_FAN_SPLITS):
         if tri.shape[0] == 0:
             break
-        if compiled:
-            err = _fan_errors(ag, C, pred, tri, A, B, shadow, order)
+        if cv is not None:               # the halves keep their element's curve
+            err = np.empty(tri.shape[0])
+            gx, gw = _gauss_table(2 * int(order.max()))
+            _kgeo.fan_errors(_c(tri), _c(order, np.intp), cv.shadow, cv.xa, cv.xb, cv.oa, cv.ob, gx, gw, err)
         else:
             err = _fan_errors_reference(ag, C, pred, tri, A, B, shadow, order)
         ok = err <= FAN_SAFETY * rtol
@@ -776,6 +779,8 @@ def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: 
         tri = np.concatenate([t1, t2])
         A, B = np.tile(A[bad], (2, 1)), np.tile(B[bad], (2, 1))
         shadow, order = np.tile(shadow[bad], 2), np.tile(order[bad], 2)
+        if cv is not None:
+            cv = _Curves(*(np.ascontiguousarray(np.concatenate([x[bad], x[bad]])) for x in cv))
     done.append((tri, A, B, shadow, order))
     return tuple(np.concatenate([d[k] for d in done]) for k in range(5))  # type: ignore[return-value]
 
@@ -790,15 +795,6 @@ def _gauss_table(omax: int) -> tuple[np.ndarray, np.ndarray]:
     gx.setflags(write=False)
     gw.setflags(write=False)
     return gx, gw
-
-
-def _fan_errors(ag: _Agents, C: np.ndarray, pred: np.ndarray, tri: np.ndarray, A: np.ndarray, B: np.ndarray,
-                shadow: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """|∫ r*² ds at order o − at 2o| per boundary element (the compiled kernel)."""
-    err = np.empty(tri.shape[0])
-    gx, gw = _gauss_table(2 * int(order.max()))
-    _kgeo.fan_errors(_c(tri), _c(order, np.intp), *_curves(ag, C, A, B, shadow, pred), gx, gw, err)
-    return err
 
 
 def _fan_errors_reference(ag: _Agents, C: np.ndarray, pred: np.ndarray, tri: np.ndarray, A: np.ndarray,

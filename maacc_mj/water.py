@@ -531,7 +531,23 @@ class Water:
 
     def _ray_hits(self, s: np.ndarray, dirs: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
         """Distance from ``s`` along each unit direction (R, 2) to the first edge (edges in
-        ``exclude`` ignored; hits at distance ≤ tol ignored)."""
+        ``exclude`` ignored; hits at distance ≤ tol ignored): the compiled kernel
+        (:func:`maacc_mj._kernels._geodesic.ray_hits`, the same arithmetic as
+        :meth:`_ray_hits_reference`)."""
+        from ._kernels import _geodesic
+
+        keep = np.ones(self._edges.shape[0], dtype=np.uint8)
+        if exclude is not None and exclude.size:
+            keep[exclude] = 0
+        out = np.empty(dirs.shape[0])
+        s = np.asarray(s, dtype=np.float64)
+        _geodesic.ray_hits(float(s[0]), float(s[1]), np.ascontiguousarray(dirs, dtype=np.float64),
+                           np.ascontiguousarray(self._edges), keep, float(self.tol), out)
+        return out
+
+    def _ray_hits_reference(self, s: np.ndarray, dirs: np.ndarray, exclude: np.ndarray | None = None
+                            ) -> np.ndarray:
+        """:meth:`_ray_hits` in NumPy (the reference, tests)."""
         E = self._edges
         if exclude is not None and exclude.size:
             keep = np.ones(E.shape[0], dtype=bool)

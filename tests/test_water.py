@@ -170,3 +170,18 @@ def test_compiled_labelling_equals_the_numpy_reference(n_sources):
     assert (~np.isfinite(want[2])).any() and np.isfinite(want[2]).any()
     for g, r in zip(got, want):
         assert np.array_equal(g, r)
+
+
+def test_compiled_ray_casting_equals_the_numpy_reference():
+    """The stars' ray casting (compiled Water._ray_hits) against its NumPy reference, bit for
+    bit: rays from water points and from corners (their two edges excluded), every direction."""
+    w = Water.from_polygons(PIER_OUTER, [HULL, ISLAND])
+    rng = np.random.default_rng(11)
+    th = rng.uniform(0, 2 * np.pi, 500)
+    dirs = np.stack([np.cos(th), np.sin(th)], 1)
+    prev, nxt = w._incident
+    for src, excl in [(np.array([1.3, 0.4]), None), (np.array([0.6, 2.4]), None),
+                      (w.vertices[3], np.array([prev[3], nxt[3]]))]:
+        got, want = w._ray_hits(src, dirs, excl), w._ray_hits_reference(src, dirs, excl)
+        assert np.isfinite(want).mean() > 0.5
+        assert np.array_equal(got, want)

@@ -805,3 +805,31 @@ def duffy_var(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const do
                     Q[at, 1] = X1 + r * (P1 - X1)
                     W[at] = A2 * ((gw[o, a] * gw[o, b]) * r)
                     at += 1
+
+
+def ray_hits(double sx, double sy, const double[:, ::1] dirs, const double[:, :, ::1] E,
+             const unsigned char[::1] keep, double tol, double[::1] out):
+    """Distance from (sx, sy) along each direction (R, 2) to the first edge of E (k, 2, 2) with
+    keep[e] (hits at distance ≤ tol ignored; inf if none): :meth:`maacc_mj.water.Water._ray_hits`."""
+    cdef Py_ssize_t R = dirs.shape[0], K = E.shape[0], i, e
+    cdef double d0, d1, a0, a1, e0, e1, den, t, u, best
+    with nogil:
+        for i in range(R):
+            d0 = dirs[i, 0]
+            d1 = dirs[i, 1]
+            best = INFINITY
+            for e in range(K):
+                if not keep[e]:
+                    continue
+                a0 = E[e, 0, 0] - sx
+                a1 = E[e, 0, 1] - sy
+                e0 = E[e, 1, 0] - E[e, 0, 0]
+                e1 = E[e, 1, 1] - E[e, 0, 1]
+                den = d0 * e1 - d1 * e0
+                if not (fabs(den) > 1e-300):
+                    continue
+                t = (a0 * e1 - a1 * e0) / den
+                u = (a0 * d1 - a1 * d0) / den
+                if t > tol and u >= -1e-12 and u <= 1 + 1e-12 and t < best:
+                    best = t
+            out[i] = best

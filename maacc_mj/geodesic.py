@@ -481,7 +481,12 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         spacing = dd.min(axis=1)
     else:
         spacing = np.full(n, np.inf)
-    tri, vc = _triangulate(water)
+    cached = water._cache.get("geodesic_triangulation")
+    if cached is None:                   # the water's own (it does not depend on the agents)
+        cached = water._cache["geodesic_triangulation"] = _triangulate(water)
+        for arr_ in cached:
+            arr_.setflags(write=False)
+    tri, vc = cached
     if compiled:
         lab = labeller_args(water, S, stars)
         offs = _c(ag.off)

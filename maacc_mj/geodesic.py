@@ -523,12 +523,16 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         T = tri.shape[0]
         size = _longest(tri)
         hq, order = rule(tri)
-        ctr = tri.mean(axis=1)
-        chk = np.concatenate([tri + NUDGE * (ctr[:, None, :] - tri),
-                              0.5 * (tri + np.roll(tri, -1, axis=1)) * (1 - NUDGE) + NUDGE * ctr[:, None, :],
-                              ctr[:, None, :]], axis=1)   # (T, 7, 2)
-        ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2), compiled)
-        ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
+        if compiled:
+            ci, ca, code = (np.empty((T, 7), dtype=np.intp) for _ in range(3))
+            _kgeo.check_labels(_c(tri), NUDGE, *lab, ci, ca, code)
+        else:
+            ctr = tri.mean(axis=1)
+            chk = np.concatenate([tri + NUDGE * (ctr[:, None, :] - tri),
+                                  0.5 * (tri + np.roll(tri, -1, axis=1)) * (1 - NUDGE) + NUDGE * ctr[:, None, :],
+                                  ctr[:, None, :]], axis=1)   # (T, 7, 2)
+            ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2), compiled)
+            ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
         if compiled:
             status = np.empty(T, dtype=np.int8)
             rolled = np.empty((T, 3, 2))

@@ -44,3 +44,10 @@ def duffy_var(tri: np.ndarray, order: np.ndarray, gx: np.ndarray, gw: np.ndarray
               W: np.ndarray) -> None: ...
 def ray_hits(sx: float, sy: float, dirs: np.ndarray, E: np.ndarray, keep: np.ndarray, tol: float,
              out: np.ndarray) -> None: ...
+def check_labels(tri: np.ndarray, nudge: float, P: np.ndarray, D: np.ndarray, C: np.ndarray,
+                 a_src: np.ndarray, a_start: np.ndarray, a_full: np.ndarray, a_lo: np.ndarray,
+                 a_size: np.ndarray, a_rel: np.ndarray, a_hits: np.ndarray,
+                 c_src: np.ndarray, c_start: np.ndarray, c_full: np.ndarray, c_lo: np.ndarray,
+                 c_size: np.ndarray, c_rel: np.ndarray, c_hits: np.ndarray, tol: float,
+                 de: np.ndarray, done: np.ndarray, eq: np.ndarray, ci: np.ndarray, ca: np.ndarray,
+                 code: np.ndarray) -> None: ...

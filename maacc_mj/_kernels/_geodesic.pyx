@@ -833,3 +833,38 @@ def ray_hits(double sx, double sy, const double[:, ::1] dirs, const double[:, :,
                 if t > tol and u >= -1e-12 and u <= 1 + 1e-12 and t < best:
                     best = t
             out[i] = best
+
+
+def check_labels(const double[:, :, ::1] tri, double nudge,
+                 const double[:, ::1] P, const double[:, ::1] D, const double[:, ::1] C,
+                 const double[:, ::1] a_src, const double[::1] a_start, const unsigned char[::1] a_full,
+                 const Py_ssize_t[::1] a_lo, const Py_ssize_t[::1] a_size, const double[::1] a_rel,
+                 const double[:, ::1] a_hits,
+                 const double[:, ::1] c_src, const double[::1] c_start, const unsigned char[::1] c_full,
+                 const Py_ssize_t[::1] c_lo, const Py_ssize_t[::1] c_size, const double[::1] c_rel,
+                 const double[:, ::1] c_hits, double tol,
+                 double[::1] de, unsigned char[::1] done, double[::1] eq,
+                 Py_ssize_t[:, ::1] ci, Py_ssize_t[:, ::1] ca, Py_ssize_t[:, ::1] code):
+    """The labels of each triangle's 7 check points (the vertices and edge midpoints moved
+    ``nudge`` of the way to the centroid, and the centroid): agent ci, anchor ca and code
+    agent·(k + 1) + anchor + 1 (−1 where no source reaches the point), (T, 7) each — the check
+    points and :func:`maacc_mj.geodesic._label_codes` of :func:`maacc_mj.geodesic.build_partition`."""
+    cdef Labeller L = _labeller(P, D, C, a_src, a_start, a_full, a_lo, a_size, a_rel, a_hits, c_src, c_start,
+                                c_full, c_lo, c_size, c_rel, c_hits, tol, de, done, eq)
+    cdef Py_ssize_t T = tri.shape[0], k = C.shape[0], t, j, d, ag_, an_
+    cdef double c[2]
+    cdef double q[7][2]
+    cdef double dist
+    with nogil:
+        for t in range(T):
+            for d in range(2):
+                c[d] = (tri[t, 0, d] + tri[t, 1, d] + tri[t, 2, d]) / 3.0
+                for j in range(3):
+                    q[j][d] = tri[t, j, d] + nudge * (c[d] - tri[t, j, d])
+                    q[3 + j][d] = (0.5 * (tri[t, j, d] + tri[t, (j + 1) % 3, d])) * (1 - nudge) + nudge * c[d]
+                q[6][d] = c[d]
+            for j in range(7):
+                dist = _nearest(&L, q[j][0], q[j][1], &ag_, &an_)
+                ci[t, j] = ag_
+                ca[t, j] = an_
+                code[t, j] = ag_ * (k + 1) + an_ + 1 if isfinite(dist) else -1

@@ -34,6 +34,15 @@ that are neither (triple junctions, corners on a boundary) are split down to
 :func:`min_size` and integrated with per-point labels (the only approximate elements).
 The rule sizes and orders come from the measured tables of :mod:`maacc_mj.partition` for
 ``rtol``.
+
+Compiled kernels (``maacc_mj/_kernels/_geodesic.pyx``, Cython): each level's check points and
+their labels, the level's classification (the ray checks of the candidate boundary elements
+included), the boundary solver on rays, the fan splitting's error estimate, the boundary
+elements' quadrature points, the collapsed Gauss points, the splitting in four, d_g u and the
+per-agent sums, and the stars' ray casting. They compute what the NumPy code computes, in the
+same order, so the results are the same bit for bit; ``build_partition(..., compiled=False)``
+and ``integrate(..., compiled=False)`` run that NumPy code, the reference the tests compare the
+kernels with (docs/benchmarks.md "Geodesic partition").
 """
 from __future__ import annotations
 

@@ -19,8 +19,11 @@ PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 def test_package_data_ships_every_non_python_file():
     """Before: assets/xml/*.xml and assets/scenarios/*.toml were not in the wheel."""
     patterns = PYPROJECT["tool"]["setuptools"]["package-data"]["maacc_mj"]
+    # the compiled kernels' sources (MANIFEST.in, built by setup.py) and build products are not data
+    kernel = {".pyx", ".pxd", ".c", ".so", ".pyd"}
     data = [p.relative_to(PKG).as_posix() for p in PKG.rglob("*")
-            if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts]
+            if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts
+            and not (p.parent.name == "_kernels" and p.suffix in kernel)]
     assert any(d.startswith("assets/xml/") for d in data) and any(d.startswith("assets/scenarios/") for d in data)
     missing = [d for d in data if not any(fnmatch.fnmatch(d, pat) for pat in patterns)]
     assert missing == []

@@ -245,16 +245,51 @@ cdef inline double _hv(double X0, double X1, double D0, double D1, double xa0, d
     return ((hypot(q0 - xa0, q1 - xa1) + oa) - hypot(q0 - xb0, q1 - xb1)) - ob
 
 
+cdef struct Curve:
+    # one element's curve and the terms of its rays' solution that depend on the apex X only
+    bint shadow
+    double X0, X1, a0, a1, b0, b1, o_a, o_b
+    double c, wv0, wv1, al, h0
+
+
+cdef inline void _curve(Curve* K, double X0, double X1, bint shadow, double a0, double a1, double b0, double b1,
+                        double o_a, double o_b) noexcept nogil:
+    K.shadow = shadow
+    K.X0 = X0
+    K.X1 = X1
+    K.a0 = a0
+    K.a1 = a1
+    K.b0 = b0
+    K.b1 = b1
+    K.o_a = o_a
+    K.o_b = o_b
+    if shadow:
+        return
+    K.c = o_b - o_a
+    K.wv0 = X0 - b0
+    K.wv1 = X1 - b1
+    K.al = (2.0 * (X0 * (b0 - a0) + X1 * (b1 - a1)) + (a0 * a0 + a1 * a1) - (b0 * b0 + b1 * b1)) - K.c * K.c
+    K.h0 = _hv(X0, X1, 0.0, 0.0, a0, a1, b0, b1, o_a, o_b, 0.0)     # h at r = 0: q = X on every ray
+
+
 cdef inline double _root1(double X0, double X1, double D0, double D1, bint shadow, double a0, double a1,
                           double b0, double b1, double o_a, double o_b) noexcept nogil:
-    """r* of one ray (NaN if none): a shadow line through (a0, a1) and (b0, b1), else the
+    cdef Curve K
+    _curve(&K, X0, X1, shadow, a0, a1, b0, b1, o_a, o_b)
+    return _root(&K, D0, D1)
+
+
+cdef inline double _root(const Curve* K, double D0, double D1) noexcept nogil:
+    """r* of the ray X + r D (NaN if none): a shadow line through (a0, a1) and (b0, b1), else the
     curve |q − x_a| + o_a = |q − x_b| + o_b (the arithmetic of :func:`maacc_mj.geodesic._roots`)."""
     cdef double e0, e1, den, num, rs
-    cdef double c, wv0, wv1, al, be, c4, qa_, qb_, qc_, disc, sq, t, v, dv, tn, h0, h1, vk, bestv, best, scl
+    cdef double be, c4, qa_, qb_, qc_, disc, sq, t, v, dv, tn, h1, vk, bestv, best, scl
+    cdef double X0 = K.X0, X1 = K.X1, a0 = K.a0, a1 = K.a1, b0 = K.b0, b1 = K.b1, o_a = K.o_a, o_b = K.o_b
+    cdef double c = K.c, wv0 = K.wv0, wv1 = K.wv1, al = K.al
     cdef double cands[3]
     cdef Py_ssize_t kk, it
     cdef bint inb
-    if shadow:
+    if K.shadow:
         e0 = b0 - a0
         e1 = b1 - a1
         den = e0 * D1 - e1 * D0
@@ -263,10 +298,10 @@ cdef inline double _root1(double X0, double X1, double D0, double D1, bint shado
         if (rs >= 0) and (rs <= 1):
             return rs
         return NAN
-    c = o_b - o_a
-    wv0 = X0 - b0
-    wv1 = X1 - b1
-    al = (2.0 * (X0 * (b0 - a0) + X1 * (b1 - a1)) + (a0 * a0 + a1 * a1) - (b0 * b0 + b1 * b1)) - c * c
+    # the sign change the crossing needs, at r = 0 first (the same verdict as the
+    # reference's final check, fewer evaluations)
+    if not (K.h0 <= 0):
+        return NAN
     be = 2.0 * (D0 * (b0 - a0) + D1 * (b1 - a1))
     c4 = 4.0 * c * c
     qa_ = be * be - c4 * (D0 * D0 + D1 * D1)
@@ -297,10 +332,6 @@ cdef inline double _root1(double X0, double X1, double D0, double D1, bint shado
         if v < bestv:
             best = vk
             bestv = v
-    # the sign change the crossing needs (checked first: the same verdict, fewer evaluations)
-    h0 = _hv(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 0.0)
-    if not (h0 <= 0):
-        return NAN
     h1 = _hv(X0, X1, D0, D1, a0, a1, b0, b1, o_a, o_b, 1.0)
     if not (h1 >= 0):
         return NAN
@@ -349,6 +380,7 @@ def rays_ok(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const unsi
     cdef Py_ssize_t B = tri.shape[0], e, j, o, ns, ag_, an_
     cdef double X0, X1, Y0, Y1, Z0, Z1, sv, D0, D1, r, q0, q1, dmin, dA
     cdef bint good
+    cdef Curve K
     with nogil:
         for e in range(B):
             X0 = tri[e, 0, 0]
@@ -360,11 +392,12 @@ def rays_ok(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const unsi
             o = order[e]
             ns = slen[o]
             good = True
+            _curve(&K, X0, X1, shadow[e], xa[e, 0], xa[e, 1], xb[e, 0], xb[e, 1], oa[e], ob[e])
             for j in range(ns):
                 sv = svals[o, j]
                 D0 = (Y0 + sv * (Z0 - Y0)) - X0
                 D1 = (Y1 + sv * (Z1 - Y1)) - X1
-                r = _root1(X0, X1, D0, D1, shadow[e], xa[e, 0], xa[e, 1], xb[e, 0], xb[e, 1], oa[e], ob[e])
+                r = _root(&K, D0, D1)
                 if not (isfinite(r) and r > 0 and r < 1):
                     good = False
                     break
@@ -387,6 +420,7 @@ def fan_errors(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const u
     cdef Py_ssize_t B = tri.shape[0], e, j, o, oo, pas
     cdef double X0, X1, Y0, Y1, Z0, Z1, sv, D0, D1, r, acc
     cdef double vals[2]
+    cdef Curve K
     with nogil:
         for e in range(B):
             X0 = tri[e, 0, 0]
@@ -396,6 +430,7 @@ def fan_errors(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const u
             Z0 = tri[e, 2, 0]
             Z1 = tri[e, 2, 1]
             o = order[e]
+            _curve(&K, X0, X1, shadow[e], xa[e, 0], xa[e, 1], xb[e, 0], xb[e, 1], oa[e], ob[e])
             for pas in range(2):
                 oo = o if pas == 0 else 2 * o
                 acc = 0.0
@@ -403,7 +438,7 @@ def fan_errors(const double[:, :, ::1] tri, const Py_ssize_t[::1] order, const u
                     sv = gx[oo, j]
                     D0 = (Y0 + sv * (Z0 - Y0)) - X0
                     D1 = (Y1 + sv * (Z1 - Y1)) - X1
-                    r = _root1(X0, X1, D0, D1, shadow[e], xa[e, 0], xa[e, 1], xb[e, 0], xb[e, 1], oa[e], ob[e])
+                    r = _root(&K, D0, D1)
                     if r != r:
                         r = 0.0
                     acc = acc + (r * r) * gw[oo, j]
@@ -470,6 +505,7 @@ def boundary_points(const double[:, :, ::1] tri, const Py_ssize_t[::1] elems, co
     cdef Py_ssize_t G = gorder.shape[0], g, o, row, e, js, jr, side, at = 0
     cdef double X0, X1, Y0, Y1, Z0, Z1, sv, D0, D1, r, A2, r0, L, rr, ws
     cdef bint ok = True
+    cdef Curve K
     with nogil:
         for g in range(G):
             o = gorder[g]
@@ -477,12 +513,12 @@ def boundary_points(const double[:, :, ::1] tri, const Py_ssize_t[::1] elems, co
                 e = elems[row]
                 X0 = tri[e, 0, 0]
                 X1 = tri[e, 0, 1]
+                _curve(&K, X0, X1, shadow[row], xa[row, 0], xa[row, 1], xb[row, 0], xb[row, 1], oa[row], ob[row])
                 for js in range(o):
                     sv = gx[o, js]
                     D0 = (tri[e, 1, 0] + sv * (tri[e, 2, 0] - tri[e, 1, 0])) - X0
                     D1 = (tri[e, 1, 1] + sv * (tri[e, 2, 1] - tri[e, 1, 1])) - X1
-                    r = _root1(X0, X1, D0, D1, shadow[row], xa[row, 0], xa[row, 1], xb[row, 0], xb[row, 1],
-                               oa[row], ob[row])
+                    r = _root(&K, D0, D1)
                     if not isfinite(r):
                         ok = False
                         r = 0.5
@@ -590,6 +626,7 @@ def classify(const double[:, :, ::1] tri, const Py_ssize_t[:, ::1] vc, const dou
     cdef const double* offp = &off[0, 0] if off.shape[0] * off.shape[1] else NULL
     cdef const double* Pp = &P[0, 0]
     cdef const double* Cp = &C[0, 0] if k else NULL
+    cdef Curve K
     with nogil:
         for t in range(T):
             # a triangle holding an agent must be small against that agent's spacing
@@ -680,11 +717,12 @@ def classify(const double[:, :, ::1] tri, const Py_ssize_t[:, ::1] vc, const dou
             Z1 = tri[t, (lone + 2) % 3, 1]
             o = order[t]
             ns = slen[o]
+            _curve(&K, X0, X1, sh, xa[0], xa[1], xb[0], xb[1], oa, ob)
             for j in range(ns):
                 sv = svals[o, j]
                 D0 = (Y0 + sv * (Z0 - Y0)) - X0
                 D1 = (Y1 + sv * (Z1 - Y1)) - X1
-                r = _root1(X0, X1, D0, D1, sh, xa[0], xa[1], xb[0], xb[1], oa, ob)
+                r = _root(&K, D0, D1)
                 if not (isfinite(r) and r > 0 and r < 1):
                     good = False
                     break

@@ -34,20 +34,30 @@ that are neither (triple junctions, corners on a boundary) are split down to
 :func:`min_size` and integrated with per-point labels (the only approximate elements).
 The rule sizes and orders come from the measured tables of :mod:`maacc_mj.partition` for
 ``rtol``.
+
+Compiled kernels (``maacc_mj/_kernels/_geodesic.pyx``, Cython): each level's check points and
+their labels, the level's classification (the ray checks of the candidate boundary elements
+included), the boundary solver on rays, the fan splitting's error estimate, the boundary
+elements' quadrature points, the collapsed Gauss points, the splitting in four, d_g u and the
+per-agent sums, and the stars' ray casting. They compute what the NumPy code computes, in the
+same order, so the results are the same bit for bit; ``build_partition(..., compiled=False)``
+and ``integrate(..., compiled=False)`` run that NumPy code, the reference the tests compare the
+kernels with (docs/benchmarks.md "Geodesic partition").
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
+from ._kernels import _geodesic as _kgeo
 from .density import RiskDensity, Sensing
 from .partition import CentroidSet, CoverageState, compute_coverage, local_rule, local_scale, triangle_discs
 from .quadrature import DEFAULT_RTOL, TIGHT_RTOL, check_rtol, gauss_legendre_01
-from .water import Sources, StarSet, Water, nearest_labels
+from .water import Sources, StarSet, Water, labeller_args, nearest_labels, nearest_labels_compiled
 
 #: what :class:`GeodesicCoverageState` provides of a controller's ``requires``
 #: (:data:`maacc_mj.runner.REQUIREMENTS`): the centroid term, its ∂t terms (analytic) and the
@@ -88,9 +98,15 @@ def _longest(tri: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.maximum((e0 * e0).sum(1), (e1 * e1).sum(1)), (e2 * e2).sum(1)))
 
 
-def _split4(tri: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _split4(tri: np.ndarray, vc: np.ndarray, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Each triangle (T, 3, 2) into 4 (orientation kept); ``vc`` the corner index of each
-    vertex (−1: none), midpoints −1."""
+    vertex (−1: none), midpoints −1. The compiled kernel, or the NumPy reference."""
+    if compiled:
+        out = np.empty((4 * tri.shape[0], 3, 2))
+        ovc = np.empty((4 * tri.shape[0], 3), dtype=np.intp)
+        if tri.shape[0]:
+            _kgeo.split4(_c(tri), _c(vc, np.intp), out, ovc)
+        return out, ovc
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
     out = np.stack([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1),
@@ -187,11 +203,11 @@ class GeodesicPartition:
     leaf_agent: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
 
-def _label_codes(water: Water, S: Sources, stars: StarSet, Q: np.ndarray
+def _label_codes(water: Water, S: Sources, stars: StarSet, Q: np.ndarray, compiled: bool = True
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(agent, anchor, code) of the nearest source at each point; code −1 where no source
     reaches the point."""
-    i, a, d = nearest_labels(water, S, Q, stars)
+    i, a, d = (nearest_labels_compiled if compiled else nearest_labels)(water, S, Q, stars)
     k = water.reflex_vertices.shape[0]
     ok = np.isfinite(d)
     code = np.where(ok, i * (k + 1) + a + 1, -1)
@@ -217,10 +233,59 @@ def _is_ancestor(pred: np.ndarray, i: np.ndarray, x: np.ndarray, y: np.ndarray) 
     return hit
 
 
+def _c(a: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
+class _Curves(NamedTuple):
+    """Per row, the curve the compiled kernels solve on its rays: a shadow line through xa and
+    xb (``shadow``: the shallower anchor and the deeper corner), else
+    |q − xa| + oa = |q − xb| + ob (the two labels' anchors and offsets)."""
+
+    shadow: np.ndarray    # (R,) uint8
+    xa: np.ndarray        # (R, 2)
+    xb: np.ndarray
+    oa: np.ndarray        # (R,)
+    ob: np.ndarray
+
+
+def _offset(ag: _Agents, C: np.ndarray, i: np.ndarray, a: np.ndarray) -> np.ndarray:
+    return np.where(a < 0, 0.0, ag.off[i, np.maximum(a, 0)] if C.shape[0] else 0.0)
+
+
+def _curves(ag: _Agents, C: np.ndarray, A: np.ndarray, B: np.ndarray, shadow: np.ndarray, pred: np.ndarray
+            ) -> _Curves:
+    xa, xb = _anchor_pos(ag, C, A[:, 0], A[:, 1]), _anchor_pos(ag, C, B[:, 0], B[:, 1])
+    oa, ob = _offset(ag, C, A[:, 0], A[:, 1]), _offset(ag, C, B[:, 0], B[:, 1])
+    sh = np.flatnonzero(shadow)
+    if sh.size:
+        i = A[sh, 0]
+        a, b = A[sh, 1], B[sh, 1]
+        deep = np.where(_is_ancestor(pred, i, b, a), b, a)     # the deeper anchor v, its predecessor
+        shallow = np.where(deep == b, a, b)
+        xa, xb = np.array(xa), np.array(xb)
+        xa[sh] = _anchor_pos(ag, C, i, shallow)
+        xb[sh] = C[deep]
+    return _Curves(_c(shadow, np.uint8), _c(xa), _c(xb), _c(np.broadcast_to(oa, A.shape[:1])),
+                   _c(np.broadcast_to(ob, A.shape[:1])))
+
+
 def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarray, B: np.ndarray,
-           shadow: np.ndarray, pred: np.ndarray) -> np.ndarray:
+           shadow: np.ndarray, pred: np.ndarray, compiled: bool = True) -> np.ndarray:
     """r* on each ray X + r D (R, 2) where label A's region ends and B's begins (see module
-    doc); NaN where the ray has no such crossing in [0, 1]."""
+    doc); NaN where the ray has no such crossing in [0, 1]. The compiled kernel
+    (:func:`maacc_mj._kernels._geodesic.element_roots`), or the NumPy reference."""
+    if not compiled:
+        return _roots_reference(X, D, ag, C, A, B, shadow, pred)
+    out = np.empty(X.shape[0])
+    if X.shape[0]:
+        _kgeo.element_roots(_c(X), _c(D), *_curves(ag, C, A, B, shadow, pred), out)
+    return out
+
+
+def _roots_reference(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarray,
+                     B: np.ndarray, shadow: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """:func:`_roots` in NumPy (the reference of the compiled kernel, tests)."""
     R = X.shape[0]
     r = np.full(R, np.nan)
     sh = np.flatnonzero(shadow)
@@ -246,64 +311,78 @@ def _roots(X: np.ndarray, D: np.ndarray, ag: _Agents, C: np.ndarray, A: np.ndarr
         oa = np.where(aa < 0, 0.0, ag.off[ia, np.maximum(aa, 0)] if C.shape[0] else 0.0)
         ob = np.where(ab < 0, 0.0, ag.off[ib, np.maximum(ab, 0)] if C.shape[0] else 0.0)
 
-        def h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            # t (R, c): c parameters per ray at once
-            q = Xr[:, None, :] + t[..., None] * Dr[:, None, :]
-            va, vb = q - xa[:, None, :], q - xb[:, None, :]
-            la, lb = np.hypot(va[..., 0], va[..., 1]), np.hypot(vb[..., 0], vb[..., 1])
-            val = la + oa[:, None] - lb - ob[:, None]
-            da = (va[..., 0] * Dr[:, None, 0] + va[..., 1] * Dr[:, None, 1]) / np.maximum(la, 1e-300)
-            db = (vb[..., 0] * Dr[:, None, 0] + vb[..., 1] * Dr[:, None, 1]) / np.maximum(lb, 1e-300)
-            return val, da - db
-
-        # |q − x_a| − |q − x_b| = c on q = X + r D: squaring once leaves
-        # L(r) = |q − x_a|² − |q − x_b|² − c² = α + β r = 2c |q − x_b|, squaring again a
-        # quadratic in r (a line if c = 0); then two Newton steps polish the root
-        c = ob - oa
-        wv = Xr - xb
-        al = (2.0 * (Xr * (xb - xa)).sum(1) + (xa * xa).sum(1) - (xb * xb).sum(1)) - c * c
-        be = 2.0 * (Dr * (xb - xa)).sum(1)
-        c4 = 4.0 * c * c
-        qa_ = be * be - c4 * (Dr * Dr).sum(1)
-        qb_ = 2.0 * (al * be - c4 * (wv * Dr).sum(1))
-        qc_ = al * al - c4 * (wv * wv).sum(1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            disc = np.sqrt(np.maximum(qb_ * qb_ - 4.0 * qa_ * qc_, 0.0))
-            sq = -0.5 * (qb_ + np.copysign(disc, qb_))
-            r1 = sq / qa_
-            r2 = qc_ / sq
-            lin = -al / be
-        cands = np.stack([r1, r2, lin], 1)
-        cands = np.where(np.isfinite(cands), cands, np.nan)
-        inb = (cands >= -1e-9) & (cands <= 1 + 1e-9)
-        tk = np.clip(np.nan_to_num(cands, nan=0.5), 0.0, 1.0)
-        # the three candidates and the ends r = 0, 1 in one evaluation
-        v5, _ = h(np.concatenate([tk, np.zeros((rt.size, 1)), np.ones((rt.size, 1))], axis=1))
-        v3 = np.where(inb, np.abs(v5[:, :3]), np.inf)
-        h0, h1 = v5[:, 3], v5[:, 4]
-        best = np.full(rt.size, np.nan)
-        bestv = np.full(rt.size, np.inf)
-        for kk in range(3):                      # the first smallest |h| (as a strict running min)
-            take = v3[:, kk] < bestv
-            best = np.where(take, tk[:, kk], best)
-            bestv = np.where(take, v3[:, kk], bestv)
-        t = np.nan_to_num(best, nan=0.5)
-        for _ in range(2):
-            v, dv = h(t[:, None])
-            v, dv = v[:, 0], dv[:, 0]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tn = t - v / dv
-            t = np.where(np.isfinite(tn) & (np.abs(tn - t) < 1e-3), tn, t)
-        v = h(t[:, None])[0][:, 0]
-        scl = np.hypot(Dr[:, 0], Dr[:, 1])
-        good = (h0 <= 0) & (h1 >= 0) & (np.abs(v) <= 1e-9 * np.maximum(scl, 1e-300)) & (t >= 0) & (t <= 1)
-        r[rt] = np.where(good, t, np.nan)
+        r[rt] = _roots_numpy(Xr, Dr, xa, xb, oa, ob)
     return r
 
 
-def _duffy(tri: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+def _roots_numpy(Xr: np.ndarray, Dr: np.ndarray, xa: np.ndarray, xb: np.ndarray, oa: np.ndarray,
+                 ob: np.ndarray) -> np.ndarray:
+    """The non-shadow branch of :func:`_roots` in NumPy: the reference of the compiled
+    :func:`maacc_mj._kernels._geodesic.roots` (tests)."""
+    R = Xr.shape[0]
+
+    def h(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # t (R, c): c parameters per ray at once
+        q = Xr[:, None, :] + t[..., None] * Dr[:, None, :]
+        va, vb = q - xa[:, None, :], q - xb[:, None, :]
+        la, lb = np.hypot(va[..., 0], va[..., 1]), np.hypot(vb[..., 0], vb[..., 1])
+        val = la + oa[:, None] - lb - ob[:, None]
+        da = (va[..., 0] * Dr[:, None, 0] + va[..., 1] * Dr[:, None, 1]) / np.maximum(la, 1e-300)
+        db = (vb[..., 0] * Dr[:, None, 0] + vb[..., 1] * Dr[:, None, 1]) / np.maximum(lb, 1e-300)
+        return val, da - db
+
+    # |q − x_a| − |q − x_b| = c on q = X + r D: squaring once leaves
+    # L(r) = |q − x_a|² − |q − x_b|² − c² = α + β r = 2c |q − x_b|, squaring again a
+    # quadratic in r (a line if c = 0); then two Newton steps polish the root
+    c = ob - oa
+    wv = Xr - xb
+    al = (2.0 * (Xr * (xb - xa)).sum(1) + (xa * xa).sum(1) - (xb * xb).sum(1)) - c * c
+    be = 2.0 * (Dr * (xb - xa)).sum(1)
+    c4 = 4.0 * c * c
+    qa_ = be * be - c4 * (Dr * Dr).sum(1)
+    qb_ = 2.0 * (al * be - c4 * (wv * Dr).sum(1))
+    qc_ = al * al - c4 * (wv * wv).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = np.sqrt(np.maximum(qb_ * qb_ - 4.0 * qa_ * qc_, 0.0))
+        sq = -0.5 * (qb_ + np.copysign(disc, qb_))
+        r1 = sq / qa_
+        r2 = qc_ / sq
+        lin = -al / be
+    cands = np.stack([r1, r2, lin], 1)
+    cands = np.where(np.isfinite(cands), cands, np.nan)
+    inb = (cands >= -1e-9) & (cands <= 1 + 1e-9)
+    tk = np.clip(np.nan_to_num(cands, nan=0.5), 0.0, 1.0)
+    # the three candidates and the ends r = 0, 1 in one evaluation
+    v5, _ = h(np.concatenate([tk, np.zeros((R, 1)), np.ones((R, 1))], axis=1))
+    v3 = np.where(inb, np.abs(v5[:, :3]), np.inf)
+    h0, h1 = v5[:, 3], v5[:, 4]
+    best = np.full(R, np.nan)
+    bestv = np.full(R, np.inf)
+    for kk in range(3):                      # the first smallest |h| (as a strict running min)
+        take = v3[:, kk] < bestv
+        best = np.where(take, tk[:, kk], best)
+        bestv = np.where(take, v3[:, kk], bestv)
+    t = np.nan_to_num(best, nan=0.5)
+    for _ in range(2):
+        v, dv = h(t[:, None])
+        v, dv = v[:, 0], dv[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tn = t - v / dv
+        t = np.where(np.isfinite(tn) & (np.abs(tn - t) < 1e-3), tn, t)
+    v = h(t[:, None])[0][:, 0]
+    scl = np.hypot(Dr[:, 0], Dr[:, 1])
+    good = (h0 <= 0) & (h1 >= 0) & (np.abs(v) <= 1e-9 * np.maximum(scl, 1e-300)) & (t >= 0) & (t <= 1)
+    return np.asarray(np.where(good, t, np.nan))
+
+
+def _duffy(tri: np.ndarray, order: int, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Collapsed Gauss points of triangles (T, 3, 2) with the apex at vertex 0:
-    (points (T, K, 2), weights (T, K)), K = order²."""
+    (points (T, K, 2), weights (T, K)), K = order². The compiled kernel, or the NumPy reference."""
+    if compiled:
+        Qc, Wc = np.empty((tri.shape[0], order * order, 2)), np.empty((tri.shape[0], order * order))
+        gx, gw = _gauss_table(order)
+        _kgeo.duffy(_c(tri), order, gx, gw, Qc, Wc)
+        return Qc, Wc
     x, w = gauss_legendre_01(order)
     r = np.repeat(x, order)
     s = np.tile(x, order)
@@ -315,13 +394,30 @@ def _duffy(tri: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     return Q, A2[:, None] * wt[None, :]
 
 
-def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | None = None
+def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | None = None, compiled: bool = True
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Points of the boundary elements at positions ``ag`` (with r* re-solved):
-    (Q, W, agent, anchor, ok) — ok False if some ray lost its crossing."""
+    (Q, W, agent, anchor, ok) — ok False if some ray lost its crossing. The compiled kernel
+    (:func:`maacc_mj._kernels._geodesic.boundary_points`: the same points in the same order),
+    or the NumPy reference."""
     water = part.water
     C = water.reflex_vertices
     sel = np.arange(part.btri.shape[0]) if idx is None else idx
+    if compiled and sel.size:
+        orders = part.border[sel]
+        uo = np.unique(orders)
+        groups_e = [sel[orders == o] for o in uo.tolist()]
+        es = _c(np.concatenate(groups_e), np.intp)
+        gstart = _c(np.concatenate([[0], np.cumsum([g_.size for g_ in groups_e])]), np.intp)
+        N = int(sum(2 * g_.size * o * o for g_, o in zip(groups_e, uo.tolist())))
+        cv = _curves(ag, C, part.bA[es], part.bB[es], part.bshadow[es], part.pred)
+        gx, gw = _gauss_table(int(uo.max()))
+        Q, W = np.empty((N, 2)), np.empty(N)
+        qi, qa = np.empty(N, dtype=np.intp), np.empty(N, dtype=np.intp)
+        okk = _kgeo.boundary_points(_c(part.btri), es, gstart, _c(uo, np.intp), cv.shadow, cv.xa, cv.xb, cv.oa,
+                                    cv.ob, _c(part.bA, np.intp), _c(part.bB, np.intp), gx, gw,
+                                    np.empty((es.size, int(uo.max()))), Q, W, qi, qa)
+        return Q, W, qi, qa, np.array(bool(okk))
     outs_Q, outs_W, outs_i, outs_a = [], [], [], []
     ok = True
     orders = part.border[sel]
@@ -342,7 +438,7 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
     if groups:
         rep = np.concatenate(reps)
         rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, part.bA[rep], part.bB[rep],
-                        part.bshadow[rep], part.pred)
+                        part.bshadow[rep], part.pred, compiled)
     at = 0
     for o, e, tri, x, w, X, Y, Z, Dv in groups:
         T = tri.shape[0]
@@ -374,8 +470,9 @@ def _boundary_points(part: GeodesicPartition, ag: _Agents, idx: np.ndarray | Non
 
 
 def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: Sensing,
-                    rtol: float = DEFAULT_RTOL) -> GeodesicPartition:
-    """Triangulate, refine and classify (see the module docstring)."""
+                    rtol: float = DEFAULT_RTOL, compiled: bool = True) -> GeodesicPartition:
+    """Triangulate, refine and classify (see the module docstring); ``compiled=False`` runs
+    the NumPy reference of every compiled stage (tests: the same partition)."""
     C = water.reflex_vertices
     G, _ = water.corner_graph
     S = water.sources(p)
@@ -393,7 +490,17 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         spacing = dd.min(axis=1)
     else:
         spacing = np.full(n, np.inf)
-    tri, vc = _triangulate(water)
+    cached = water._cache.get("geodesic_triangulation")
+    if cached is None:                   # the water's own (it does not depend on the agents)
+        cached = water._cache["geodesic_triangulation"] = _triangulate(water)
+        for arr_ in cached:
+            arr_.setflags(write=False)
+    tri, vc = cached
+    if compiled:
+        lab = labeller_args(water, S, stars)
+        offs = _c(ag.off)
+        preds = _c(S.pred, np.intp).reshape(n, C.shape[0])
+        dtol = 1e-9 * max(water.diameter, 1.0)
 
     fixQ: list[np.ndarray] = []
     fixW: list[np.ndarray] = []
@@ -425,12 +532,43 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         T = tri.shape[0]
         size = _longest(tri)
         hq, order = rule(tri)
-        ctr = tri.mean(axis=1)
-        chk = np.concatenate([tri + NUDGE * (ctr[:, None, :] - tri),
-                              0.5 * (tri + np.roll(tri, -1, axis=1)) * (1 - NUDGE) + NUDGE * ctr[:, None, :],
-                              ctr[:, None, :]], axis=1)   # (T, 7, 2)
-        ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2))
-        ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
+        if compiled:
+            ci, ca, code = (np.empty((T, 7), dtype=np.intp) for _ in range(3))
+            _kgeo.check_labels(_c(tri), NUDGE, *lab, ci, ca, code)
+        else:
+            ctr = tri.mean(axis=1)
+            chk = np.concatenate([tri + NUDGE * (ctr[:, None, :] - tri),
+                                  0.5 * (tri + np.roll(tri, -1, axis=1)) * (1 - NUDGE) + NUDGE * ctr[:, None, :],
+                                  ctr[:, None, :]], axis=1)   # (T, 7, 2)
+            ci, ca, code = _label_codes(water, S, stars, chk.reshape(-1, 2), compiled)
+            ci, ca, code = ci.reshape(T, 7), ca.reshape(T, 7), code.reshape(T, 7)
+        if compiled:
+            status = np.empty(T, dtype=np.int8)
+            rolled = np.empty((T, 3, 2))
+            LA, LB = np.empty((T, 2), dtype=np.intp), np.empty((T, 2), dtype=np.intp)
+            lsh = np.empty(T, dtype=np.uint8)
+            sv, sl = _ray_table(int(order.max()))
+            _kgeo.classify(_c(tri), _c(vc, np.intp), _c(size), _c(hq), _c(order, np.intp), _c(ci, np.intp),
+                           _c(ca, np.intp), _c(code, np.intp), _c(spacing), float(hcheck), float(hmin), offs, preds,
+                           sv, sl, *lab[:18], dtol, *lab[18:], status, rolled, LA, LB, lsh)
+            u = np.flatnonzero(status == 0)
+            if u.size:
+                uni.append((tri[u], vc[u], ci[u, 0], ca[u, 0]))
+            g_ = np.flatnonzero(status == 1)
+            if g_.size:
+                b_tri.append(rolled[g_])
+                b_A.append(LA[g_])
+                b_B.append(LB[g_])
+                b_sh.append(lsh[g_].astype(bool))
+                b_o.append(order[g_])
+            small = np.flatnonzero(status == 2)
+            if small.size:
+                fb_tri.append(tri[small])
+                fb_o.append(order[small])
+                n_fb += small.size
+            split = np.flatnonzero(status == 3)
+            tri, vc = _split4(tri[split], vc[split])
+            continue
         # a triangle holding an agent must be small against that agent's spacing
         holds = np.zeros(T, dtype=bool)
         step = max(1, (1 << 20) // max(T, 1))
@@ -491,7 +629,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                     trial = GeodesicPartition(water, S.first, S.pred, np.zeros((0, 2)), np.zeros(0),
                                               np.zeros(0, np.intp), np.zeros(0, np.intp), rolled[g_idx],
                                               Ai[g_idx], Bi[g_idx], shadow[g_idx], order[cand][g_idx], 0, 0)
-                    okr = _rays_ok(trial, ag, S, stars)
+                    okr = _rays_ok(trial, ag, S, stars, compiled)
                     g_idx = g_idx[okr]
                     if g_idx.size:
                         b_tri.append(rolled[g_idx])
@@ -508,7 +646,7 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
             fb_o.append(order[small])
             n_fb += small.size
         split = left[size[left] > hmin]
-        tri, vc = _split4(tri[split], vc[split])
+        tri, vc = _split4(tri[split], vc[split], compiled)
     else:
         if tri.shape[0]:
             fb_tri.append(tri)
@@ -516,6 +654,20 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
             n_fb += tri.shape[0]
 
     # uniform leaves: split to the rule's size (label inherited), apex at the anchor corner
+    if compiled and uni:
+        lt, li_, la_, lo_, draw = _uniform_leaves(uni, rule)
+        gx, gw = _gauss_table(int(lo_.max()) if lo_.size else 1)
+        npts = lo_ * lo_
+        Qu, Wu = np.empty((int(npts.sum()), 2)), np.empty(int(npts.sum()))
+        _kgeo.duffy_var(_c(lt), _c(lo_, np.intp), gx, gw, Qu, Wu)
+        fixQ.append(Qu)
+        fixW.append(Wu)
+        fixi.append(np.repeat(li_, npts))
+        fixa.append(np.repeat(la_, npts))
+        n_leaves += lt.shape[0]
+        uni = []
+        leaf_t.append(lt[draw])
+        leaf_a.append(li_[draw])
     for t_, v_, i_, a_ in uni:
         while t_.shape[0]:
             hq, order = rule(t_)
@@ -533,23 +685,23 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
                 leaf_a.append(idn)
                 for o in np.unique(od).tolist():
                     m = od == o
-                    Qp, Wp = _duffy(td[m], o)
+                    Qp, Wp = _duffy(td[m], o, compiled)
                     fixQ.append(Qp.reshape(-1, 2))
                     fixW.append(Wp.reshape(-1))
                     fixi.append(np.repeat(idn[m], o * o))
                     fixa.append(np.repeat(adn[m], o * o))
                 n_leaves += int(done.sum())
             nd = ~done
-            t4, v4 = _split4(t_[nd], v_[nd])
+            t4, v4 = _split4(t_[nd], v_[nd], compiled)
             t_, v_, i_, a_ = t4, v4, np.repeat(i_[nd], 4), np.repeat(a_[nd], 4)
     # fallback: per-point labels
     if fb_tri:
         ft, fo = np.concatenate(fb_tri), np.concatenate(fb_o)
         for o in np.unique(fo).tolist():
             m = fo == o
-            Qp, Wp = _duffy(ft[m], o)
+            Qp, Wp = _duffy(ft[m], o, compiled)
             Qp = Qp.reshape(-1, 2)
-            li, la, lc = _label_codes(water, S, stars, Qp)
+            li, la, lc = _label_codes(water, S, stars, Qp, compiled)
             leaf_t.append(ft[m])
             leaf_a.append(np.array([np.bincount(r).argmax() for r in li.reshape(-1, o * o)], dtype=np.intp))
             keep = lc >= 0
@@ -563,7 +715,8 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
 
     if b_tri:
         ft, fA, fB, fs, fo = _fan_split(water, ag, S.pred, np.concatenate(b_tri), np.concatenate(b_A),
-                                        np.concatenate(b_B), np.concatenate(b_sh), np.concatenate(b_o), rtol)
+                                        np.concatenate(b_B), np.concatenate(b_sh), np.concatenate(b_o), rtol,
+                                        compiled)
         b_tri, b_A, b_B, b_sh, b_o = [ft], [fA], [fB], [fs], [fo]
         n_leaves += ft.shape[0]
 
@@ -574,6 +727,43 @@ def build_partition(p: np.ndarray, water: Water, density: RiskDensity, sensing: 
         cat(leaf_a, (0,), np.intp))
 
 
+def _uniform_leaves(uni: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], rule: Any
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The one-label triangles of every level (``uni``: batches of (tri, vc, agent, anchor))
+    split to their rule's size, all batches in one pass per round (fewer, larger calls than one
+    loop per batch; the rule is per triangle): (leaves (L, 3, 2) with the anchor corner rolled to
+    vertex 0, agent, anchor, order) in the reference loop's point order (batch, round, order),
+    and the permutation of them into its drawing order (batch, round)."""
+    t_ = np.concatenate([u[0] for u in uni])
+    v_ = np.concatenate([u[1] for u in uni])
+    i_ = np.concatenate([u[2] for u in uni])
+    a_ = np.concatenate([u[3] for u in uni])
+    b_ = np.repeat(np.arange(len(uni)), [u[0].shape[0] for u in uni])
+    out: list[tuple[np.ndarray, ...]] = []
+    rnd = 0
+    while t_.shape[0]:
+        hq, order = rule(t_)
+        size = _longest(t_)
+        done = size <= hq * (1 + 1e-12)
+        if done.any():
+            td, vd, idn, adn = t_[done], v_[done], i_[done], a_[done]
+            shift = np.zeros(td.shape[0], dtype=np.intp)
+            for x in range(3):
+                shift = np.where((adn >= 0) & (vd[:, x] == adn), x, shift)
+            out.append((_roll_rows(td, shift), idn, adn, np.asarray(order[done], dtype=np.intp), b_[done],
+                        np.full(td.shape[0], rnd)))
+        nd = ~done
+        t_, v_ = _split4(t_[nd], v_[nd])
+        i_, a_, b_ = np.repeat(i_[nd], 4), np.repeat(a_[nd], 4), np.repeat(b_[nd], 4)
+        rnd += 1
+    lt, li, la, lo, lb, lr = (np.concatenate([o_[k] for o_ in out]) for k in range(6))
+    pts = np.lexsort((lo, lr, lb))            # stable: within a key the reference's order
+    draw_ref = np.lexsort((lr, lb))           # the reference's leaf order, as positions in lt
+    inv = np.empty(pts.size, dtype=np.intp)
+    inv[pts] = np.arange(pts.size)
+    return lt[pts], li[pts], la[pts], lo[pts], inv[draw_ref]
+
+
 #: a boundary element's fan is halved (in s) until Gauss orders o and 2o agree on ∫ r*² ds to
 #: FAN_SAFETY · rtol (the area on the apex side, relative to the element's area)
 FAN_SAFETY = 0.05
@@ -581,38 +771,22 @@ MAX_FAN_SPLITS = 16
 
 
 def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: np.ndarray, B: np.ndarray,
-               shadow: np.ndarray, order: np.ndarray, rtol: float
+               shadow: np.ndarray, order: np.ndarray, rtol: float, compiled: bool = True
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Split boundary elements (apex X = vertex 0) into fans (X, Y, M), (X, M, Z) until the
     boundary's polar description r*(s) is resolved by the element's Gauss order."""
     C = water.reflex_vertices
     done: list[tuple[np.ndarray, ...]] = []
+    cv = _curves(ag, C, A, B, shadow, pred) if compiled and tri.shape[0] else None
     for _ in range(MAX_FAN_SPLITS):
         if tri.shape[0] == 0:
             break
-        err = np.zeros(tri.shape[0])
-        groups = []
-        Xs, Ds, reps = [], [], []
-        for o in np.unique(order).tolist():
-            e = np.flatnonzero(order == o)
-            X, Y, Z = tri[e, 0], tri[e, 1], tri[e, 2]
-            for oo in (o, 2 * o):
-                x, w = gauss_legendre_01(oo)
-                P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]
-                Ds.append((P - X[:, None, :]).reshape(-1, 2))
-                Xs.append(np.repeat(X, oo, axis=0))
-                reps.append(np.repeat(e, oo))
-                groups.append((e, oo, w))
-        rep = np.concatenate(reps)
-        rs_all = _roots(np.concatenate(Xs), np.concatenate(Ds), ag, C, A[rep], B[rep], shadow[rep], pred)
-        at = 0
-        for g_ in range(0, len(groups), 2):
-            vals = []
-            for e, oo, w in groups[g_:g_ + 2]:
-                rs = rs_all[at:at + e.size * oo].reshape(e.size, oo)
-                at += e.size * oo
-                vals.append((np.nan_to_num(rs) ** 2) @ w)
-            err[groups[g_][0]] = np.abs(vals[0] - vals[1])
+        if cv is not None:               # the halves keep their element's curve
+            err = np.empty(tri.shape[0])
+            gx, gw = _gauss_table(2 * int(order.max()))
+            _kgeo.fan_errors(_c(tri), _c(order, np.intp), cv.shadow, cv.xa, cv.xb, cv.oa, cv.ob, gx, gw, err)
+        else:
+            err = _fan_errors_reference(ag, C, pred, tri, A, B, shadow, order)
         ok = err <= FAN_SAFETY * rtol
         done.append((tri[ok], A[ok], B[ok], shadow[ok], order[ok]))
         bad = ~ok
@@ -623,8 +797,52 @@ def _fan_split(water: Water, ag: _Agents, pred: np.ndarray, tri: np.ndarray, A: 
         tri = np.concatenate([t1, t2])
         A, B = np.tile(A[bad], (2, 1)), np.tile(B[bad], (2, 1))
         shadow, order = np.tile(shadow[bad], 2), np.tile(order[bad], 2)
+        if cv is not None:
+            cv = _Curves(*(np.ascontiguousarray(np.concatenate([x[bad], x[bad]])) for x in cv))
     done.append((tri, A, B, shadow, order))
     return tuple(np.concatenate([d[k] for d in done]) for k in range(5))  # type: ignore[return-value]
+
+
+@lru_cache(maxsize=8)
+def _gauss_table(omax: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [0, 1] of every order m ≤ omax: gx[m, :m], gw[m, :m]."""
+    gx, gw = np.zeros((omax + 1, max(omax, 1))), np.zeros((omax + 1, max(omax, 1)))
+    for m in range(1, omax + 1):
+        x, w = gauss_legendre_01(m)
+        gx[m, :m], gw[m, :m] = x, w
+    gx.setflags(write=False)
+    gw.setflags(write=False)
+    return gx, gw
+
+
+def _fan_errors_reference(ag: _Agents, C: np.ndarray, pred: np.ndarray, tri: np.ndarray, A: np.ndarray,
+                          B: np.ndarray, shadow: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """:func:`_fan_errors` in NumPy (the reference, tests)."""
+    err = np.zeros(tri.shape[0])
+    groups = []
+    Xs, Ds, reps = [], [], []
+    for o in np.unique(order).tolist():
+        e = np.flatnonzero(order == o)
+        X, Y, Z = tri[e, 0], tri[e, 1], tri[e, 2]
+        for oo in (o, 2 * o):
+            x, w = gauss_legendre_01(oo)
+            P = Y[:, None, :] + x[None, :, None] * (Z - Y)[:, None, :]
+            Ds.append((P - X[:, None, :]).reshape(-1, 2))
+            Xs.append(np.repeat(X, oo, axis=0))
+            reps.append(np.repeat(e, oo))
+            groups.append((e, oo, w))
+    rep = np.concatenate(reps)
+    rs_all = _roots_reference(np.concatenate(Xs), np.concatenate(Ds), ag, C, A[rep], B[rep], shadow[rep],
+                              pred)
+    at = 0
+    for g_ in range(0, len(groups), 2):
+        vals = []
+        for e, oo, w in groups[g_:g_ + 2]:
+            rs = rs_all[at:at + e.size * oo].reshape(e.size, oo)
+            at += e.size * oo
+            vals.append((np.nan_to_num(rs) ** 2) @ w)
+        err[groups[g_][0]] = np.abs(vals[0] - vals[1])
+    return err
 
 
 def _roll_rows(a: np.ndarray, shift: np.ndarray) -> np.ndarray:
@@ -633,11 +851,53 @@ def _roll_rows(a: np.ndarray, shift: np.ndarray) -> np.ndarray:
     return np.take_along_axis(a, idx.reshape(idx.shape + (1,) * (a.ndim - 2)), axis=1)
 
 
+def _ray_fractions(order: int) -> np.ndarray:
+    """The s of the rays :func:`_rays_ok` checks: the edges, the Gauss rays, and half-way between."""
+    x, _ = gauss_legendre_01(order)
+    s0 = np.concatenate([[0.0], x, [1.0]])
+    return np.sort(np.concatenate([s0, 0.5 * (s0[1:] + s0[:-1])]))
+
+
+@lru_cache(maxsize=8)
+def _ray_table(omax: int) -> tuple[np.ndarray, np.ndarray]:
+    sv = np.zeros((omax + 1, 2 * omax + 3))
+    sl = np.zeros(omax + 1, dtype=np.intp)
+    for o in range(1, omax + 1):
+        s = _ray_fractions(o)
+        sv[o, :s.size], sl[o] = s, s.size
+    sv.setflags(write=False)
+    sl.setflags(write=False)
+    return sv, sl
+
+
 def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
-             stars: StarSet | None = None) -> np.ndarray:
+             stars: StarSet | None = None, compiled: bool = True) -> np.ndarray:
     """Per boundary element: every Gauss ray, the two edges and the rays half-way between
     cross the boundary once in (0, 1), as the element's labels require, and (given the
-    sources) no third label is nearer than the two at those crossing points."""
+    sources) no third label is nearer than the two at those crossing points. The compiled
+    kernel (:func:`maacc_mj._kernels._geodesic.rays_ok`, given the sources), or the NumPy
+    reference."""
+    if not compiled or S is None or stars is None:
+        return _rays_ok_reference(part, ag, S, stars)
+    water = part.water
+    C = water.reflex_vertices
+    Bn = part.btri.shape[0]
+    if Bn == 0:
+        return np.ones(0, dtype=bool)
+    cv = _curves(ag, C, part.bA, part.bB, part.bshadow, part.pred)
+    ga = _c(_anchor_pos(ag, C, part.bA[:, 0], part.bA[:, 1]))
+    go = _c(np.broadcast_to(_offset(ag, C, part.bA[:, 0], part.bA[:, 1]), (Bn,)))
+    sv, sl = _ray_table(int(part.border.max()))
+    lab = labeller_args(water, S, stars)
+    out = np.empty(Bn, dtype=np.uint8)
+    _kgeo.rays_ok(_c(part.btri), _c(part.border, np.intp), cv.shadow, cv.xa, cv.xb, cv.oa, cv.ob, ga, go, sv, sl,
+                  *lab[:18], 1e-9 * max(water.diameter, 1.0), *lab[18:], out)
+    return out.astype(bool)
+
+
+def _rays_ok_reference(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
+                       stars: StarSet | None = None) -> np.ndarray:
+    """:func:`_rays_ok` in NumPy (the reference, tests)."""
     water = part.water
     C = water.reflex_vertices
     B = part.btri.shape[0]
@@ -658,7 +918,7 @@ def _rays_ok(part: GeodesicPartition, ag: _Agents, S: Sources | None = None,
         Xs.append(np.repeat(X, s.size, axis=0))
         es.append(np.repeat(e, s.size))
     Xr, Dv, rep = np.concatenate(Xs), np.concatenate(Ds), np.concatenate(es)
-    rs = _roots(Xr, Dv, ag, C, part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred)
+    rs = _roots_reference(Xr, Dv, ag, C, part.bA[rep], part.bB[rep], part.bshadow[rep], part.pred)
     good = np.isfinite(rs) & (rs > 0) & (rs < 1)
     if S is not None and stars is not None:
         q = Xr + np.nan_to_num(rs)[:, None] * Dv
@@ -676,15 +936,18 @@ N_ROWS = 13
 
 
 def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sensing: Sensing,
-              fixed: np.ndarray | None = None, boundary: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+              fixed: np.ndarray | None = None, boundary: np.ndarray | None = None, compiled: bool = True
+              ) -> tuple[np.ndarray, bool]:
     """Per-agent sums (N_ROWS, n) on the frozen partition at positions ``p`` (the fixed
-    points ``fixed`` and boundary elements ``boundary`` only, if given); du = d_g u_i."""
+    points ``fixed`` and boundary elements ``boundary`` only, if given); du = d_g u_i.
+    ``compiled``: d_g u_i and the sums by the compiled kernels (the density stays NumPy), else
+    the NumPy reference (the same sums, bit for bit: tests)."""
     water = part.water
     C = water.reflex_vertices
     G, _ = water.corner_graph
     n = p.shape[0]
     ag = _agents(p, part.first, C, G)
-    Qb, Wb, ib, ab, ok = _boundary_points(part, ag, boundary)
+    Qb, Wb, ib, ab, ok = _boundary_points(part, ag, boundary, compiled)
     if fixed is None:
         Qf, Wf, i_f, a_f = part.Q, part.W, part.qi, part.qa
     else:
@@ -693,6 +956,15 @@ def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sens
     W = np.concatenate([Wf, Wb])
     ii = np.concatenate([i_f, ib]).astype(np.intp)
     aa = np.concatenate([a_f, ab]).astype(np.intp)
+    if compiled:
+        du = np.empty((Q.shape[0], 2))
+        d2 = np.empty(Q.shape[0])
+        _kgeo.geodesic_du(_c(Q), ii, aa, _c(p), _c(C).reshape(-1, 2), _c(ag.off), _c(ag.hop_u), du, d2)
+        phi, dphi = density.phi_and_dphi(Q)
+        lf = (2.0 * sensing.lam) * sensing.f(d2)
+        out = np.zeros((N_ROWS, n))
+        _kgeo.accumulate(_c(W), _c(phi), _c(dphi), _c(lf), du, ii, out)
+        return out, bool(ok)
     direct = aa < 0
     du = Q - p[ii]
     if C.shape[0]:

@@ -531,7 +531,23 @@ class Water:
 
     def _ray_hits(self, s: np.ndarray, dirs: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
         """Distance from ``s`` along each unit direction (R, 2) to the first edge (edges in
-        ``exclude`` ignored; hits at distance ≤ tol ignored)."""
+        ``exclude`` ignored; hits at distance ≤ tol ignored): the compiled kernel
+        (:func:`maacc_mj._kernels._geodesic.ray_hits`, the same arithmetic as
+        :meth:`_ray_hits_reference`)."""
+        from ._kernels import _geodesic
+
+        keep = np.ones(self._edges.shape[0], dtype=np.uint8)
+        if exclude is not None and exclude.size:
+            keep[exclude] = 0
+        out = np.empty(dirs.shape[0])
+        s = np.asarray(s, dtype=np.float64)
+        _geodesic.ray_hits(float(s[0]), float(s[1]), np.ascontiguousarray(dirs, dtype=np.float64),
+                           np.ascontiguousarray(self._edges), keep, float(self.tol), out)
+        return out
+
+    def _ray_hits_reference(self, s: np.ndarray, dirs: np.ndarray, exclude: np.ndarray | None = None
+                            ) -> np.ndarray:
+        """:meth:`_ray_hits` in NumPy (the reference, tests)."""
         E = self._edges
         if exclude is not None and exclude.size:
             keep = np.ones(E.shape[0], dtype=bool)
@@ -883,4 +899,61 @@ def nearest_labels(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star
         best[c0 + qq] = da[sel]
         agent[c0 + qq] = np.where(fin, aa[sel], 0)
         anchor[c0 + qq] = np.where(fin, na[sel], -1)
+    return agent, anchor, best
+
+
+_StarArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _star_arrays(ss: StarSet) -> _StarArrays:
+    """A :class:`StarSet`'s arrays in the kernel's layouts (C-contiguous, uint8 flags)."""
+    return (np.ascontiguousarray(ss.src, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(ss.start, dtype=np.float64),
+            np.ascontiguousarray(ss.full, dtype=np.uint8),
+            np.ascontiguousarray(ss.lo, dtype=np.intp), np.ascontiguousarray(ss.size, dtype=np.intp),
+            np.ascontiguousarray(ss.rel, dtype=np.float64),
+            np.ascontiguousarray(ss.hits, dtype=np.float64).reshape(-1, 2))
+
+
+_A = np.ndarray
+#: sources, corner distances, corners (3), the sources' star arrays (7), the corners' (7), tol, scratch (3)
+LabellerArgs = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, _A, float, _A, _A, _A]
+
+
+def labeller_args(water: Water, S: Sources, stars: Sequence[Star] | StarSet) -> LabellerArgs:
+    """The arguments the compiled kernels' point labelling takes after the points (sources,
+    corner distances, corners, the sources' and the corners' star arrays, tolerance, scratch)."""
+    ss = stars if isinstance(stars, StarSet) else StarSet.of(stars)
+    n = S.P.shape[0]
+    C = np.ascontiguousarray(water.reflex_vertices, dtype=np.float64).reshape(-1, 2)
+    k = C.shape[0]
+    cache = water._cache
+    key = "corner_star_arrays"
+    if key not in cache:
+        cache[key] = _star_arrays(water.corner_star_set if k else StarSet.of([]))
+    carr: _StarArrays = cache[key]
+    D = np.ascontiguousarray(S.D, dtype=np.float64).reshape(n, k)
+    a = _star_arrays(ss)
+    return (np.ascontiguousarray(S.P, dtype=np.float64), D, C, a[0], a[1], a[2], a[3], a[4], a[5], a[6],
+            carr[0], carr[1], carr[2], carr[3], carr[4], carr[5], carr[6], float(water.tol),
+            np.empty(max(n, 1)), np.empty(max(n, 1), dtype=np.uint8), np.empty(max(k, 1)))
+
+
+def nearest_labels_compiled(water: Water, S: Sources, Q: np.ndarray, stars: Sequence[Star] | StarSet
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`nearest_labels` (K = 1) by the compiled kernel
+    (:func:`maacc_mj._kernels._geodesic.nearest_labels`): the same pruning and the same
+    arithmetic point by point; the star test's search is the exact per-star one. The NumPy
+    function stays the reference (tests)."""
+    from ._kernels import _geodesic
+
+    q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, 2)
+    m, n = q.shape[0], S.P.shape[0]
+    agent = np.zeros(m, dtype=np.intp)
+    anchor = np.full(m, -1, dtype=np.intp)
+    best = np.full(m, np.inf)
+    if m == 0 or n == 0:
+        return agent, anchor, best
+    a = labeller_args(water, S, stars)
+    _geodesic.nearest_labels(q, *a[:18], agent, anchor, best, *a[18:])
     return agent, anchor, best

@@ -1274,6 +1274,8 @@ def compute_geodesic_coverage(positions: Any, water: Water, density: RiskDensity
     p = np.array(positions, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise ValueError(f"positions must have shape (n, 2), got {p.shape}")
+    if p.shape[0] == 0:  # the refinement would never stop: no label to settle on
+        raise ValueError("need at least one agent (positions has shape (0, 2))")
     if water.is_convex and not force_geodesic:
         return compute_coverage(p, water.as_workspace(), density, sensing, t, rtol=rtol)
     inside = water.contains(p, water.tol * 1e3)

@@ -138,6 +138,12 @@ def test_lloyd_reaches_a_geodesic_cvt(harbour):
     assert np.max(np.linalg.norm(ref["G"], axis=1)) < 1e-3 * diam
 
 
+def test_no_agents_is_refused_not_refined_forever(harbour):
+    """With no agent the refinement had no label to settle on and ran out of memory."""
+    with pytest.raises(ValueError, match="at least one agent"):
+        compute_geodesic_coverage(np.zeros((0, 2)), harbour, moving(), SENS)
+
+
 def test_state_is_a_coverage_state_duck_type(harbour):
     s = compute_geodesic_coverage(P5, harbour, moving(), SENS, rtol=1e-4)
     for kind in ("generalized", "plain"):

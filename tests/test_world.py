@@ -227,3 +227,23 @@ def test_physics_step_defaults_to_the_vehicle_models():
         assert parse_scenario(raw).sim.physics_step == 0.01
     finally:
         VEHICLES.pop(Coarse.name)
+
+
+def test_a_plug_in_named_like_a_lazy_built_in_keeps_the_name():
+    """The Otter registers when first asked for; a plug-in that took the name "otter" before
+    must not be replaced by that later import (in a fresh process: the test process may have
+    imported the Otter already)."""
+    import subprocess
+    import sys
+
+    code = (
+        "from maacc_mj.vehicles import Holonomic, register_vehicle, get_vehicle\n"
+        "@register_vehicle\n"
+        "class MyOtter(Holonomic):\n"
+        "    name = 'otter'\n"
+        "import maacc_mj.vehicles.otter\n"
+        "from maacc_mj.vehicles import Otter\n"
+        "assert get_vehicle('otter') is MyOtter, get_vehicle('otter')\n"
+        "assert Otter.__name__ == 'Otter'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -106,6 +106,7 @@ class CoverageVectorEnv(VectorEnv):
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self._autoreset = np.zeros(num_envs, dtype=np.bool_)
         self._obs: list[dict[str, np.ndarray] | None] = [None] * num_envs
+        self._failed_step = False  # a step() raised: every sub-env must be reset
 
     # ------------------------------------------------------------------ properties
     @property
@@ -172,13 +173,20 @@ class CoverageVectorEnv(VectorEnv):
             self._autoreset[i] = False
             infos = self._add_info(infos, info, int(i))
         if any(o is None for o in self._obs):
-            raise RuntimeError("reset(options={'reset_mask': ...}) before every sub-env was reset once")
+            raise RuntimeError(self._needs_reset("reset(options={'reset_mask': ...})"))
+        self._failed_step = False
         return self._batch(self._obs), infos  # type: ignore[arg-type]
+
+    def _needs_reset(self, what: str) -> str:
+        if self._failed_step:
+            return (f"{what} after a step() that raised: the sub-envs were left at different instants; "
+                    f"reset() every sub-env first")
+        return f"{what} before every sub-env was reset once: call reset() first"
 
     def step(self, actions: Any) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One control period of every sub-env (autoreset per :attr:`autoreset_mode`)."""
         if any(o is None for o in self._obs):
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError(self._needs_reset("step()"))
         actions = np.asarray(actions)
         shape = (self.num_envs, *self.single_action_space.shape)  # type: ignore[misc]
         if actions.shape != shape:
@@ -191,33 +199,41 @@ class CoverageVectorEnv(VectorEnv):
         final: dict[int, tuple[Any, dict[str, Any]]] = {}
         stepping: list[int] = []
         pending: dict[int, tuple[Any, np.ndarray]] = {}
-        for i, env in enumerate(self.envs):
-            if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset[i]:
-                self._obs[i], env_infos[i] = self._reset_one(i)
-                continue
-            if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset[i]:
-                raise RuntimeError(f"sub-env {i} ended and autoreset_mode is DISABLED: reset it with "
-                                   f"reset(options={{'reset_mask': mask}})")
-            pending[i] = env.loop.start_step(env._command(actions[i]), ACTION_NAME)
-            stepping.append(i)
+        try:
+            for i, env in enumerate(self.envs):
+                if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset[i]:
+                    self._obs[i], env_infos[i] = self._reset_one(i)
+                    continue
+                if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset[i]:
+                    raise RuntimeError(f"sub-env {i} ended and autoreset_mode is DISABLED: reset it with "
+                                       f"reset(options={{'reset_mask': mask}})")
+                pending[i] = env.loop.start_step(env._command(actions[i]), ACTION_NAME)
+                stepping.append(i)
 
-        def advanced():  # each loop once its period of physics is done, in sub-env order
-            for i, log in self._physics.run(stepping):
-                self.envs[i].loop.advance(log)
-                yield self.envs[i].loop
+            def advanced():  # each loop once its period of physics is done, in sub-env order
+                for i, log in self._physics.run(stepping):
+                    self.envs[i].loop.advance(log)
+                    yield self.envs[i].loop
 
-        covs = coverages(advanced())
-        for i, cov in zip(stepping, covs):
-            env = self.envs[i]
-            prev, applied = pending[i]
-            res = env.loop.finish_step(prev, applied, None if isinstance(cov, BaseException) else cov)
-            self._obs[i], rewards[i], terms[i], truncs[i], env_infos[i] = env._conclude(res)
-            self._elapsed[i] += 1
-            if self.max_episode_steps is not None and self._elapsed[i] >= self.max_episode_steps:
-                truncs[i] = True  # gymnasium.wrappers.TimeLimit's rule
-            if self.autoreset_mode == AutoresetMode.SAME_STEP and (terms[i] or truncs[i]):
-                final[i] = (self._obs[i], env_infos[i])
-                self._obs[i], env_infos[i] = self._reset_one(i)
+            covs = coverages(advanced())
+            for i, cov in zip(stepping, covs):
+                env = self.envs[i]
+                prev, applied = pending[i]
+                res = env.loop.finish_step(prev, applied, None if isinstance(cov, BaseException) else cov)
+                self._obs[i], rewards[i], terms[i], truncs[i], env_infos[i] = env._conclude(res)
+                self._elapsed[i] += 1
+                if self.max_episode_steps is not None and self._elapsed[i] >= self.max_episode_steps:
+                    truncs[i] = True  # gymnasium.wrappers.TimeLimit's rule
+                if self.autoreset_mode == AutoresetMode.SAME_STEP and (terms[i] or truncs[i]):
+                    final[i] = (self._obs[i], env_infos[i])
+                    self._obs[i], env_infos[i] = self._reset_one(i)
+        except BaseException:
+            # the worlds stepped in parallel: those after the failing one have run their period
+            # but not its bookkeeping, so no sub-env is where its loop says; only a reset of
+            # every sub-env is consistent again
+            self._obs = [None] * N
+            self._failed_step = True
+            raise
         infos: dict[str, Any] = {}
         for i in range(N):
             if i in final:

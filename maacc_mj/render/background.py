@@ -125,8 +125,12 @@ PREPARE_MIN_CPU_SHARE = 0.8
 
 
 def _pending(fd: int) -> bool:
-    """Whether the pipe ``fd`` has something to read (the job, or its end)."""
-    return bool(select.select([fd], [], [], 0)[0])
+    """Whether the pipe ``fd`` has something to read (the job, or its end). ``poll``, not
+    ``select``: a process with many files open (a sweep's driver) gets descriptors above
+    select's limit of 1024."""
+    p = select.poll()
+    p.register(fd, select.POLLIN | select.POLLHUP)
+    return bool(p.poll(0))
 
 
 def _prepare(source: dict, kw: dict, stop: Callable[[], bool]) -> Any:
@@ -137,9 +141,9 @@ def _prepare(source: dict, kw: dict, stop: Callable[[], bool]) -> Any:
     fails: the figures are then drawn from scratch, and fail there if they must."""
     from . import plots
 
-    if stop():  # the run was over before this process had imported matplotlib
-        return None
     try:
+        if stop():  # the run was over before this process had imported matplotlib
+            return None
         prepared = plots.PreparedFigures(dpi=kw.get("dpi", plots.DPI))
         sim = (source.get("scenario_definition") or {}).get("sim") or {}
         prepared.prepare_coverage(float(sim.get("duration", 150.0)), stop=stop)

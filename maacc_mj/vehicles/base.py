@@ -161,6 +161,9 @@ def register_vehicle(cls: _V) -> _V:
     name = getattr(cls, "name", None)
     if not isinstance(name, str) or not name:
         raise TypeError(f"{cls.__name__} needs a class attribute name = '...'")
+    lazy = LAZY_VEHICLES.get(name)
+    if lazy is not None and cls.__module__ == lazy and name in VEHICLES:
+        return cls  # a built-in imported after a plug-in took its name: the plug-in keeps it
     VEHICLES[name] = cls  # type: ignore[assignment]
     return cls
 

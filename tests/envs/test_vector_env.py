@@ -380,3 +380,29 @@ def test_hooks_vehicles_and_harbours_identical_to_syncvectorenv(name):
         assert_same(vec.step(a), sync.step(a), f"{name} step {k}")
     vec.close()
     sync.close()
+
+
+def test_a_step_that_raises_asks_for_a_full_reset():
+    """The worlds step in parallel: when one raises, the others have run their period without
+    its bookkeeping, so stepping on (or resetting only some) is refused until every sub-env
+    is reset; then the env steps as a fresh one."""
+    vec = CoverageVectorEnv(2, "static_density", overrides={"sim.duration": 3.0}, threads=1)
+    try:
+        vec.reset(seed=0)
+        w = vec.envs[0].loop.world
+        w.data.qvel[w.index.dof_xy[1, 0]] = 1e12  # MuJoCo's instability warning in world 0
+        zero = np.zeros(vec.action_space.shape)
+        with pytest.raises(PhysicsError):
+            vec.step(zero)
+        with pytest.raises(RuntimeError, match="after a step\\(\\) that raised"):
+            vec.step(zero)
+        with pytest.raises(RuntimeError, match="reset\\(\\) every sub-env"):
+            vec.reset(options={"reset_mask": np.array([True, False])})
+        obs, _ = vec.reset(seed=0)
+        fresh = CoverageVectorEnv(2, "static_density", overrides={"sim.duration": 3.0}, threads=1)
+        obs2, _ = fresh.reset(seed=0)
+        assert_same(obs, obs2, "reset after the failure")
+        assert_same(vec.step(zero)[:4], fresh.step(zero)[:4], "the step after")
+        fresh.close()
+    finally:
+        vec.close()

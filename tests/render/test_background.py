@@ -78,3 +78,27 @@ def test_run_command_writes_figures_from_the_background(tmp_path):
         assert f"wrote {out / 'figures' / name}.png" in res.stdout
         assert Image.open(out / "figures" / f"{name}.png").size[0] >= 1000
     assert (out / "summary.json").exists()
+
+
+def test_the_worker_reads_its_pipe_above_selects_descriptor_limit():
+    """A sweep's driver may hold over 1024 files: the worker's "has the job arrived" test on
+    such a descriptor (``select`` refuses it) says no, then yes once something is written."""
+    import os
+    import resource
+
+    from maacc_mj.render.background import _pending
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard != resource.RLIM_INFINITY and hard < 1600:
+        pytest.skip(f"the descriptor limit {hard} is below 1600")
+    resource.setrlimit(resource.RLIMIT_NOFILE, (max(soft, 1600), hard))
+    r, w = os.pipe()
+    try:
+        os.dup2(r, 1500)
+        assert not _pending(1500)
+        os.write(w, b"x")
+        assert _pending(1500)
+    finally:
+        for fd in (r, w, 1500):
+            os.close(fd)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))

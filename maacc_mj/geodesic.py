@@ -946,6 +946,9 @@ def integrate(part: GeodesicPartition, p: np.ndarray, density: RiskDensity, sens
     C = water.reflex_vertices
     G, _ = water.corner_graph
     n = p.shape[0]
+    if p.shape != (part.first.shape[0], 2):  # the kernels index p by the partition's labels
+        raise ValueError(f"positions must have shape ({part.first.shape[0]}, 2) (the partition's agents), "
+                         f"got {p.shape}")
     ag = _agents(p, part.first, C, G)
     Qb, Wb, ib, ab, ok = _boundary_points(part, ag, boundary, compiled)
     if fixed is None:

@@ -216,6 +216,15 @@ class Water:
     hole_names: tuple[str, ...] = ()
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
+    def __getstate__(self) -> dict:
+        """Pickled without what it computed (the cache and the cached properties: the
+        triangulation, stars and corner graph, ≈ 40× the water itself, sent to every pool or
+        Ray worker); they are rebuilt on first use."""
+        cls = type(self)
+        state = {k: v for k, v in self.__dict__.items() if not isinstance(getattr(cls, k, None), cached_property)}
+        state["_cache"] = {}
+        return state
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_polygons(cls, outer: Any, holes: Sequence[Any] = (), names: Sequence[str | None] | None = None) -> "Water":
@@ -927,6 +936,11 @@ def labeller_args(water: Water, S: Sources, stars: Sequence[Star] | StarSet) -> 
     n = S.P.shape[0]
     C = np.ascontiguousarray(water.reflex_vertices, dtype=np.float64).reshape(-1, 2)
     k = C.shape[0]
+    # the kernels read star j of source j, and the sources' corner distances, unchecked
+    if ss.src.shape[0] != n or ss.hits.shape[0] != ss.rel.shape[0]:
+        raise ValueError(f"need one star per source: {n} sources, {ss.src.shape[0]} stars")
+    if np.size(S.D) != n * k:
+        raise ValueError(f"corner distances must have shape ({n}, {k}), got {np.shape(S.D)}")
     cache = water._cache
     key = "corner_star_arrays"
     if key not in cache:

@@ -219,3 +219,39 @@ def test_compiled_partition_and_integrals_equal_the_numpy_reference(harbour, rto
     Sr, okr = g.integrate(fast, p, dens, SENS, compiled=False)
     assert okf == okr and np.array_equal(Sf, Sr)
     assert np.all(Sf[0] > 0)
+
+
+def test_integrate_refuses_positions_of_another_partition(harbour):
+    """The compiled sums index the positions by the partition's labels unchecked: fewer
+    positions than the partition's agents are refused, not read past their end."""
+    from maacc_mj.geodesic import build_partition, integrate
+
+    part = build_partition(P5, harbour, moving(), SENS, 1e-3)
+    with pytest.raises(ValueError, match=r"shape \(5, 2\)"):
+        integrate(part, P5[:1], moving(), SENS, boundary=np.zeros(0, dtype=np.intp))
+
+
+def test_water_pickles_without_its_cache_and_rebuilds_it(harbour):
+    import pickle
+
+    s0 = compute_geodesic_coverage(P5, harbour, moving(), SENS, rtol=1e-3)  # fills the cache
+    assert harbour._cache
+    w2 = pickle.loads(pickle.dumps(harbour))
+    fresh = Water.from_polygons(PIER_OUTER, [HULL, ISLAND], names=["hull", "island"])
+    assert w2._cache == {} and len(pickle.dumps(harbour)) == len(pickle.dumps(fresh))
+    s1 = compute_geodesic_coverage(P5, w2, moving(), SENS, rtol=1e-3)
+    np.testing.assert_array_equal(s0.gen_centroids, s1.gen_centroids)
+
+
+def test_exact_ties_may_label_differently_within_the_tolerance():
+    """Two agents mirrored about a hole: check points on the mirror line are at exactly equal
+    distances. The kernel gives them the lower index, the NumPy reference the k-d tree's
+    order; both are right, and the cells' masses agree within the setting's error."""
+    from maacc_mj.geodesic import build_partition, integrate
+
+    w = Water.from_polygons([(0, 0), (3, 0), (3, 3), (0, 3)], [[(1.5, 1.8), (1.7, 2.0), (1.5, 2.2), (1.3, 2.0)]])
+    p = np.array([[1.0, 1.0], [2.0, 1.0]])
+    sums = [integrate(build_partition(p, w, moving(), SENS, 1e-3, compiled=c), p, moving(), SENS)[0]
+            for c in (True, False)]
+    np.testing.assert_allclose(sums[0][0], sums[1][0], rtol=1e-4)  # masses; rtol 1e-3 is the setting
+    assert sums[0][0].sum() == pytest.approx(sums[1][0].sum(), rel=1e-9)  # the same water in all

@@ -185,3 +185,16 @@ def test_compiled_ray_casting_equals_the_numpy_reference():
         got, want = w._ray_hits(src, dirs, excl), w._ray_hits_reference(src, dirs, excl)
         assert np.isfinite(want).mean() > 0.5
         assert np.array_equal(got, want)
+
+
+def test_compiled_labelling_refuses_stars_that_do_not_match_the_sources():
+    """The kernel reads star j of source j unchecked (a segmentation fault before): a star set
+    of another size is refused."""
+    from maacc_mj.water import StarSet, nearest_labels_compiled
+
+    w = Water.from_polygons(PIER_OUTER, [HULL, ISLAND])
+    src = np.array([[0.5, 0.5], [2.5, 0.6], [2.6, 2.5], [0.6, 2.2]])
+    S = w.sources(src)
+    few = StarSet.of([w.star(x) for x in src[:2]])
+    with pytest.raises(ValueError, match="one star per source"):
+        nearest_labels_compiled(w, S, np.array([[1.0, 1.0]]), few)

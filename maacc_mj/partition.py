@@ -36,6 +36,7 @@ H = Σ_i ∫_{V_i} f φ (thesis 2.13) = Σ_i m̃_i/(2λ), since φ̃_i = 2λ f �
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -1135,8 +1136,11 @@ def compute_coverage_many(
 
     k = len(positions)
 
+    if k == 0:
+        return []
+
     def each(x, name: str) -> list:
-        if isinstance(x, (Workspace, RiskDensity, Sensing, int, float)):
+        if isinstance(x, (Workspace, RiskDensity, Sensing, numbers.Real)) or np.ndim(x) == 0:
             return [x] * k
         out = list(x)
         if len(out) != k:

@@ -207,6 +207,10 @@ def test_batched_entry_point_equals_single_calls():
     assert len(same) == 3 and all(s.H == same[0].H for s in same)
     with pytest.raises(ValueError, match="density"):
         compute_coverage_many([configs[0][0]] * 2, HARBOUR, [configs[0][2]] * 3)
+    assert compute_coverage_many([], HARBOUR, configs[0][2]) == []
+    for t in (np.float32(1.5), np.int64(1), np.array(1.5)):  # one time for all, as a Python float is
+        two = compute_coverage_many([configs[0][0]] * 2, HARBOUR, configs[0][2], configs[0][3], t=t)
+        assert [s.t for s in two] == [float(t)] * 2
 
 
 def test_errors_for_many_generators_match_numpy():

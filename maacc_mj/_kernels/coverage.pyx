@@ -284,7 +284,10 @@ def integrate(const double[:, ::1] V, const Py_ssize_t[::1] labels, const Py_ssi
     cdef Py_ssize_t n = size.shape[0], K = V.shape[0], L = tp.shape[0]
     cdef Py_ssize_t i, k, e, t, T = 0, E = 0, kk
     for i in range(n):
-        T += size[i] - 2
+        if size[i] != 0 and size[i] < 3:
+            raise ValueError(f"cell {i} has {size[i]} vertices (a cell has none or at least 3)")
+        if size[i] > 0:
+            T += size[i] - 2
     for k in range(K):
         if labels[k] >= 0:
             E += 1

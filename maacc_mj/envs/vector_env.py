@@ -199,14 +199,15 @@ class CoverageVectorEnv(VectorEnv):
         final: dict[int, tuple[Any, dict[str, Any]]] = {}
         stepping: list[int] = []
         pending: dict[int, tuple[Any, np.ndarray]] = {}
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():  # before any world moves
+            i = int(np.flatnonzero(self._autoreset)[0])
+            raise RuntimeError(f"sub-env {i} ended and autoreset_mode is DISABLED: reset it with "
+                               f"reset(options={{'reset_mask': mask}})")
         try:
             for i, env in enumerate(self.envs):
                 if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset[i]:
                     self._obs[i], env_infos[i] = self._reset_one(i)
                     continue
-                if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset[i]:
-                    raise RuntimeError(f"sub-env {i} ended and autoreset_mode is DISABLED: reset it with "
-                                       f"reset(options={{'reset_mask': mask}})")
                 pending[i] = env.loop.start_step(env._command(actions[i]), ACTION_NAME)
                 stepping.append(i)
 

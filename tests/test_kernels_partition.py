@@ -18,32 +18,12 @@ from maacc_mj.density import RiskDensity, Sensing
 from maacc_mj.geometry import Workspace
 from maacc_mj.partition import KERNEL_ENV, TIGHT_RTOL, compute_coverage, resolve_kernel
 
-HARBOUR = Workspace([(1.0, 0.05), (2.2, 0.05), (3.0, 0.5), (3.0, 2.4), (2.5, 3.0), (1.2, 3.0), (0.05, 2.4),
-                     (0.05, 0.4)])
-SQUARE = Workspace([(0.0, 0.0), (1000.0, 0.0), (1000.0, 1000.0), (0.0, 1000.0)])
+from .test_voronoi import HARBOUR, SQUARE, _near_boundary, _uniform
+
 REL = 1e-12
 CUT = 1e-8
 FIELDS = ("masses", "gen_masses", "areas", "dmdt", "plain_dmdt", "centroids", "gen_centroids", "dcdt",
           "plain_dcdt", "jac_blocks", "plain_jac_blocks")
-
-
-def _uniform(ws: Workspace, n: int, seed: int, margin: float = 0.0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    lo, hi = ws.vertices.min(axis=0), ws.vertices.max(axis=0)
-    out = np.zeros((0, 2))
-    while len(out) < n:
-        q = rng.uniform(lo, hi, size=(4 * n + 8, 2))
-        out = np.concatenate([out, q[ws.contains(q, tol=-margin)]])
-    return out[:n]
-
-
-def _near_boundary(ws: Workspace, n: int, seed: int) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    V = ws.vertices
-    e = rng.integers(0, len(V), n)
-    t = rng.uniform(0, 1, n)[:, None]
-    on = V[e] + t * (np.roll(V, -1, axis=0)[e] - V[e])
-    return on + rng.uniform(1e-4, 1e-2, (n, 1)) * (ws.centroid - on)
 
 
 def _density(ws: Workspace, seed: int, L: int, phi0: float = 0.05) -> tuple[RiskDensity, Sensing]:
